@@ -1,0 +1,1 @@
+"""Hardware adapters (CRTK names), simulated backends, safety layer, logs."""

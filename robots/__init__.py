@@ -1,0 +1,1 @@
+"""Robot models, organ surface and scene, IK, path lifting and timing."""
