@@ -76,3 +76,11 @@ class Robot:
         """True when every joint of `q` lies within [q_min - tol, q_max + tol]."""
         q = np.asarray(q, dtype=float)
         return bool(np.all(q >= self.q_min - tol) and np.all(q <= self.q_max + tol))
+
+    def config_constraints(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Linearised configuration constraints G @ dq <= h on a joint step dq.
+
+        Beyond the box limits (for example the IREP's bending-angle discs).
+        Rigid robots have none: shapes (0, nq) and (0,).
+        """
+        return np.zeros((0, self.nq)), np.zeros(0)
