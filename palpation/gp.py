@@ -1,0 +1,140 @@
+"""Zero-mean Gaussian process over the surface chart, grown one observation at a time.
+
+The Cholesky factor L of K = k(X, X) + sn^2 I is extended by one row per
+observation (O(n^2)), never refactored; z = L^-1 y. Each `add` returns an
+`Update` with the new row of L, so that posteriors on fixed candidate sets
+(`GridPosterior`, `RegionPosterior`, the AAS look-ahead) update in O(nN).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import solve_triangular
+from scipy.optimize import minimize
+
+from .errors import ConfigError
+from .kernel import SEKernel
+
+
+@dataclass(frozen=True)
+class Update:
+    """One observation's contribution: l = L^-1 k(X, x), lam = sqrt(k(x,x) + sn^2 - l.l),
+    z_new = (y - l.z) / lam; x (2,) in metres, s its position sd (m)."""
+
+    x: np.ndarray
+    s: float
+    l: np.ndarray
+    lam: float
+    z_new: float
+
+
+class GaussianProcess:
+    """GP regression with an SE kernel, noise sd `noise_sd` and per-observation input noise.
+
+    Parameters: lengthscale (m, scalar or per axis), signal_sd and noise_sd in the
+    units of the measured stiffness.
+    """
+
+    def __init__(self, lengthscale: float | np.ndarray, signal_sd: float = 1.0,
+                 noise_sd: float = 0.01, capacity: int = 256) -> None:
+        if not np.isfinite(noise_sd) or noise_sd < 0:
+            raise ConfigError(f"noise_sd must be >= 0, got {noise_sd!r}")
+        self.kernel = SEKernel(lengthscale, signal_sd)
+        self.noise_sd = float(noise_sd)
+        self.n = 0
+        self._X = np.empty((capacity, 2))
+        self._s = np.empty(capacity)
+        self._y = np.empty(capacity)
+        self._z = np.empty(capacity)
+        self._L = np.zeros((capacity, capacity))
+
+    # -- data -------------------------------------------------------------------------
+    @property
+    def X(self) -> np.ndarray:
+        """(n, 2) observed locations (m)."""
+        return self._X[: self.n]
+
+    @property
+    def y(self) -> np.ndarray:
+        """(n,) observed values."""
+        return self._y[: self.n]
+
+    @property
+    def position_sd(self) -> np.ndarray:
+        """(n,) position sd of each observation (m)."""
+        return self._s[: self.n]
+
+    @property
+    def L(self) -> np.ndarray:
+        """(n, n) lower Cholesky factor of k(X, X) + sn^2 I."""
+        return self._L[: self.n, : self.n]
+
+    @property
+    def z(self) -> np.ndarray:
+        """(n,) whitened data L^-1 y."""
+        return self._z[: self.n]
+
+    def _grow(self) -> None:
+        cap = 2 * len(self._y)
+        for name in ("_X", "_s", "_y", "_z"):
+            old = getattr(self, name)
+            new = np.empty((cap,) + old.shape[1:])
+            new[: self.n] = old[: self.n]
+            setattr(self, name, new)
+        L = np.zeros((cap, cap))
+        L[: self.n, : self.n] = self.L
+        self._L = L
+
+    def add(self, x: np.ndarray, y: float, position_sd: float = 0.0) -> Update:
+        """Condition on one observation y at x (m) taken with position sd (m)."""
+        x = np.asarray(x, dtype=float).reshape(2)
+        if not (np.all(np.isfinite(x)) and np.isfinite(y)):
+            raise ConfigError(f"observation must be finite, got x={x}, y={y}")
+        if self.n == len(self._y):
+            self._grow()
+        n = self.n
+        k = self.kernel(self.X, x[None], self.position_sd, position_sd)[:, 0]
+        l = solve_triangular(self.L, k, lower=True, check_finite=False) if n else k
+        lam2 = self.kernel.variance + self.noise_sd ** 2 - l @ l
+        lam = float(np.sqrt(max(lam2, 1e-12 * self.kernel.variance)))
+        z_new = float((y - l @ self.z) / lam)
+        self._L[n, :n] = l
+        self._L[n, n] = lam
+        self._X[n], self._s[n], self._y[n], self._z[n] = x, position_sd, y, z_new
+        self.n += 1
+        return Update(x=x, s=float(position_sd), l=l, lam=lam, z_new=z_new)
+
+    # -- prediction -------------------------------------------------------------------
+    def predict(self, Xs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Posterior mean and variance of the latent f at Xs (N, 2), noise-free inputs."""
+        Xs = np.atleast_2d(Xs)
+        if self.n == 0:
+            return np.zeros(len(Xs)), np.full(len(Xs), self.kernel.variance)
+        Q = solve_triangular(self.L, self.kernel(self.X, Xs, self.position_sd, 0.0),
+                             lower=True, check_finite=False)
+        return Q.T @ self.z, self.kernel.variance - np.einsum("ij,ij->j", Q, Q)
+
+    def log_marginal_likelihood(self) -> float:
+        """log p(y | X, hyper-parameters)."""
+        return float(-0.5 * self.z @ self.z - np.log(np.diag(self.L)).sum()
+                     - 0.5 * self.n * np.log(2 * np.pi))
+
+    def fit(self, bounds: tuple[tuple[float, float], ...] | None = None) -> GaussianProcess:
+        """A new GP on the same data with (lengthscale x2, signal_sd, noise_sd) maximising
+        the marginal likelihood (L-BFGS-B on log-parameters). Off by default in searches."""
+        if self.n < 3:
+            raise ConfigError("fit needs at least 3 observations; add data or keep fixed hyper-parameters")
+        X, y, s = self.X.copy(), self.y.copy(), self.position_sd.copy()
+
+        def build(theta: np.ndarray) -> GaussianProcess:
+            e = np.exp(theta)
+            gp = GaussianProcess(e[:2], e[2], e[3], capacity=len(y))
+            for xi, yi, si in zip(X, y, s):
+                gp.add(xi, yi, si)
+            return gp
+
+        theta0 = np.log(np.r_[self.kernel.lengthscale, self.kernel.signal_sd, max(self.noise_sd, 1e-4)])
+        res = minimize(lambda th: -build(th).log_marginal_likelihood(), theta0, method="L-BFGS-B",
+                       bounds=bounds and [tuple(np.log(b)) for b in bounds])
+        return build(res.x)

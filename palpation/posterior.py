@@ -1,0 +1,52 @@
+"""The GP posterior on a fixed grid of candidates, updated in O(nN) per observation."""
+from __future__ import annotations
+
+import numpy as np
+
+from .gp import GaussianProcess, Update
+from .grid import Grid
+
+
+class GridPosterior:
+    """Posterior mean and variance of f on every grid node.
+
+    Keeps Q = L^-1 k(X, X*) row by row: the new row for an observation is
+    q = (k(x, X*) - l^T Q) / lam; then mean += q z_new and var -= q^2.
+    """
+
+    def __init__(self, gp: GaussianProcess, grid: Grid) -> None:
+        if gp.n:
+            raise ValueError("attach a GridPosterior to a GP before its first observation")
+        self.gp, self.grid = gp, grid
+        self.mean = np.zeros(len(grid))
+        self.var = np.full(len(grid), gp.kernel.variance)
+        self._Q = np.empty((64, len(grid)))
+        self.q = np.zeros(len(grid))
+
+    @property
+    def Q(self) -> np.ndarray:
+        """(n, N) L^-1 k(X, X*)."""
+        return self._Q[: self.gp.n]
+
+    def apply(self, u: Update) -> np.ndarray:
+        """Fold in the GP's newest observation; returns its row q (N,)."""
+        n = self.gp.n - 1
+        if n == len(self._Q):
+            self._Q = np.concatenate([self._Q, np.empty_like(self._Q)])
+        k = self.gp.kernel.grid(self.grid.x, self.grid.y, u.x, u.s)
+        q = self._Q[n]
+        if n:
+            np.dot(u.l, self._Q[:n], out=q)
+            np.subtract(k, q, out=q)
+        else:
+            q[:] = k
+        q /= u.lam
+        self.mean += q * u.z_new
+        self.var -= q * q
+        np.maximum(self.var, 0.0, out=self.var)
+        self.q = q
+        return q
+
+    @property
+    def sd(self) -> np.ndarray:
+        return np.sqrt(self.var)
