@@ -205,17 +205,20 @@ def _rollout_regular(v: np.ndarray, w: np.ndarray, start: np.ndarray, t: np.ndar
     b = w * dt                                          # heading change per step (B, m)
     s_b, c_b = sinc_terms(b)
     th_start = start[2] + np.concatenate([np.zeros((B, 1)), np.cumsum(b[:, :-1] * per, axis=1)], axis=1)
-    j = np.arange(per, dtype=float)
-    th_prev = (th_start[:, :, None] + b[:, :, None] * j).reshape(B, m * per)   # heading at step start
-    heading = th_prev + np.repeat(b, per, axis=1)
-    ct, st = np.cos(th_prev), np.sin(th_prev)
-    step = np.repeat(v * dt, per, axis=1)
-    sr, cr = np.repeat(s_b, per, axis=1), np.repeat(c_b, per, axis=1)
-    xy = np.empty((B, m * per, 2))
-    np.cumsum(step * (ct * sr - st * cr), axis=1, out=xy[..., 0])
-    np.cumsum(step * (st * sr + ct * cr), axis=1, out=xy[..., 1])
-    xy[..., 0] += start[0]
-    xy[..., 1] += start[1]
+    # unit heading vectors (as complex numbers) at the start of every step:
+    # e^{i th_start} R^j with R = e^{i b}, j = 0..S-1, powers by repeated products
+    rot = np.empty((B, m, per), dtype=complex)
+    rot[:, :, 0] = np.exp(1j * th_start)
+    r = np.exp(1j * b)
+    for k in range(1, per):
+        np.multiply(rot[:, :, k - 1], r, out=rot[:, :, k])
+    vdt = v * dt
+    rot *= (vdt * (s_b + 1j * c_b))[:, :, None]          # the step itself
+    pos = np.cumsum(rot.reshape(B, m * per), axis=1)
+    pos += complex(start[0], start[1])
+    xy = pos.view(float).reshape(B, m * per, 2)
+    heading = (th_start[:, :, None] + b[:, :, None] * np.arange(1, per + 1)).reshape(B, m * per)
+    step = np.repeat(vdt, per, axis=1)
     if single:
         return Rollout(t, xy[0], heading[0], step[0])
     return Rollout(t, xy, heading, step)

@@ -174,13 +174,11 @@ class Domain:
             raise ConfigError(f"domain extent must be positive (u_max, v_max) in metres, got {(self.u_max, self.v_max)!r}")
 
     def inner_distance(self, xy: np.ndarray) -> np.ndarray:
-        """Exact signed distance to the boundary, positive inside."""
+        """min(x, u_max - x, y, v_max - y) (m): the exact distance to the edge inside,
+        negative outside; 1-Lipschitz everywhere, which is all the path check needs."""
         p = _points(xy)
         x, y = p[..., 0], p[..., 1]
-        inside = np.minimum(np.minimum(x, self.u_max - x), np.minimum(y, self.v_max - y))
-        dx = np.maximum(np.maximum(-x, x - self.u_max), 0.0)
-        dy = np.maximum(np.maximum(-y, y - self.v_max), 0.0)
-        return np.where(inside >= 0, inside, -np.hypot(dx, dy))
+        return np.minimum(np.minimum(x, self.u_max - x), np.minimum(y, self.v_max - y))
 
 
 class FreeSpace:
