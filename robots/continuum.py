@@ -42,6 +42,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import numpy as np
 
 from robots.errors import JointLimitError, ModelError
@@ -74,8 +76,8 @@ def _coeffs(s: float) -> tuple[float, float, float, float, float]:
         d0 = -1.0 / 6.0 + s / 60.0 - s * s / 1680.0 + s ** 3 / 90720.0
         d1 = -1.0 / 24.0 + s / 360.0 - s * s / 13440.0 + s ** 3 / 907200.0
         return c0, c1, c2, d0, d1
-    phi = np.sqrt(s)
-    sn, cs = np.sin(phi), np.cos(phi)
+    phi = math.sqrt(s)
+    sn, cs = math.sin(phi), math.cos(phi)
     c0 = sn / phi
     c1 = (1.0 - cs) / s
     c2 = (phi - sn) / (s * phi)
@@ -84,12 +86,44 @@ def _coeffs(s: float) -> tuple[float, float, float, float, float]:
     return c0, c1, c2, d0, d1
 
 
-def _as_ab(ab: np.ndarray) -> np.ndarray:
-    ab = np.asarray(ab, dtype=float)
-    if ab.shape != (2,) or not np.all(np.isfinite(ab)):
+def _pose(a: float, b: float, length: float) -> np.ndarray:
+    """Segment end-disk pose (4x4) from floats; R = I + c0 K + c1 K^2, K = hat(b, a, 0)."""
+    s = a * a + b * b
+    c0, c1, _, _, _ = _coeffs(s)
+    ab = c1 * a * b
+    return np.array([[1.0 - c1 * a * a, ab, c0 * a, length * c1 * a],
+                     [ab, 1.0 - c1 * b * b, -c0 * b, -length * c1 * b],
+                     [-c0 * a, c0 * b, 1.0 - c1 * s, length * c0],
+                     [0.0, 0.0, 0.0, 1.0]])
+
+
+def _pose_derivatives(a: float, b: float, length: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(T 4x4, dp/d(a, b) (3, 2), omega (3, 2)): angular velocity per unit (a, b) rate, base axes.
+
+    omega = Jl(w) dw/d(a, b) with Jl = I + c1 K + c2 K^2 the left Jacobian of SO(3).
+    """
+    s = a * a + b * b
+    c0, c1, c2, d0, d1 = _coeffs(s)
+    ab = a * b
+    T = np.array([[1.0 - c1 * a * a, c1 * ab, c0 * a, length * c1 * a],
+                  [c1 * ab, 1.0 - c1 * b * b, -c0 * b, -length * c1 * b],
+                  [-c0 * a, c0 * b, 1.0 - c1 * s, length * c0],
+                  [0.0, 0.0, 0.0, 1.0]])
+    dp = np.array([[length * (c1 + 2.0 * a * a * d1), length * 2.0 * ab * d1],
+                   [-length * 2.0 * ab * d1, -length * (c1 + 2.0 * b * b * d1)],
+                   [length * 2.0 * a * d0, length * 2.0 * b * d0]])
+    om = np.array([[c2 * ab, 1.0 - c2 * a * a],
+                   [1.0 - c2 * b * b, c2 * ab],
+                   [c1 * b, -c1 * a]])
+    return T, dp, om
+
+
+def _as_ab(ab: np.ndarray) -> tuple[float, float]:
+    arr = np.asarray(ab, dtype=float)
+    if arr.shape != (2,) or not (math.isfinite(arr[0]) and math.isfinite(arr[1])):
         raise JointLimitError(f"segment configuration (a, b) must be 2 finite numbers in rad; "
-                         f"got {ab!r}")
-    return ab
+                              f"got {ab!r}")
+    return float(arr[0]), float(arr[1])
 
 
 # --------------------------------------------------------------------------- conversions
@@ -117,32 +151,7 @@ def bending_angle(ab: np.ndarray) -> float:
 def segment_pose(ab: np.ndarray, length: float) -> np.ndarray:
     """4x4 pose of the segment's end disk in its base disk frame (metres)."""
     a, b = _as_ab(ab)
-    c0, c1, _, _, _ = _coeffs(a * a + b * b)
-    K = _hat(np.array([b, a, 0.0]))
-    T = np.eye(4)
-    T[:3, :3] = np.eye(3) + c0 * K + c1 * (K @ K)
-    T[:3, 3] = length * np.array([a * c1, -b * c1, c0])
-    return T
-
-
-def _segment_derivatives(ab: np.ndarray, length: float):
-    """(T, dp (3,2), omega_base (3,2)): pose, d p / d(a,b), angular velocity in base axes."""
-    a, b = _as_ab(ab)
-    s = a * a + b * b
-    c0, c1, c2, d0, d1 = _coeffs(s)
-    w = np.array([b, a, 0.0])
-    K = _hat(w)
-    K2 = K @ K
-    T = np.eye(4)
-    T[:3, :3] = np.eye(3) + c0 * K + c1 * K2
-    T[:3, 3] = length * np.array([a * c1, -b * c1, c0])
-    dp = length * np.array([
-        [c1 + 2.0 * a * a * d1, 2.0 * a * b * d1],
-        [-2.0 * a * b * d1, -c1 - 2.0 * b * b * d1],
-        [2.0 * a * d0, 2.0 * b * d0],
-    ])
-    Jl = np.eye(3) + c1 * K + c2 * K2  # left Jacobian of SO(3): dR R^T = hat(Jl dw)
-    return T, dp, Jl @ _DW_DAB
+    return _pose(a, b, length)
 
 
 def segment_jacobian(ab: np.ndarray, length: float,
@@ -153,7 +162,7 @@ def segment_jacobian(ab: np.ndarray, length: float,
     axes at the base origin) or "local_world_aligned" (end-disk origin velocity and
     angular velocity, both in base axes). Units: m/rad and rad/rad.
     """
-    T, dp, om = _segment_derivatives(ab, length)
+    T, dp, om = _pose_derivatives(*_as_ab(ab), length)
     return _reframe(np.vstack([dp, om]), T, frame)
 
 
@@ -254,25 +263,28 @@ class ContinuumChain:
         """Total number of secondary backbones (actuated lengths)."""
         return sum(s.n_backbones for s in self.segments)
 
-    def _split(self, x: np.ndarray) -> np.ndarray:
-        x = np.asarray(x, dtype=float)
-        if x.shape != (self.n_config,) or not np.all(np.isfinite(x)):
+    def _split(self, x: np.ndarray) -> list[float]:
+        """Validated configuration as a flat list of floats."""
+        arr = np.asarray(x, dtype=float)
+        xs = arr.tolist() if arr.ndim == 1 else None
+        if arr.shape != (self.n_config,) or not all(map(math.isfinite, xs)):
             raise JointLimitError(f"chain configuration must be {self.n_config} finite numbers "
-                             f"(a1, b1, a2, b2, ...) in rad; got {x!r}")
-        return x.reshape(-1, 2)
+                                  f"(a1, b1, a2, b2, ...) in rad; got {x!r}")
+        return xs
 
     def pose(self, x: np.ndarray) -> np.ndarray:
         """4x4 pose of the last end disk in the first base disk frame."""
-        T = np.eye(4)
-        for seg, ab in zip(self.segments, self._split(x)):
-            T = T @ seg.pose(ab)
-        return T
+        return self.poses(x)[-1]
 
     def poses(self, x: np.ndarray) -> list[np.ndarray]:
         """Poses of every end disk in the chain's base frame (one per segment)."""
-        T, out = np.eye(4), []
-        for seg, ab in zip(self.segments, self._split(x)):
-            T = T @ seg.pose(ab)
+        return self._poses(self._split(x))
+
+    def _poses(self, xs: list[float]) -> list[np.ndarray]:
+        T, out = None, []
+        for j, seg in enumerate(self.segments):
+            Ts = _pose(xs[2 * j], xs[2 * j + 1], seg.length)
+            T = Ts if T is None else T @ Ts
             out.append(T)
         return out
 
@@ -282,29 +294,40 @@ class ContinuumChain:
 
         J is in `frame` (see `segment_jacobian`), rows [linear; angular].
         """
-        abs_ = self._split(x)
-        T_tip_local = np.eye(4) if tip is None else np.asarray(tip, dtype=float)
-        pre, cols_p, cols_w = np.eye(4), [], []
-        seg_origins = []
-        for seg, ab in zip(self.segments, abs_):
-            T, dp, om = _segment_derivatives(ab, seg.length)
-            R0 = pre[:3, :3]
-            cols_p.append(R0 @ dp)
-            cols_w.append(R0 @ om)
-            pre = pre @ T
-            seg_origins.append(pre[:3, 3].copy())
-        T_tip = pre @ T_tip_local
-        p_tip = T_tip[:3, 3]
-        J = np.zeros((6, self.n_config))
-        for j in range(len(self.segments)):
-            w = cols_w[j]
-            J[:3, 2 * j:2 * j + 2] = cols_p[j] + np.cross(w.T, p_tip - seg_origins[j]).T
-            J[3:, 2 * j:2 * j + 2] = w
+        T_tip, J = self._jacobian(self._split(x), tip)
         return T_tip, _reframe(J, T_tip, frame)
+
+    def _jacobian(self, xs: list[float], tip: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """LOCAL_WORLD_ALIGNED Jacobian from a validated float list."""
+        pre = None
+        cols_p, cols_w, ends = [], [], []
+        for j, seg in enumerate(self.segments):
+            T, dp, om = _pose_derivatives(xs[2 * j], xs[2 * j + 1], seg.length)
+            if pre is None:
+                cols_p.append(dp)
+                cols_w.append(om)
+                pre = T
+            else:
+                R0 = pre[:3, :3]
+                cols_p.append(R0 @ dp)
+                cols_w.append(R0 @ om)
+                pre = pre @ T
+            ends.append(pre[:3, 3])
+        T_tip = pre if tip is None else pre @ tip
+        p_tip = T_tip[:3, 3]
+        J = np.empty((6, self.n_config))
+        for j in range(len(self.segments)):
+            # a segment's rotation also swings everything beyond its end disk:
+            # omega x (p_tip - p_end) = hat(p_end - p_tip) @ omega
+            d = ends[j] - p_tip
+            H = np.array([[0.0, -d[2], d[1]], [d[2], 0.0, -d[0]], [-d[1], d[0], 0.0]])
+            J[:3, 2 * j:2 * j + 2] = cols_p[j] + H @ cols_w[j]
+            J[3:, 2 * j:2 * j + 2] = cols_w[j]
+        return T_tip, J
 
     def actuation(self, x: np.ndarray) -> np.ndarray:
         """(n_backbones,) backbone length changes [m], segment 1's backbones first."""
-        return self.actuation_jacobian() @ self._split(x).ravel()
+        return self.actuation_jacobian() @ np.array(self._split(x))
 
     def actuation_jacobian(self) -> np.ndarray:
         """(n_backbones, n_config) d q_backbone / d x [m/rad], block lower-triangular."""

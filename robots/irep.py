@@ -45,17 +45,18 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import math
+
 import numpy as np
 import pinocchio as pin
 
-from robots.continuum import ContinuumChain, ContinuumSegment, _coeffs, _hat
+from robots.continuum import ContinuumChain, ContinuumSegment, _coeffs
 from robots.errors import JointLimitError, ModelError
 from robots.load import add_capsule, add_sphere, check_robot, copy_geometry
 from robots.robot import Robot
 
 JOINT_NAMES: tuple[str, ...] = ("insertion", "roll", "a1", "b1", "a2", "b2")
 
-_DW_DAB = np.array([[0.0, 1.0], [1.0, 0.0], [0.0, 0.0]])  # d w / d(a, b), w = (b, a, 0)
 
 
 @dataclass(frozen=True)
@@ -169,17 +170,23 @@ def _tz(z: float) -> np.ndarray:
     return T
 
 
-def _quat_xyzw(x: np.ndarray) -> np.ndarray:
-    """Unit quaternion (x, y, z, w) of the rotation vector x [rad], smooth at x = 0."""
-    s = float(x @ x) / 4.0  # (|x| / 2)^2
-    return np.append(_coeffs(s)[0] * x / 2.0, np.cos(np.sqrt(s)))
+def _quat_xyzw(x: float, y: float) -> list[float]:
+    """Unit quaternion (x, y, z, w) of the rotation vector (x, y, 0) [rad], smooth at 0."""
+    s = (x * x + y * y) / 4.0  # (angle / 2)^2
+    k = _coeffs(s)[0] / 2.0    # sin(angle/2) / angle
+    return [k * x, k * y, 0.0, math.cos(math.sqrt(s))]
 
 
-def _right_jacobian(x: np.ndarray) -> np.ndarray:
-    """Right Jacobian of SO(3) at rotation vector x: R^T dR = hat(Jr dx)."""
-    _, c1, c2, _, _ = _coeffs(float(x @ x))
-    K = _hat(x)
-    return np.eye(3) - c1 * K + c2 * (K @ K)
+def _right_jacobian_dab(a: float, b: float, scale: float) -> np.ndarray:
+    """(3, 2) local angular velocity of exp(hat(scale (b, a, 0))) per unit (a, b) rate.
+
+    Jr(w) dw / d(a, b) with Jr = I - c1 K + c2 K^2 the right Jacobian of SO(3).
+    """
+    a, b = scale * a, scale * b
+    _, c1, c2, _, _ = _coeffs(a * a + b * b)
+    return scale * np.array([[c2 * a * b, 1.0 - c2 * a * a],
+                             [1.0 - c2 * b * b, c2 * a * b],
+                             [-c1 * b, c1 * a]])
 
 
 @dataclass
@@ -205,33 +212,37 @@ class IrepRobot(Robot):
     # ------------------------------------------------------------------ input
     def _q(self, q: np.ndarray) -> np.ndarray:
         q = np.asarray(q, dtype=float)
-        if q.shape != (6,) or not np.all(np.isfinite(q)):
+        if q.shape != (6,) or not all(map(math.isfinite, q.tolist())):
             raise JointLimitError(f"IREP joint vector must be 6 finite numbers {JOINT_NAMES} "
                                   f"(m, rad, rad...); got {q!r}")
         return q
 
     # ------------------------------------------------------------------ exact model
+    def _base(self, q: np.ndarray) -> np.ndarray:
+        """Pose of segment 1's base disk in the port frame: Tz(insertion) Rz(roll)."""
+        c, s = math.cos(q[1]), math.sin(q[1])
+        return np.array([[c, -s, 0.0, 0.0], [s, c, 0.0, 0.0], [0.0, 0.0, 1.0, q[0]],
+                         [0.0, 0.0, 0.0, 1.0]])
+
     def fk(self, q: np.ndarray) -> np.ndarray:
         """4x4 pose of the tip (sphere centre) in the port frame, exact model."""
         q = self._q(q)
-        B = _tz(q[0])
-        c, s = np.cos(q[1]), np.sin(q[1])
-        B[:2, :2] = [[c, -s], [s, c]]
-        return B @ self.chain.pose(q[2:]) @ self._T_tip
+        T = self._base(q) @ self.chain._poses(q[2:].tolist())[-1]
+        T[:3, 3] += self.params.stub_length * T[:3, 2]
+        return T
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """(6, 6) exact tip Jacobian [linear; angular] in port axes at the tip (LOCAL_WORLD_ALIGNED)."""
         q = self._q(q)
-        T, Jc = self.chain.jacobian(q[2:], self._T_tip)
-        c, s = np.cos(q[1]), np.sin(q[1])
-        Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        p = Rz @ T[:3, 3]  # tip relative to the roll axis point at segment 1's base
+        T, Jc = self.chain._jacobian(q[2:].tolist(), self._T_tip)
+        c, s = math.cos(q[1]), math.sin(q[1])
+        R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        px, py = c * T[0, 3] - s * T[1, 3], s * T[0, 3] + c * T[1, 3]  # tip off the roll axis
         J = np.zeros((6, 6))
-        J[2, 0] = 1.0                       # insertion: translation along z
-        J[:3, 1] = [-p[1], p[0], 0.0]       # roll about z: e_z x p
-        J[5, 1] = 1.0
-        J[:3, 2:] = Rz @ Jc[:3]
-        J[3:, 2:] = Rz @ Jc[3:]
+        J[2, 0] = 1.0                          # insertion: translation along z
+        J[0, 1], J[1, 1], J[5, 1] = -py, px, 1.0   # roll about z: e_z x p
+        J[:3, 2:] = R @ Jc[:3]
+        J[3:, 2:] = R @ Jc[3:]
         return J
 
     # ------------------------------------------------------------------ surrogate map
@@ -244,10 +255,9 @@ class IrepRobot(Robot):
         out[L["roll_q"]] = q[1]
         N = self.params.units_per_segment
         for j, seg in enumerate(self.chain.segments):
-            a, b = q[2 + 2 * j], q[3 + 2 * j]
-            w = np.array([b, a, 0.0])
-            out[L["half_q"][j]] = _quat_xyzw(w / (2 * N))
-            out[L["full_q"][j]] = _quat_xyzw(w / N)
+            a, b = float(q[2 + 2 * j]), float(q[3 + 2 * j])
+            out[L["half_q"][j]] = _quat_xyzw(b / (2 * N), a / (2 * N))
+            out[L["full_q"][j]] = _quat_xyzw(b / N, a / N)
             out[L["chord_q"][j]] = seg.length / N * _coeffs((a * a + b * b) / (4 * N * N))[0]
         return out
 
@@ -259,17 +269,15 @@ class IrepRobot(Robot):
         J[L["ins_v"], 0] = 1.0
         J[L["roll_v"], 1] = 1.0
         N = self.params.units_per_segment
+        k = 1.0 / (4 * N * N)
         for j, seg in enumerate(self.chain.segments):
-            a, b = q[2 + 2 * j], q[3 + 2 * j]
-            w = np.array([b, a, 0.0])
+            a, b = float(q[2 + 2 * j]), float(q[3 + 2 * j])
             cols = slice(2 + 2 * j, 4 + 2 * j)
-            for rows, scale in ((L["half_v"][j], 1.0 / (2 * N)), (L["full_v"][j], 1.0 / N)):
-                blk = _right_jacobian(w * scale) @ _DW_DAB * scale
-                for r in rows:
-                    J[r:r + 3, cols] = blk
-            k = 1.0 / (4 * N * N)
-            dc = seg.length / N * _coeffs((a * a + b * b) * k)[3] * 2.0 * k * np.array([a, b])
-            J[L["chord_v"][j], cols] = dc
+            J[L["half_v"][j], cols] = _right_jacobian_dab(a, b, 1.0 / (2 * N))
+            if len(L["full_v"][j]):
+                J[L["full_v"][j], cols] = _right_jacobian_dab(a, b, 1.0 / N)
+            dc = seg.length / N * _coeffs((a * a + b * b) * k)[3] * 2.0 * k
+            J[L["chord_v"][j], cols] = [dc * a, dc * b]
         return J
 
     # ------------------------------------------------------------------ limits & actuation
@@ -279,14 +287,11 @@ class IrepRobot(Robot):
         Row j is the linearisation scaled by 1 / (2 phi_max): (a_j da_j + b_j db_j) / phi_max
         <= (phi_max^2 - a_j^2 - b_j^2) / (2 phi_max), a unit-norm row on the disc's rim.
         """
-        q = self._q(q)
+        a1, b1, a2, b2 = self._q(q)[2:].tolist()
         pm = self.params.phi_max
         G = np.zeros((2, 6))
-        h = np.zeros(2)
-        for j in range(2):
-            ab = q[2 + 2 * j:4 + 2 * j]
-            G[j, 2 + 2 * j:4 + 2 * j] = ab / pm
-            h[j] = (pm * pm - ab @ ab) / (2.0 * pm)
+        G[0, 2], G[0, 3], G[1, 4], G[1, 5] = a1 / pm, b1 / pm, a2 / pm, b2 / pm
+        h = np.array([pm * pm - a1 * a1 - b1 * b1, pm * pm - a2 * a2 - b2 * b2]) / (2.0 * pm)
         return G, h
 
     def within_limits(self, q: np.ndarray, tol: float = 1e-9) -> bool:
@@ -328,8 +333,8 @@ def _surrogate_layout(model: pin.Model, p: IrepParams) -> dict:
         lay["half_q"].append(np.concatenate([np.arange(jq(n), jq(n) + 4) for n in half]).reshape(2, 4))
         lay["full_q"].append(np.array([np.arange(jq(n), jq(n) + 4) for n in full], dtype=int).reshape(-1, 4))
         lay["chord_q"].append(np.array([jq(f"seg{j}_chord{k}") for k in range(N)]))
-        lay["half_v"].append([jv(n) for n in half])
-        lay["full_v"].append([jv(n) for n in full])
+        lay["half_v"].append(np.array([np.arange(jv(n), jv(n) + 3) for n in half]).reshape(-1, 3))
+        lay["full_v"].append(np.array([np.arange(jv(n), jv(n) + 3) for n in full], dtype=int).reshape(-1, 3))
         lay["chord_v"].append(np.array([jv(f"seg{j}_chord{k}") for k in range(N)]))
     return lay
 
