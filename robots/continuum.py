@@ -54,8 +54,6 @@ FRAMES = ("local", "world", "local_world_aligned")
 
 _S_SERIES = 1e-3  # below this s = phi^2 the coefficient functions use their series
 
-# d (a, b) -> rotation vector w = (b, a, 0)
-_DW_DAB = np.array([[0.0, 1.0], [1.0, 0.0], [0.0, 0.0]])
 
 
 # --------------------------------------------------------------------------- helpers

@@ -31,9 +31,9 @@ R-R-P-R-R chord Rz(-d) Ry(phi/2) Tz(2 rho sin(phi/2)) Ry(phi/2) Rz(d):
 (1) it needs no bending-plane angle delta, so `pin_q` and `pin_q_jacobian` are
 smooth through the straight pose (delta and d delta / d(a, b) are singular there);
 (2) its N chord capsules follow the arc to within the sagitta L phi / (8 N^2)
-(0.27 mm for L = 25 mm, phi = 1.4 rad, N = 4) where one chord misses it by 4.4 mm.
-The capsules keep the nominal chord length L / N (the real chord is shorter by at
-most 0.5 % at phi = 1.4 rad, N = 4). URDF has no spherical joint, so the model is
+(0.27 mm for L = 25 mm, phi = 1.4 rad, N = 4) where one chord misses it by 4.2 mm.
+The capsules keep the nominal chord length L / N (the real chord is 0.5 % shorter
+at phi = 1.4 rad, N = 4: 0.03 mm). URDF has no spherical joint, so the model is
 built in code from the parameters (no URDF file).
 
 Dimensions: the published IREP dimensions were not at hand. `IrepParams` holds a
@@ -43,9 +43,8 @@ insertion, |phi| <= 1.4 rad per segment, 2 mm tip sphere 6 mm past segment 2).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import math
+from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
