@@ -1,0 +1,78 @@
+"""Clocks that pace the servo loop: a simulated clock (tests) and a wall clock (dry runs).
+
+Both measure seconds from their own start. `sleep_until(t)` returns at (or just after)
+time `t`: the simulated clock jumps there; the wall clock sleeps until `spin_margin`
+before the deadline and then busy-waits, which holds a 1 kHz loop to a few tens of
+microseconds on a desktop Linux (``time.sleep`` alone overshoots by 50-100 us).
+"""
+from __future__ import annotations
+
+import time
+from typing import Protocol, runtime_checkable
+
+
+@runtime_checkable
+class Clock(Protocol):
+    """Time source of a backend, in seconds since the clock started."""
+
+    realtime: bool
+
+    def now(self) -> float:
+        """Current time, s."""
+        ...
+
+    def sleep_until(self, t: float) -> None:
+        """Return once `now() >= t` (immediately when `t` has passed)."""
+        ...
+
+    def sleep(self, dt: float) -> None:
+        """Let `dt` seconds pass."""
+        ...
+
+
+class SimClock:
+    """Simulated time: advances only when slept on, so tests run faster than real time."""
+
+    realtime = False
+
+    def __init__(self, t0: float = 0.0) -> None:
+        self._t = float(t0)
+
+    def now(self) -> float:
+        return self._t
+
+    def sleep_until(self, t: float) -> None:
+        if t > self._t:
+            self._t = float(t)
+
+    def sleep(self, dt: float) -> None:
+        if dt > 0:
+            self._t += float(dt)
+
+
+class WallClock:
+    """Wall-clock time from `time.perf_counter`, paced by sleep-then-spin.
+
+    `spin_margin` (s): how long before a deadline `sleep_until` stops sleeping and
+    starts spinning (0.3 ms by default).
+    """
+
+    realtime = True
+
+    def __init__(self, spin_margin: float = 3e-4) -> None:
+        self.spin_margin = float(spin_margin)
+        self._t0 = time.perf_counter()
+
+    def now(self) -> float:
+        return time.perf_counter() - self._t0
+
+    def sleep_until(self, t: float) -> None:
+        target = self._t0 + t
+        remaining = target - time.perf_counter()
+        if remaining > self.spin_margin:
+            time.sleep(remaining - self.spin_margin)
+        while time.perf_counter() < target:
+            pass
+
+    def sleep(self, dt: float) -> None:
+        self.sleep_until(self.now() + dt)

@@ -1,0 +1,156 @@
+"""Dry run (hardware in the loop): execute a timed joint trajectory through an adapter,
+its safety layer and its backend at the real servo rate, on the code path a real robot
+uses, and report how well the loop kept time and tracked.
+
+The loop is paced on the adapter's clock: a `WallClock` (connect(..., realtime=True))
+sleeps until 0.3 ms before each deadline and then spins; the garbage collector is
+paused during the loop. Each tick: wait for the deadline, read the tick time, send the
+setpoint (`servo_jp`), read the joints and the calibrated wrench.
+"""
+from __future__ import annotations
+
+import gc
+import json
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+import numpy as np
+
+from .base import Adapter
+from .errors import CommandError, SafetyStop
+
+
+@dataclass
+class DryRunReport:
+    """Figures of one dry run. Times s, rates Hz, joint errors rad or m, tip error m, N.
+
+    `period_error_p50/p99/max`: |actual tick period - nominal| statistics.
+    `max_tracking_error`: max over ticks and joints of |q_measured - q_commanded|
+    (includes the platform's delay and lag). `max_tip_error`: the same in tip position.
+    Arrays per tick: `t` (tick times), `q_cmd`, `q`, `wrench` (calibrated, base), `tip`.
+    `stop`: the SafetyStop that ended the run early, or None.
+    """
+
+    platform: str
+    nominal_rate: float
+    n_ticks: int
+    duration: float
+    achieved_rate: float
+    period_error_p50: float
+    period_error_p99: float
+    period_error_max: float
+    max_tracking_error: float
+    max_tip_error: float
+    max_force: float
+    completed: bool
+    stop: Optional[SafetyStop] = None
+    t: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
+    q_cmd: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)), repr=False)
+    q: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)), repr=False)
+    wrench: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)), repr=False)
+    tip: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)), repr=False)
+
+    @property
+    def ok(self) -> bool:
+        """True when the whole trajectory ran without a safety stop."""
+        return self.completed and self.stop is None
+
+    def as_dict(self) -> dict[str, Any]:
+        """The scalar figures (JSON-ready)."""
+        keys = ("platform", "nominal_rate", "n_ticks", "duration", "achieved_rate",
+                "period_error_p50", "period_error_p99", "period_error_max",
+                "max_tracking_error", "max_tip_error", "max_force", "completed")
+        d = {k: getattr(self, k) for k in keys}
+        d["stop"] = None if self.stop is None else self.stop.cause
+        return d
+
+    def __str__(self) -> str:
+        return json.dumps(self.as_dict())
+
+
+def resample(t: np.ndarray, q: np.ndarray, period: float) -> np.ndarray:
+    """Joint samples (M, n) at t[0] + k * period by linear interpolation."""
+    m = int(np.floor((t[-1] - t[0]) / period + 1e-9)) + 1
+    tk = t[0] + period * np.arange(m)
+    return np.column_stack([np.interp(tk, t, q[:, j]) for j in range(q.shape[1])])
+
+
+def dry_run(adapter: Adapter, trajectory: Any, *, approach: bool = True,
+            raise_on_stop: bool = False, approach_tol: float = 1e-3) -> DryRunReport:
+    """Execute `trajectory` (with `t` (M,) s and `q` (M, nq)) through `adapter`.
+
+    The adapter must be enabled. If the arm is more than `approach_tol` (inf-norm) away
+    from q[0], it first moves there with move_jp (`approach=True`) or raises
+    CommandError. Samples are resampled to the servo rate when needed. A SafetyStop
+    ends the run: the report records it (`stop`, `completed=False`), or it is raised
+    when `raise_on_stop`. The arm is held at the end and on any exception.
+    """
+    try:
+        t = np.asarray(trajectory.t, dtype=float).reshape(-1)
+        q = np.asarray(trajectory.q, dtype=float)
+    except AttributeError as exc:
+        raise CommandError("dry_run: trajectory needs fields t (M,) and q (M, nq), e.g. a "
+                           "robots.lift JointTrajectory") from exc
+    n = adapter.n_joints
+    if q.ndim != 2 or q.shape[1] != n or len(t) != len(q) or len(t) < 2:
+        raise CommandError(f"dry_run: trajectory q has shape {q.shape} and t {t.shape}; "
+                           f"expected q (M, {n}) and t (M,) with M >= 2")
+    if not np.all(np.diff(t) > 0):
+        raise CommandError("dry_run: trajectory times must increase strictly")
+    T = adapter.period
+    if np.max(np.abs(np.diff(t) - T)) > 1e-6 * T:
+        q = resample(t, q, T)
+    q_now, _ = adapter.measured_js()
+    if np.max(np.abs(q_now - q[0])) > approach_tol:
+        if not approach:
+            raise CommandError(f"dry_run: the arm is {np.max(np.abs(q_now - q[0])):.3g} "
+                               "from the trajectory start; move there first or pass "
+                               "approach=True")
+        adapter.move_jp(q[0]).wait()
+    m = len(q)
+    ticks = np.full(m, np.nan)
+    q_meas = np.full((m, n), np.nan)
+    wrench = np.full((m, 6), np.nan)
+    stop: Optional[SafetyStop] = None
+    clock = adapter.clock
+    k_done = 0
+    gc_was = gc.isenabled()
+    gc.disable()
+    try:
+        t0 = clock.now() + T
+        for k in range(m):
+            clock.sleep_until(t0 + k * T)
+            ticks[k] = clock.now()
+            adapter.servo_jp(q[k])
+            q_meas[k], _ = adapter.measured_js()
+            wrench[k], _ = adapter.measured_cf()
+            k_done = k + 1
+    except SafetyStop as exc:
+        stop = exc
+    finally:
+        if gc_was:
+            gc.enable()
+        try:
+            if stop is None or not adapter.safety.retracting:
+                adapter.hold()
+        except Exception:  # noqa: BLE001 - the arm must be left held whatever failed
+            pass
+    if stop is not None and raise_on_stop:
+        raise stop
+    ticks, q_meas, wrench, q_cmd = ticks[:k_done], q_meas[:k_done], wrench[:k_done], q[:k_done]
+    periods = np.diff(ticks)
+    err = np.abs(periods - T) if periods.size else np.zeros(1)
+    tip_meas = np.array([adapter.robot.fk(x)[:3, 3] for x in q_meas]).reshape(-1, 3)
+    tip_cmd = np.array([adapter.robot.fk(x)[:3, 3] for x in q_cmd]).reshape(-1, 3)
+    return DryRunReport(
+        platform=adapter.platform, nominal_rate=adapter.servo_rate, n_ticks=k_done,
+        duration=float(ticks[-1] - ticks[0]) if k_done > 1 else 0.0,
+        achieved_rate=float((k_done - 1) / (ticks[-1] - ticks[0])) if k_done > 1 else 0.0,
+        period_error_p50=float(np.percentile(err, 50)),
+        period_error_p99=float(np.percentile(err, 99)),
+        period_error_max=float(err.max()),
+        max_tracking_error=float(np.max(np.abs(q_meas - q_cmd))) if k_done else 0.0,
+        max_tip_error=float(np.max(np.linalg.norm(tip_meas - tip_cmd, axis=1))) if k_done else 0.0,
+        max_force=float(np.max(np.linalg.norm(wrench[:, :3], axis=1))) if k_done else 0.0,
+        completed=stop is None and k_done == m, stop=stop,
+        t=ticks, q_cmd=q_cmd, q=q_meas, wrench=wrench, tip=tip_meas)

@@ -1,0 +1,141 @@
+"""Typed errors of the hardware layer. Each message says what was wrong and what to do.
+
+Hierarchy::
+
+    HardwareError
+      ConfigError          unknown platform / backend, bad options       (ValueError)
+      CommandError         a command of the wrong shape or type          (ValueError)
+      StateError           a command in the wrong operating state        (RuntimeError)
+      BackendTimeout       the backend did not answer in time            (TimeoutError)
+      MotionTimeout        move_jp(...).wait(timeout) ran out of time    (TimeoutError)
+      MotionCancelled      a move was pre-empted by another command
+      LogFormatError       a file that is not an MCAP log                (ValueError)
+      SafetyStop           the safety layer stopped the arm; `cause` names why
+        JointLimitStop, VelocityLimitStop, AccelerationLimitStop, ConfigLimitStop,
+        NonFiniteCommandStop, WorkspaceStop, ForceCapStop, WatchdogStop,
+        StaleDataStop, SensorFaultStop, EStopStop
+"""
+from __future__ import annotations
+
+from robots.errors import JointLimitError
+
+
+class HardwareError(Exception):
+    """Base class of every error raised by `hw_interfaces`."""
+
+
+class ConfigError(HardwareError, ValueError):
+    """An unknown platform or backend name, or an inconsistent option."""
+
+
+class CommandError(HardwareError, ValueError):
+    """A command of the wrong length, dtype or shape (refused, the arm keeps its state)."""
+
+
+class StateError(HardwareError, RuntimeError):
+    """A command sent in an operating state that does not accept it (DISABLED, FAULT, ...)."""
+
+
+class BackendTimeout(HardwareError, TimeoutError):
+    """The backend (robot, transport or simulator) did not answer within the timeout."""
+
+
+class MotionTimeout(HardwareError, TimeoutError):
+    """A move did not reach its goal within the timeout given to `wait`; the arm is held."""
+
+
+class MotionCancelled(HardwareError):
+    """A move was pre-empted (another command, hold, a safety stop) before it finished."""
+
+
+class LogFormatError(HardwareError, ValueError):
+    """A file handed to `read_log` is not an MCAP file."""
+
+
+class SafetyStop(HardwareError, RuntimeError):
+    """The safety layer stopped the arm. The arm is held and in FAULT; `enable()` re-arms.
+
+    Attributes: `cause` (short name, e.g. "force_cap"), `t` (clock time of the stop, s),
+    `detail` (dict of the numbers that tripped it).
+    """
+
+    cause = "safety"
+
+    def __init__(self, message: str, t: float = float("nan"), **detail: object) -> None:
+        super().__init__(message)
+        self.message = message
+        self.t = float(t)
+        self.detail = detail
+
+
+class JointLimitStop(SafetyStop, JointLimitError):
+    """A joint position command outside [q_min, q_max]."""
+
+    cause = "joint_limit"
+
+
+class VelocityLimitStop(SafetyStop, JointLimitError):
+    """A command that needs more than v_max to reach within one control period."""
+
+    cause = "velocity_limit"
+
+
+class AccelerationLimitStop(SafetyStop, JointLimitError):
+    """A command whose finite-difference acceleration exceeds a_max."""
+
+    cause = "acceleration_limit"
+
+
+class ConfigLimitStop(SafetyStop, JointLimitError):
+    """A command that violates the robot's configuration constraints (e.g. IREP bending)."""
+
+    cause = "config_limit"
+
+
+class NonFiniteCommandStop(SafetyStop):
+    """A command containing NaN or Inf."""
+
+    cause = "non_finite_command"
+
+
+class WorkspaceStop(SafetyStop):
+    """A command that would put the tip outside the workspace box."""
+
+    cause = "workspace"
+
+
+class ForceCapStop(SafetyStop):
+    """The measured contact force exceeded the platform's force cap; the arm retracted."""
+
+    cause = "force_cap"
+
+
+class WatchdogStop(SafetyStop):
+    """No fresh command for more than the watchdog's number of control periods."""
+
+    cause = "watchdog"
+
+
+class StaleDataStop(SafetyStop):
+    """Readings from the backend older than the allowed number of control periods."""
+
+    cause = "stale_data"
+
+
+class SensorFaultStop(SafetyStop):
+    """A non-finite (NaN / Inf) joint or force reading."""
+
+    cause = "sensor_fault"
+
+
+class EStopStop(SafetyStop):
+    """The emergency stop was pressed (`estop()`): held and disabled."""
+
+    cause = "estop"
+
+
+SAFETY_STOPS: tuple[type[SafetyStop], ...] = (
+    JointLimitStop, VelocityLimitStop, AccelerationLimitStop, ConfigLimitStop,
+    NonFiniteCommandStop, WorkspaceStop, ForceCapStop, WatchdogStop, StaleDataStop,
+    SensorFaultStop, EStopStop,
+)

@@ -1,0 +1,141 @@
+"""The three platform adapters and `connect()`.
+
+| platform   | adapter        | arm name | servo rate | sim delay, lag          | F/T sensor mount              |
+|------------|----------------|----------|-----------:|-------------------------|-------------------------------|
+| "ur5"      | IndustrialArm  | UR5      | 500 Hz     | 2 periods, tau 8 ms     | ATI-class at the flange, 12 cm behind the tip, rotated 30 deg |
+| "dvrk_psm" | PsmArm         | PSM1     | 1 kHz      | 1 period, tau 3 ms      | tip sensor 1 cm behind the tip |
+| "irep"     | IrepArm        | IREP     | 1 kHz      | 2 periods, tau 10 ms    | tip sensor 5 mm behind the tip |
+
+The force cap is the robot model's `force_cap` (3 N dVRK, 10 N UR, the IREP's own).
+Backends are registered by name; `register_backend` lets a transport (RTDE, ROS/CRTK,
+UDP) plug in under its own name with the same adapters and safety layer.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Callable, Optional, Union
+
+import numpy as np
+
+from robots.robot import Robot
+
+from .backend import Backend
+from .base import Adapter, PlatformSpec
+from .calibration import SensorMount, ToolCalibration, rot_z
+from .clock import Clock, SimClock, WallClock
+from .errors import ConfigError
+from .faults import FaultConfig, FaultInjector
+from .log import McapLog
+from .safety import SafetyConfig
+from .sim import SimBackend, SimParams
+
+
+class IndustrialArm(Adapter):
+    """A UR5-class arm (ur_rtde servoJ at 500 Hz) with a wrist F/T sensor."""
+
+    spec = PlatformSpec(
+        name="ur5", arm_name="UR5", servo_rate=500.0,
+        sim=SimParams(delay_periods=2, tau=0.008, encoder_sd=2e-6, ft_noise_sd=0.03,
+                      ft_torque_noise_sd=2e-3, ft_bias_sd=0.8),
+        mount=SensorMount(rot_z(np.pi / 6), np.array([0.0, 0.0, -0.12])),
+        workspace_margin=0.15, watchdog_periods=10, stale_periods=5,
+        retract_distance=0.008, retract_speed=0.04)
+
+
+class PsmArm(Adapter):
+    """The dVRK PSM (CRTK over ROS at 1 kHz) with a tip force sensor."""
+
+    spec = PlatformSpec(
+        name="dvrk_psm", arm_name="PSM1", servo_rate=1000.0,
+        sim=SimParams(delay_periods=1, tau=0.003, encoder_sd=1e-6, ft_noise_sd=0.03,
+                      ft_torque_noise_sd=5e-4, ft_bias_sd=0.2),
+        mount=SensorMount(np.eye(3), np.array([0.0, 0.0, -0.01])),
+        workspace_margin=0.04, watchdog_periods=20, stale_periods=10,
+        retract_distance=0.005, retract_speed=0.02)
+
+
+class IrepArm(Adapter):
+    """The IREP continuum arm (1 kHz) with a tip force sensor."""
+
+    spec = PlatformSpec(
+        name="irep", arm_name="IREP", servo_rate=1000.0,
+        sim=SimParams(delay_periods=2, tau=0.010, encoder_sd=1e-7, ft_noise_sd=0.03,
+                      ft_torque_noise_sd=2e-4, ft_bias_sd=0.1),
+        mount=SensorMount(np.eye(3), np.array([0.0, 0.0, -0.005])),
+        workspace_margin=0.02, watchdog_periods=20, stale_periods=10,
+        retract_distance=0.003, retract_speed=0.01)
+
+
+PLATFORMS: dict[str, type[Adapter]] = {
+    "ur5": IndustrialArm, "dvrk_psm": PsmArm, "irep": IrepArm}
+
+BackendFactory = Callable[..., Backend]
+
+
+def _sim_factory(adapter_cls: type[Adapter], robot: Robot, *, clock: Clock, scene: Any,
+                 tissue: Any, seed: int, q0: Optional[np.ndarray],
+                 sim_params: Optional[SimParams] = None, **_: Any) -> Backend:
+    spec = adapter_cls.spec
+    return SimBackend(robot, clock, period=1.0 / spec.servo_rate,
+                      params=sim_params or spec.sim, mount=spec.mount, scene=scene,
+                      tissue=tissue, seed=seed, q0=q0)
+
+
+BACKENDS: dict[str, BackendFactory] = {"sim": _sim_factory}
+
+
+def register_backend(name: str, factory: BackendFactory) -> None:
+    """Make `connect(platform, backend=name)` build its backend with `factory`.
+
+    `factory(adapter_cls, robot, *, clock, scene, tissue, seed, q0, **options) -> Backend`.
+    """
+    BACKENDS[name] = factory
+
+
+def connect(platform: str, backend: Union[str, Backend] = "sim", tissue: Any = None,
+            scene: Any = None, seed: int = 0, realtime: bool = False,
+            log: Union[str, Path, McapLog, None] = None, *, robot: Optional[Robot] = None,
+            faults: Optional[FaultConfig] = None, q0: Optional[np.ndarray] = None,
+            calibration: Optional[ToolCalibration] = None,
+            safety: Optional[SafetyConfig] = None,
+            workspace: Optional[tuple[np.ndarray, np.ndarray]] = None,
+            auto_enable: bool = True, timeout: float = 0.1, **options: Any) -> Adapter:
+    """An adapter for `platform` ("ur5", "dvrk_psm", "irep") over `backend`.
+
+    `backend`: a registered name ("sim") or a Backend instance. `tissue`: object with
+    `stiffness_at(uv) -> N/m` (sim contact). `scene`: default `Scene.default(robot)`.
+    `realtime`: wall-clock pacing (dry runs) instead of the simulated clock. `log`: an
+    MCAP path. `robot`: override the platform's model. `faults`: wrap the backend in a
+    FaultInjector. `auto_enable`: the `with` block enables and homes on entry.
+    Other keyword options go to the backend factory (e.g. `sim_params=SimParams(...)`).
+    """
+    cls = PLATFORMS.get(platform) if isinstance(platform, str) else None
+    if cls is None:
+        raise ConfigError(f"unknown platform {platform!r}; valid platforms: "
+                          f"{', '.join(sorted(PLATFORMS))}")
+    if robot is None:
+        from robots.load import load_robot
+        robot = load_robot(platform)
+    if scene is None:
+        try:
+            from robots.scene import Scene
+        except ImportError:
+            scene = None
+        else:
+            scene = Scene.default(robot)
+    if isinstance(backend, str):
+        factory = BACKENDS.get(backend)
+        if factory is None:
+            raise ConfigError(f"unknown backend {backend!r}; valid backends: "
+                              f"{', '.join(sorted(BACKENDS))} (or pass a Backend instance)")
+        clock: Clock = WallClock() if realtime else SimClock()
+        be = factory(cls, robot, clock=clock, scene=scene, tissue=tissue, seed=seed, q0=q0,
+                     **options)
+    else:
+        if options:
+            raise ConfigError(f"options {sorted(options)} apply to a named backend only")
+        be = backend
+    if faults is not None:
+        be = FaultInjector(be, faults)
+    return cls(robot, be, scene=scene, calibration=calibration, safety=safety,
+               workspace=workspace, log=log, timeout=timeout, auto_enable=auto_enable)

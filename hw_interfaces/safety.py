@@ -1,0 +1,405 @@
+"""The safety layer: the only way from an adapter to its backend.
+
+`SafetyLayer` wraps a Backend and checks every command before it is forwarded, and
+every reading as it comes back:
+
+commands (`send_joint_command`, refused with a SafetyStop, the arm held):
+  shape (CommandError, not a stop), NaN/Inf, joint position limits, velocity limits
+  (the step from the previous setpoint must be reachable within one control period at
+  v_max), acceleration limits (finite difference of those velocities, a_max), the
+  robot's configuration constraints (`robot.config_constraints`), the workspace box of
+  the tip (base frame).
+every control tick (the backend's tick callback; `stop within one control period`):
+  non-finite readings -> SensorFaultStop; a gap in the ticks or a reading older than
+  `stale_periods` periods -> StaleDataStop; the calibrated contact force above
+  `force_cap` -> ForceCapStop and a retraction of `retract_distance` along the tool
+  axis (-z of the tip frame); no fresh command for `watchdog_periods` while streaming
+  -> WatchdogStop.
+e-stop (`estop()`): held and disabled.
+
+A stop holds the arm, logs a /arm/safety event, flushes the log and puts the layer in
+FAULT. A stop found by a command is raised at once; one found on a tick is raised by
+the next command. Commands in FAULT raise StateError until `reset()` (the adapter's
+`enable()`) re-arms the layer.
+"""
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from robots.robot import Robot
+
+from .backend import Backend, JointReading, Tick, WrenchReading
+from .calibration import ToolCalibration
+from .errors import (AccelerationLimitStop, CommandError, ConfigLimitStop, EStopStop,
+                     ForceCapStop, HardwareError, JointLimitStop, NonFiniteCommandStop,
+                     SafetyStop, SensorFaultStop, StaleDataStop, StateError,
+                     VelocityLimitStop, WatchdogStop, WorkspaceStop)
+from .log import McapLog
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """Limits of the safety layer. Lengths m, forces N, speeds m/s.
+
+    `workspace`: (lo (3,), hi (3,)) box for the tip in the base frame.
+    `velocity_margin`, `acceleration_margin`: tolerated factor over the robot's v_max,
+    a_max (finite differences of a sampled trajectory overshoot the continuous peak).
+    """
+
+    force_cap: float
+    workspace: tuple[np.ndarray, np.ndarray]
+    watchdog_periods: int = 10
+    stale_periods: int = 5
+    velocity_margin: float = 1.05
+    acceleration_margin: float = 1.25
+    retract_distance: float = 0.005
+    retract_speed: float = 0.02
+
+
+def quat_xyzw(R: np.ndarray) -> tuple[float, float, float, float]:
+    """Unit quaternion (x, y, z, w) of a rotation matrix."""
+    w = np.sqrt(max(0.0, 1.0 + R[0, 0] + R[1, 1] + R[2, 2])) / 2.0
+    x = np.sqrt(max(0.0, 1.0 + R[0, 0] - R[1, 1] - R[2, 2])) / 2.0
+    y = np.sqrt(max(0.0, 1.0 - R[0, 0] + R[1, 1] - R[2, 2])) / 2.0
+    z = np.sqrt(max(0.0, 1.0 - R[0, 0] - R[1, 1] + R[2, 2])) / 2.0
+    x = np.copysign(x, R[2, 1] - R[1, 2])
+    y = np.copysign(y, R[0, 2] - R[2, 0])
+    z = np.copysign(z, R[1, 0] - R[0, 1])
+    return float(x), float(y), float(z), float(w)
+
+
+class SafetyLayer:
+    """Backend-shaped guard around `backend` (see the module docstring)."""
+
+    def __init__(self, backend: Backend, robot: Robot, config: SafetyConfig,
+                 calibration: ToolCalibration, *, arm_name: str = "arm",
+                 log: Optional[McapLog] = None) -> None:
+        if backend.n_joints != robot.nq:
+            raise CommandError(f"backend has {backend.n_joints} joints but robot "
+                               f"{robot.name!r} has {robot.nq}; pair matching ones")
+        self._backend = backend
+        self.robot = robot
+        self.config = config
+        self.calibration = calibration
+        self.arm = arm_name
+        self.log = log
+        self.period = backend.period
+        self.clock = backend.clock
+        self.n_joints = robot.nq
+        self.events: list[SafetyStop] = []
+        self.fault: Optional[SafetyStop] = None
+        self._pending: Optional[SafetyStop] = None
+        self._lock = threading.RLock()
+        self._q_cmd: Optional[np.ndarray] = None
+        self._v_cmd = np.zeros(self.n_joints)
+        self._t_cmd = -np.inf
+        self._streaming = False
+        self._retract: Optional[tuple[float, np.ndarray, np.ndarray, float]] = None
+        self._last_tick_t: Optional[float] = None
+        self._last_tick: Optional[Tick] = None
+        self.max_force = 0.0
+        self._lo = np.asarray(config.workspace[0], dtype=float)
+        self._hi = np.asarray(config.workspace[1], dtype=float)
+        backend.set_tick_callback(self._on_tick)
+
+    @property
+    def name(self) -> str:
+        return self._backend.name
+
+    # ---- stops -----------------------------------------------------------------
+    def _trip(self, exc: SafetyStop, pending: bool) -> SafetyStop:
+        """Hold the arm, record and log the stop; FAULT until reset()."""
+        with self._lock:
+            first = self.fault is None
+            if first:
+                self.fault = exc
+                if pending:
+                    self._pending = exc
+            self.events.append(exc)
+            self._streaming = False
+            if not isinstance(exc, ForceCapStop):
+                self._retract = None
+            try:
+                self._backend.hold()
+            except HardwareError:
+                pass  # a dead backend cannot be held; the stop is still recorded
+            if self.log is not None:
+                self.log.write(f"/{self.arm}/safety", "palpate.SafetyEvent", exc.t,
+                               {"cause": exc.cause, "message": exc.message, "state": "FAULT"})
+                self.log.flush()
+            return exc
+
+    def raise_if_stopped(self) -> None:
+        """Raise the stop found on a tick (once), then StateError while in FAULT."""
+        with self._lock:
+            if self._pending is not None:
+                exc, self._pending = self._pending, None
+                raise exc
+            if self.fault is not None:
+                f = self.fault
+                raise StateError(f"arm is in FAULT after a {f.cause} stop at t={f.t:.4f} s "
+                                 f"({f.message}); call enable() to re-arm")
+
+    def estop(self) -> None:
+        """Emergency stop: hold and disable now; the next command raises EStopStop."""
+        t = self.clock.now()
+        self._trip(EStopStop(f"emergency stop pressed at t={t:.4f} s", t), pending=True)
+        try:
+            self._backend.set_enabled(False)
+        except HardwareError:
+            pass
+
+    def reset(self) -> None:
+        """Clear a FAULT (the adapter's enable()); refuses while the force is over the cap."""
+        with self._lock:
+            if self.fault is not None and self._last_tick is not None:
+                f = self._force_of(self._last_tick)
+                if np.linalg.norm(f[:3]) > self.config.force_cap:
+                    raise StateError(f"cannot re-arm: contact force {np.linalg.norm(f[:3]):.2f} N "
+                                     f"is still above the cap {self.config.force_cap:.2f} N; "
+                                     "move the tissue away or retract by hand")
+            self.fault = None
+            self._pending = None
+            self._retract = None
+            self._streaming = False
+            self._q_cmd = None
+            self._v_cmd = np.zeros(self.n_joints)
+            self._last_tick_t = None
+
+    # ---- commands ----------------------------------------------------------------
+    def check_shape(self, q: object, what: str = "servo_jp") -> np.ndarray:
+        """q as a float vector of length n_joints, else CommandError."""
+        try:
+            arr = np.asarray(q, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise CommandError(f"{what}: command must be a numeric vector of {self.n_joints} "
+                               f"joint values, got {type(q).__name__}") from exc
+        if arr.shape != (self.n_joints,):
+            raise CommandError(f"{what}: command has shape {arr.shape}, expected "
+                               f"({self.n_joints},) for {self.robot.name} joints "
+                               f"{', '.join(self.robot.joint_names)}")
+        return arr
+
+    def _reference(self) -> np.ndarray:
+        if self._q_cmd is None:
+            self._q_cmd = np.array(self._backend.read_state().q, dtype=float)
+        return self._q_cmd
+
+    def check_static(self, q: np.ndarray, t: float) -> None:
+        """Raise (after tripping) if `q` is not finite, outside the joint limits or puts the
+        tip outside the workspace box."""
+        r = self.robot
+        if not np.all(np.isfinite(q)):
+            raise self._trip(NonFiniteCommandStop(
+                f"command contains NaN/Inf at joints {np.flatnonzero(~np.isfinite(q)).tolist()}; "
+                "refused and held: check the planner output", t), pending=False)
+        lo, hi = r.q_min - 1e-9, r.q_max + 1e-9
+        bad = np.flatnonzero((q < lo) | (q > hi))
+        if bad.size:
+            j = int(bad[0])
+            raise self._trip(JointLimitStop(
+                f"joint {r.joint_names[j]} command {q[j]:.5f} outside [{r.q_min[j]:.5f}, "
+                f"{r.q_max[j]:.5f}]; refused and held: plan within the robot's limits",
+                t, joint=j, value=float(q[j])), pending=False)
+        p = r.fk(q)[:3, 3]
+        if np.any(p < self._lo) or np.any(p > self._hi):
+            raise self._trip(WorkspaceStop(
+                f"command puts the tip at {np.round(p, 4).tolist()} m, outside the workspace box "
+                f"{np.round(self._lo, 3).tolist()}..{np.round(self._hi, 3).tolist()}; refused "
+                "and held", t, tip=p.tolist()), pending=False)
+
+    def check_command(self, q: np.ndarray, t: float) -> None:
+        """Raise (after tripping) if `q` may not be sent now (static checks, then velocity,
+        acceleration and configuration constraints from the previous setpoint)."""
+        r = self.robot
+        self.check_static(q, t)
+        q_ref = self._reference()
+        T = self.period
+        v = (q - q_ref) / T
+        vbad = np.flatnonzero(np.abs(v) > r.v_max * self.config.velocity_margin)
+        if vbad.size:
+            j = int(vbad[0])
+            raise self._trip(VelocityLimitStop(
+                f"joint {r.joint_names[j]} step {q[j] - q_ref[j]:+.5f} needs {abs(v[j]):.3f}/s "
+                f"> v_max {r.v_max[j]:.3f}/s within one {T * 1e3:.2f} ms period; refused and "
+                "held: stream a timed trajectory or use move_jp", t, joint=j), pending=False)
+        v_prev = self._v_cmd if t - self._t_cmd <= 1.5 * T else np.zeros(self.n_joints)
+        a = (v - v_prev) / T
+        abad = np.flatnonzero(np.abs(a) > r.a_max * self.config.acceleration_margin + r.j_max * T)
+        if abad.size:
+            j = int(abad[0])
+            raise self._trip(AccelerationLimitStop(
+                f"joint {r.joint_names[j]} acceleration {abs(a[j]):.2f}/s^2 > a_max "
+                f"{r.a_max[j]:.2f}/s^2; refused and held: time the trajectory with the "
+                "robot's limits", t, joint=j), pending=False)
+        G, h = r.config_constraints(q_ref)
+        if G.size and np.any(G @ (q - q_ref) > h + 1e-9):
+            raise self._trip(ConfigLimitStop(
+                f"command violates {r.name}'s configuration constraints (G dq <= h) by "
+                f"{float(np.max(G @ (q - q_ref) - h)):.3g}; refused and held", t), pending=False)
+        self._v_cmd = v
+
+    def send_joint_command(self, q: object, source: str = "user") -> np.ndarray:
+        """Check then forward a position setpoint; returns the setpoint sent."""
+        with self._lock:
+            self.raise_if_stopped()
+            arr = self.check_shape(q)
+            t = self.clock.now()
+            self.check_command(arr, t)
+            self._backend.send_joint_command(arr)
+            self._q_cmd = arr
+            self._t_cmd = t
+            self._streaming = True
+            self._log_command(t, arr, source)
+            return arr
+
+    def _log_command(self, t: float, q: np.ndarray, source: str) -> None:
+        if self.log is not None:
+            self.log.write(f"/{self.arm}/servo_jp", "palpate.JointCommand", t,
+                           {"position": q.tolist(), "source": source})
+
+    def hold(self) -> None:
+        """Stop where the arm is; the watchdog is disarmed until the next command."""
+        with self._lock:
+            self._backend.hold()
+            self._streaming = False
+            self._v_cmd = np.zeros(self.n_joints)
+            if self._retract is None:
+                self._q_cmd = None
+
+    def set_enabled(self, on: bool, timeout: float = 1.0) -> None:
+        with self._lock:
+            self._backend.set_enabled(on, timeout)
+            self._streaming = False
+            self._q_cmd = None
+
+    def open(self) -> None:
+        self._backend.open()
+
+    def close(self) -> None:
+        self._backend.set_tick_callback(None)
+        self._backend.close()
+
+    def set_tick_callback(self, cb: object) -> None:
+        raise StateError("the safety layer owns the backend's tick callback")
+
+    @property
+    def setpoint(self) -> tuple[Optional[np.ndarray], float]:
+        """Last setpoint forwarded and its time."""
+        return (None if self._q_cmd is None else self._q_cmd.copy()), self._t_cmd
+
+    # ---- readings ---------------------------------------------------------------
+    def _check_fresh(self, t_reading: float, what: str) -> None:
+        now = self.clock.now()
+        age = now - t_reading
+        if age > self.config.stale_periods * self.period + 1e-9:
+            raise self._trip(StaleDataStop(
+                f"{what} is {age * 1e3:.1f} ms old (> {self.config.stale_periods} periods of "
+                f"{self.period * 1e3:.2f} ms): the backend is lagging or dropping packets; held",
+                now, age=age), pending=False)
+
+    def read_state(self, timeout: float = 0.1) -> JointReading:
+        """Latest joint sample; SensorFaultStop for NaN/Inf, StaleDataStop when old."""
+        r = self._backend.read_state(timeout)
+        if not np.all(np.isfinite(r.q)):
+            raise self._trip(SensorFaultStop(f"non-finite joint reading at t={r.t:.4f} s; held",
+                                             r.t), pending=False)
+        self._check_fresh(r.t, "joint state")
+        return r
+
+    def read_wrench(self, timeout: float = 0.1) -> WrenchReading:
+        """Latest raw F/T sample; SensorFaultStop for NaN/Inf, StaleDataStop when old."""
+        r = self._backend.read_wrench(timeout)
+        if not np.all(np.isfinite(r.wrench)):
+            raise self._trip(SensorFaultStop(f"non-finite force reading at t={r.t:.4f} s; held",
+                                             r.t), pending=False)
+        self._check_fresh(r.t, "force reading")
+        return r
+
+    # ---- the per-tick monitor -----------------------------------------------------
+    def _force_of(self, tick: Tick) -> np.ndarray:
+        return self.calibration.tip_wrench(tick.wrench, self.robot.fk(tick.q))
+
+    def _on_tick(self, tick: Tick) -> None:
+        with self._lock:
+            cfg = self.config
+            if not (np.all(np.isfinite(tick.q)) and np.all(np.isfinite(tick.wrench))):
+                if self.fault is None:
+                    self._trip(SensorFaultStop(
+                        f"non-finite {'joint' if not np.all(np.isfinite(tick.q)) else 'force'} "
+                        f"reading at t={tick.t:.4f} s; held at the last setpoint", tick.t),
+                        pending=True)
+                return
+            if (self._last_tick_t is not None and self.fault is None
+                    and tick.t - self._last_tick_t > cfg.stale_periods * self.period + 1e-9):
+                gap = tick.t - self._last_tick_t
+                self._trip(StaleDataStop(
+                    f"no reading from the backend for {gap * 1e3:.1f} ms (> {cfg.stale_periods} "
+                    f"periods); held", tick.t, gap=gap), pending=True)
+            self._last_tick_t = tick.t
+            self._last_tick = tick
+            T_tip = self.robot.fk(tick.q)
+            w = self.calibration.tip_wrench(tick.wrench, T_tip)
+            fn = float(np.linalg.norm(w[:3]))
+            self.max_force = max(self.max_force, fn)
+            if self.log is not None:
+                self._log_tick(tick, T_tip, w)
+            if self._retract is not None:
+                self._step_retract(tick.t)
+            elif (self._streaming and self.fault is None
+                  and tick.t - self._t_cmd > cfg.watchdog_periods * self.period + 1e-9):
+                self._trip(WatchdogStop(
+                    f"no fresh command for {(tick.t - self._t_cmd) * 1e3:.1f} ms (> "
+                    f"{cfg.watchdog_periods} periods): planner stalled; held", tick.t),
+                    pending=True)
+            if fn > cfg.force_cap and not isinstance(self.fault, ForceCapStop):
+                self._trip(ForceCapStop(
+                    f"contact force {fn:.2f} N > cap {cfg.force_cap:.2f} N at t={tick.t:.4f} s; "
+                    f"stopped and retracting {cfg.retract_distance * 1e3:.1f} mm along the tool "
+                    "axis", tick.t, force=fn), pending=True)
+                self._start_retract(tick, T_tip)
+
+    def _start_retract(self, tick: Tick, T_tip: np.ndarray) -> None:
+        r, cfg = self.robot, self.config
+        z = T_tip[:3, 2]
+        J = r.jacobian(tick.q)[:3]
+        dq = np.linalg.lstsq(J, -z * cfg.retract_distance, rcond=None)[0]
+        q0 = np.array(tick.q, dtype=float)
+        dq = np.clip(q0 + dq, r.q_min, r.q_max) - q0
+        dur = max(cfg.retract_distance / cfg.retract_speed,
+                  float(np.max(np.abs(dq) / (0.5 * r.v_max))), 2 * self.period)
+        self._retract = (tick.t, q0, dq, dur)
+
+    def _step_retract(self, t: float) -> None:
+        t0, q0, dq, dur = self._retract
+        s = min(1.0, (t - t0) / dur)
+        s = s * s * (3.0 - 2.0 * s)  # smoothstep: zero velocity at both ends
+        q = q0 + s * dq
+        self._backend.send_joint_command(q)
+        self._q_cmd = q
+        self._log_command(t, q, "retract")
+        if s >= 1.0:
+            self._retract = None
+
+    @property
+    def retracting(self) -> bool:
+        """True while the force-cap retraction is running."""
+        return self._retract is not None
+
+    def _log_tick(self, tick: Tick, T_tip: np.ndarray, w: np.ndarray) -> None:
+        a, t = self.arm, tick.t
+        self.log.write(f"/{a}/measured_js", "palpate.JointState", t, {
+            "name": list(self.robot.joint_names), "position": tick.q.tolist(),
+            "velocity": tick.qd.tolist()})
+        x, y, z = T_tip[:3, 3].tolist()
+        qx, qy, qz, qw = quat_xyzw(T_tip[:3, :3])
+        self.log.write(f"/{a}/measured_cp", "foxglove.PoseInFrame", t, {
+            "frame_id": f"{a}_base", "pose": {"position": {"x": x, "y": y, "z": z},
+                                              "orientation": {"x": qx, "y": qy, "z": qz, "w": qw}}})
+        self.log.write(f"/{a}/measured_cf", "palpate.Wrench", t, {
+            "frame_id": f"{a}_base", "force": dict(zip("xyz", w[:3].tolist())),
+            "torque": dict(zip("xyz", w[3:].tolist())), "raw": tick.wrench.tolist()})
