@@ -1,0 +1,207 @@
+"""Signed distances between robot links and the scene, their joint Jacobians, and the
+distance-velocity damper that keeps them above a safety margin in the IK QP.
+
+Frames: everything in the robot base frame (Pinocchio's world). Distances come from
+coal (through Pinocchio's GeometryModel) between the robot's collision geometries
+(capsules / convex hulls) and fixed scene obstacles (attached to the universe joint).
+
+The damper (Faverjon & Tournassoux 1987; the discrete form used by mink) limits the
+joint step ``dq`` so that for every pair ``i`` closer than the influence distance
+``d_i``::
+
+    J_d dq >= -gain * (d - d_s)          <=>      -J_d dq <= gain * (d - d_s)
+
+with ``J_d = dd/dq`` and ``d_s`` the safety margin. In velocity form this is
+``d_dot >= -xi (d - d_s) / (d_i - d_s)`` with ``xi = gain (d_i - d_s) / dt``: the
+distance may shrink at most by a fraction ``gain`` of its slack per step, so it
+approaches ``d_s`` exponentially and never crosses it (to first order).
+"""
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import CollisionError, ModelError
+from .robot import Robot
+
+__all__ = ["DistanceModel", "CollisionBarrier"]
+
+
+class DistanceModel:
+    """Signed distances d (m) between robot collision geometries and fixed scene bodies, and dd/dq.
+
+    Parameters
+    ----------
+    robot : the Robot (its ``collision_model`` geometries are the robot side).
+    bodies : fixed bodies in the base frame, objects with ``name``, ``geometry``
+        (coal.CollisionGeometry) and ``pose`` (4x4), e.g. ``robots.scene.Obstacle``.
+    pairs : (robot geometry index, body index) pairs; default every robot geometry
+        not fixed to the base against every body.
+
+    ``compute(q)`` returns ``(d (m,), J (m, nq))`` with ``J = dd/dq`` of the robot's
+    joint vector (through ``robot.pin_q_jacobian`` for coupled/continuum robots).
+    An independent implementation lives in ``robots.scene`` (used to cross-check).
+    """
+
+    def __init__(self, robot: Robot, bodies: Sequence = (),
+                 pairs: Sequence[tuple[int, int]] | None = None,
+                 gjk_tolerance: float = 1e-6) -> None:
+        self.robot = robot
+        gm = pin.GeometryModel()
+        robot_geoms = list(robot.collision_model.geometryObjects)
+        for go in robot_geoms:
+            gm.addGeometryObject(pin.GeometryObject(go))
+        n_robot = len(robot_geoms)
+        bodies = list(bodies)
+        for b in bodies:
+            T = np.asarray(b.pose, dtype=float)
+            if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+                raise ModelError(f"body {b.name!r}: pose must be a finite 4x4 matrix, got shape {T.shape}")
+            gm.addGeometryObject(pin.GeometryObject(f"scene/{b.name}", 0, 0, pin.SE3(T[:3, :3], T[:3, 3]),
+                                                    b.geometry))
+        if pairs is None:
+            pairs = [(i, j) for i, g in enumerate(robot_geoms) if g.parentJoint > 0 for j in range(len(bodies))]
+        pairs = [(int(i), int(j)) for i, j in pairs]
+        for i, j in pairs:
+            if not (0 <= i < n_robot and 0 <= j < len(bodies)):
+                raise ModelError(f"collision pair ({i}, {j}): need robot geometry index < {n_robot} "
+                                 f"and body index < {len(bodies)}")
+            gm.addCollisionPair(pin.CollisionPair(i, n_robot + j))
+        self.geom_model = gm
+        self.geom_data = pin.GeometryData(gm)
+        for req in self.geom_data.distanceRequests:
+            req.enable_nearest_points = True
+            req.enable_signed_distance = True
+            req.gjk_tolerance = gjk_tolerance
+        self.data = robot.model.createData()
+        self.pairs = tuple(pairs)
+        self.pair_names: tuple[tuple[str, str], ...] = tuple(
+            (robot_geoms[i].name, bodies[j].name) for i, j in pairs)
+        m, model = len(pairs), robot.model
+        # mask[k, c] = -1 when velocity column c moves pair k's robot geometry (sign: d = n.(p_body - p_robot)).
+        self._neg_mask = np.zeros((m, model.nv))
+        for k, (i, _) in enumerate(pairs):
+            j = robot_geoms[i].parentJoint
+            while j > 0:
+                jm = model.joints[j]
+                self._neg_mask[k, jm.idx_v:jm.idx_v + jm.nv] = -1.0
+                j = model.parents[j]
+        self._rigid = type(robot).pin_q_jacobian is Robot.pin_q_jacobian and model.nv == robot.nq
+        # Live references to the C++ results (iterating the bound vector copies them).
+        self._results = [self.geom_data.distanceResults[k] for k in range(m)]
+
+    @classmethod
+    def from_scene(cls, robot: Robot, scene, **kw) -> "DistanceModel":
+        """The pairs of ``scene.collision_pairs(robot)`` against ``scene.bodies``."""
+        return cls(robot, scene.bodies, [tuple(p) for p in scene.collision_pairs(robot)], **kw)
+
+    @property
+    def n_pairs(self) -> int:
+        """Number of distance pairs."""
+        return len(self.pair_names)
+
+    def distances(self, q: np.ndarray) -> np.ndarray:
+        """Signed distances (m) of every pair at joint vector q (negative = penetration)."""
+        pin.computeDistances(self.robot.model, self.data, self.geom_model, self.geom_data,
+                             self.robot.pin_q(q))
+        return np.array([r.min_distance for r in self._results])
+
+    def kinematics(self, q: np.ndarray) -> None:
+        """Forward kinematics and world joint Jacobians of ``robot.pin_q(q)`` into ``self.data``."""
+        pin.computeJointJacobians(self.robot.model, self.data, self.robot.pin_q(q))
+
+    def raw_distances(self) -> list[float]:
+        """Pair distances (m) for the kinematics last computed by ``kinematics``."""
+        pin.updateGeometryPlacements(self.robot.model, self.data, self.geom_model, self.geom_data)
+        pin.computeDistances(self.geom_model, self.geom_data)
+        return [r.min_distance for r in self._results]
+
+    def jacobian_rows(self, q: np.ndarray, rows: Sequence[int]) -> np.ndarray:
+        """dd/dq (len(rows), nq) of the given pairs for the last ``raw_distances`` call."""
+        res = self._results
+        A = np.empty((len(rows), 6))
+        # Row of A: [n, p x n] so that A @ J_world = n . v(p) for the robot witness point p
+        # (world-frame Jacobian = spatial velocity at the world origin: v(p) = v + w x p).
+        for i, k in enumerate(rows):
+            r = res[k]
+            nx, ny, nz = r.normal.tolist()      # tolist: 3x cheaper than unpacking
+            px, py, pz = r.getNearestPoint1().tolist()
+            A[i] = (nx, ny, nz, py * nz - pz * ny, pz * nx - px * nz, px * ny - py * nx)
+        # coal: p2 - p1 = d n (n from robot to body), so dd/dq = -n . v(p1).
+        J = (A @ self.data.J) * self._neg_mask[rows]
+        if not self._rigid:
+            J = J @ self.robot.pin_q_jacobian(q)
+        return J
+
+    def compute(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Signed distances d (m,) and their Jacobian dd/dq (m, nq) at q."""
+        self.kinematics(q)
+        d = np.array(self.raw_distances())
+        return d, self.jacobian_rows(q, list(range(self.n_pairs)))
+
+
+class CollisionBarrier:
+    """Distance-velocity damper rows ``G dq <= h`` for the IK QP.
+
+    Parameters: ``margin`` d_s (m), ``influence`` d_i (m, pairs farther away give no
+    row: their h is +inf), ``gain`` in (0, 1] (fraction of the slack d - d_s the
+    distance may lose per step). Shapes are fixed (one row per pair) so a solver can
+    keep its sparsity pattern.
+    """
+
+    def __init__(self, distance_model: DistanceModel, margin: float = 0.005,
+                 influence: float = 0.05, gain: float = 0.5) -> None:
+        if not (0.0 <= margin < influence):
+            raise ValueError(f"need 0 <= margin < influence, got margin={margin}, influence={influence}")
+        if not (0.0 < gain <= 1.0):
+            raise ValueError(f"gain must lie in (0, 1], got {gain}")
+        self.distance_model = distance_model
+        self.margin = float(margin)
+        self.influence = float(influence)
+        self.gain = float(gain)
+        self.last_distances = np.full(distance_model.n_pairs, np.inf)
+
+    @property
+    def n_rows(self) -> int:
+        """Number of rows (one per pair)."""
+        return self.distance_model.n_pairs
+
+    def rows(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(G (m, nq), h (m,)) with G dq <= h; inactive pairs have G = 0, h = +inf."""
+        G = np.zeros((self.n_rows, self.distance_model.robot.nq))
+        h = np.empty(self.n_rows)
+        self.fill(q, G, h)
+        return G, h
+
+    def fill(self, q: np.ndarray, G: np.ndarray, h: np.ndarray, kinematics: bool = True,
+             inf: float = np.inf) -> None:
+        """Write the rows into G (m, nq) and h (m,) in place (h = ``inf`` for inactive pairs).
+
+        ``kinematics=False`` reuses the kinematics already computed into
+        ``distance_model.data`` for this q (the IK shares one pass with the tip task).
+        """
+        dm = self.distance_model
+        if kinematics:
+            dm.kinematics(q)
+        d = dm.raw_distances()
+        infl = self.influence
+        act = [k for k in range(len(d)) if d[k] < infl]
+        self.last_distances = darr = np.array(d)
+        G[:] = 0.0
+        h[:] = inf
+        if act:
+            G[act] = -dm.jacobian_rows(q, act)
+            h[act] = self.gain * (darr[act] - self.margin)
+
+    def check(self, q: np.ndarray, where: str = "") -> float:
+        """Minimum distance at q; raises CollisionError if below the margin."""
+        d = self.distance_model.distances(q)
+        k = int(np.argmin(d)) if d.size else -1
+        if d.size and d[k] < self.margin - 1e-9:
+            a, b = self.distance_model.pair_names[k]
+            raise CollisionError(f"{where}distance {a!r}-{b!r} is {d[k] * 1e3:.2f} mm, below the safety "
+                                 f"margin {self.margin * 1e3:.2f} mm: move the target away from the obstacle "
+                                 f"or lower the margin")
+        return float(d[k]) if d.size else np.inf

@@ -1,0 +1,349 @@
+"""Differential inverse kinematics as one small QP per step, the solver kept alive.
+
+Per step, for the joint step dq (robot joint units)::
+
+    min  sum_k w_k |A_k dq - b_k|^2 + damping |dq|^2
+    s.t. lb <= dq <= ub                  joint position limits (q + dq in [q_min, q_max])
+                                         and velocity limits |dq| <= v_max dt
+         G dq <= h                       robot.config_constraints(q) (IREP discs) and
+                                         collision dampers -J_d dq <= gain (d - d_s)
+
+Tasks (``robots.tasks``): tip position, tool z axis along a target direction
+(-surface normal for palpation), roll about it free (or lightly weighted when a
+full 4x4 target is given), posture towards ``robot.q_home``.
+
+Solver: DAQP (dual active set, dense) by default, OSQP as the option the design
+card names. ``benchmarks/ik_step.py`` measured both kept alive on the UR5 step
+(6 variables, 18 damper rows): DAQP solves the QP several times faster than an
+updated OSQP (REFERENCE section 9: 9.5 us vs 42 us for a 6-variable box QP) and
+returns the exact active-set solution instead of an ADMM approximation, so the
+whole step stays under 100 us. Both solvers are created once and updated per step.
+
+Frames: base frame of the robot for every target and Jacobian.
+"""
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+import pinocchio as pin
+
+from .collision import CollisionBarrier, DistanceModel
+from .errors import CollisionError, UnreachableError
+from .limits import ConfigLimit, JointPositionLimit, JointVelocityLimit
+from .robot import Robot
+from .tasks import AxisTask, PositionTask, PostureTask, RollTask
+
+__all__ = ["DiffIK", "solve_ik", "as_target", "DaqpSolver", "OsqpSolver"]
+
+_INF = 1e30   # "no bound" for DAQP (and OSQP)
+
+
+def as_target(target) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """(p (3,), z (3,) unit, x (3,) or None) from a 4x4 pose or a (p, z_axis) pair (base frame, m)."""
+    if isinstance(target, np.ndarray) and target.shape == (4, 4):
+        T = np.asarray(target, float)
+        if not np.all(np.isfinite(T)):
+            raise ValueError("IK target pose contains NaN/inf: pass a finite 4x4 pose")
+        z = T[:3, 2] / np.linalg.norm(T[:3, 2])
+        return T[:3, 3].copy(), z, T[:3, 0].copy()
+    try:
+        p, z = target
+        p = np.asarray(p, float).reshape(3)
+        z = np.asarray(z, float).reshape(3)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"IK target must be a 4x4 pose or a (position (3,), z_axis (3,)) pair, "
+                         f"got {type(target).__name__}") from exc
+    nz = np.linalg.norm(z)
+    if not (np.all(np.isfinite(p)) and np.all(np.isfinite(z)) and nz > 1e-12):
+        raise ValueError(f"IK target must be finite with a non-zero z axis, got p={p}, z={z}")
+    return p, z / nz, None
+
+
+class DaqpSolver:
+    """DAQP workspace kept alive: ``setup`` once, then ``update`` + ``solve`` per step."""
+
+    def __init__(self) -> None:
+        import daqp
+        self._model = daqp.Model()
+        self._ready = False
+        self._shape = None
+
+    def solve(self, H: np.ndarray, f: np.ndarray, G: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray | None:
+        """min 0.5 x'Hx + f'x s.t. lo <= [x; G x] <= hi; None when infeasible."""
+        if not self._ready or self._shape != G.shape:
+            self._model.setup(H, f, G, hi, lo)
+            self._ready, self._shape = True, G.shape
+        else:
+            self._model.update(H=H, f=f, A=G, bupper=hi, blower=lo)
+        x, _, flag, _ = self._model.solve()
+        return x if flag >= 1 else None
+
+
+class OsqpSolver:
+    """OSQP kept alive: created once with the dense sparsity pattern, then ``update`` + warm start."""
+
+    def __init__(self, eps: float = 1e-7) -> None:
+        self._prob = None
+        self._eps = eps
+
+    def solve(self, H, f, G, lo, hi):
+        import osqp
+        from scipy import sparse
+        n = H.shape[0]
+        A = np.vstack([np.eye(n), G])
+        if self._prob is None or self._shape != A.shape:
+            P = sparse.csc_matrix(np.triu(np.ones((n, n))))      # dense pattern, fixed
+            Ac = sparse.csc_matrix(np.ones_like(A))
+            P.data[:] = _triu_csc_data(H)
+            Ac.data[:] = A.T.ravel()
+            self._prob = osqp.OSQP()
+            self._prob.setup(P, f, Ac, lo, hi, eps_abs=self._eps, eps_rel=self._eps, verbose=False,
+                             polishing=True, warm_starting=True)
+            self._shape = A.shape
+        else:
+            self._prob.update(q=f, l=lo, u=hi, Px=_triu_csc_data(H), Ax=A.T.ravel())
+        res = self._prob.solve()
+        if res.info.status_val not in (1, 2):  # solved, solved inaccurate
+            return None
+        return res.x
+
+
+def _triu_csc_data(H: np.ndarray) -> np.ndarray:
+    """Upper-triangle entries of H in CSC order (column by column, rows 0..j)."""
+    n = H.shape[0]
+    return np.concatenate([H[:j + 1, j] for j in range(n)])
+
+
+class DiffIK:
+    """Streaming differential IK: one QP kept alive, ``step(q) -> dq`` towards the target.
+
+    Parameters
+    ----------
+    robot : the Robot (through its interface only: fk, jacobian, limits, config_constraints).
+    scene : a ``robots.scene.Scene`` (collision dampers on its pairs) or None.
+    dt : step duration (s); velocity limits bound |dq| <= v_max dt. Default 1 / servo_rate.
+    solver : "daqp" (default) or "osqp".
+    position_weight, axis_weight, roll_weight, posture_weight, damping : cost weights
+        (m^-2, rad^-2); roll is only tracked for 4x4 targets and when roll_weight > 0.
+    gain : fraction of the task error removed per step (1 = Gauss-Newton).
+    limit_margin : keep joints this far (rad or m) inside their limits.
+    margin : collision safety distance d_s (m), default ``scene.margin``.
+    influence : distance d_i (m) below which a pair gets a damper row.
+    collision_gain : damper gain in (0, 1].
+    """
+
+    def __init__(self, robot: Robot, scene=None, *, dt: float | None = None, solver: str = "daqp",
+                 position_weight: float = 1.0, axis_weight: float = 0.01, roll_weight: float = 0.0,
+                 posture_weight: float = 1e-6, damping: float = 1e-9, gain: float = 1.0,
+                 limit_margin: float = 0.0, margin: float | None = None, influence: float = 0.05,
+                 collision_gain: float = 0.5, distance_model: DistanceModel | None = None) -> None:
+        self.robot = robot
+        self.dt = 1.0 / robot.servo_rate if dt is None else float(dt)
+        n = robot.nq
+        self.position = PositionTask(weight=position_weight, gain=gain)
+        self.axis = AxisTask(weight=axis_weight, gain=gain)
+        self.roll = RollTask(weight=roll_weight, gain=gain)
+        self.posture = PostureTask(robot.q_home, weight=posture_weight, gain=gain)
+        self.damping = float(damping)
+        self.position_limit = JointPositionLimit(robot, margin=limit_margin)
+        self.velocity_limit = JointVelocityLimit(robot, self.dt)
+        self.config_limit = ConfigLimit(robot)
+        self.barrier: CollisionBarrier | None = None
+        if scene is not None or distance_model is not None:
+            dm = distance_model if distance_model is not None else DistanceModel.from_scene(robot, scene)
+            d_s = (scene.margin if scene is not None else 0.005) if margin is None else float(margin)
+            self.barrier = CollisionBarrier(dm, margin=d_s, influence=influence, gain=collision_gain)
+        if solver == "daqp":
+            self.solver = DaqpSolver()
+        elif solver == "osqp":
+            self.solver = OsqpSolver()
+        else:
+            raise ValueError(f"unknown QP solver {solver!r}: use 'daqp' or 'osqp'")
+        self.solver_name = solver
+        m = self.config_limit.n_rows + (self.barrier.n_rows if self.barrier is not None else 0)
+        self._G = np.zeros((m, n))
+        self._lo = np.full(n + m, -_INF)
+        self._hi = np.full(n + m, _INF)
+        self._reg = (posture_weight + self.damping) * np.eye(n)
+        self._wpost_gain = posture_weight * gain
+        self._n = n
+        self._W = np.zeros((6, 6))
+        self._W[:3, :3] = position_weight * np.eye(3)
+        self._wa_eye = axis_weight * np.eye(3)
+        self._e = np.zeros(6)
+        self._z_target = (0.0, 0.0, -1.0)
+        self._lim_lo = robot.q_min + limit_margin
+        self._lim_hi = robot.q_max - limit_margin
+        self._v_hi = robot.v_max * self.dt
+        self._v_lo = -self._v_hi
+        self.extra_tasks: list = []
+        # Rigid robots (q = Pinocchio q): one kinematics pass serves the tip and the dampers.
+        self._fast = (type(robot).fk is Robot.fk and type(robot).jacobian is Robot.jacobian
+                      and type(robot).pin_q is Robot.pin_q and robot.model.nq == robot.nq)
+        self._data = self.barrier.distance_model.data if self.barrier is not None else robot.model.createData()
+        self._use_roll = False
+        self.T: np.ndarray | None = None      # tip pose at the last step's q
+
+    # ------------------------------------------------------------------ targets
+    def set_target(self, target) -> None:
+        """Target: a 4x4 tip pose, or (p (3,), z_axis (3,)) in the base frame (m)."""
+        p, z, x = as_target(target)
+        self.position.target = p
+        self.axis.target = z
+        self._z_target = tuple(z.tolist())
+        self._use_roll = x is not None and self.roll.weight > 0
+        if x is not None:
+            self.roll.target = x
+
+    def errors(self, q: np.ndarray) -> tuple[float, float]:
+        """(tip position error (m), tool-axis angle error (rad)) at q."""
+        T = self.robot.fk(q)
+        return float(np.linalg.norm(self.position.error(T))), self.axis.angle(T)
+
+    # ------------------------------------------------------------------ step
+    def _pose_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Tip pose (4x4) and Jacobian (6, nq); one shared kinematics pass for rigid robots."""
+        rob = self.robot
+        if self._fast:
+            data = self._data
+            pin.computeJointJacobians(rob.model, data, q)
+            T = pin.updateFramePlacement(rob.model, data, rob.tip_id).homogeneous
+            J = pin.getFrameJacobian(rob.model, data, rob.tip_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+            return T, J
+        if self.barrier is not None:
+            self.barrier.distance_model.kinematics(q)
+        return rob.fk(q).copy(), rob.jacobian(q)
+
+    def step(self, q: np.ndarray) -> np.ndarray:
+        """Joint step dq (nq,) from q towards the target within all limits (q + dq is the next q).
+
+        Raises CollisionError when the collision dampers and limits admit no step
+        (the robot is already inside the margin and cannot back out within v_max dt).
+        """
+        q = np.asarray(q, dtype=float)
+        T, J = self._pose_jacobian(q)
+        self.T = T
+        n = self._n
+        # Position + axis tasks fused into one weighted 6-row least squares:
+        # W = diag(w_p I, w_a (I - z z^T)), e = [gain (p* - p); gain angle unit(z x z*)].
+        z0, z1, z2 = T[0, 2], T[1, 2], T[2, 2]
+        t0, t1, t2 = self._z_target
+        c0, c1, c2 = z1 * t2 - z2 * t1, z2 * t0 - z0 * t2, z0 * t1 - z1 * t0
+        sn = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+        cs = z0 * t0 + z1 * t1 + z2 * t2
+        g = self.position.gain
+        if sn > 1e-12:
+            k = g * math.atan2(sn, cs) / sn
+            ea = (k * c0, k * c1, k * c2)
+        elif cs > 0:
+            ea = (0.0, 0.0, 0.0)
+        else:                            # opposite: any axis orthogonal to z
+            hx = (0.0, -z2, z1) if abs(z0) < 0.9 else (z2, 0.0, -z0)
+            hn = g * math.pi / math.sqrt(hx[0] ** 2 + hx[1] ** 2 + hx[2] ** 2)
+            ea = (hx[0] * hn, hx[1] * hn, hx[2] * hn)
+        p = self.position.target
+        e = self._e
+        e[:3] = p - T[:3, 3]
+        e[:3] *= g
+        e[3:] = ea
+        W = self._W
+        wa = self.axis.weight
+        z = T[:3, 2]
+        W[3:, 3:] = self._wa_eye - wa * np.outer(z, z)
+        WJ = W @ J
+        H = J.T @ WJ
+        f = -(e @ WJ)
+        if self._use_roll:
+            A, b = self.roll.rows(q, T, J)
+            w = self.roll.weight
+            H += w * (A.T @ A)
+            f -= w * (b @ A)
+        for task in self.extra_tasks:
+            A, b = task.rows(q, T, J)
+            H += task.weight * (A.T @ A)
+            f -= task.weight * (b @ A)
+        H += self._reg
+        f -= self._wpost_gain * (self.posture.target - q)
+        # Box: position limits within the velocity limit (never an empty interval).
+        lo, hi = self._lo, self._hi
+        lq, hq = self._lim_lo - q, self._lim_hi - q
+        np.maximum(lq, self._v_lo, out=lo[:n])
+        np.minimum(hq, self._v_hi, out=hi[:n])
+        np.minimum(lo[:n], self._v_hi, out=lo[:n])
+        np.maximum(hi[:n], self._v_lo, out=hi[:n])
+        r = self.config_limit.n_rows
+        G = self._G
+        if r:
+            Gc, hc = self.config_limit.rows(q)
+            G[:r] = Gc
+            hi[n:n + r] = hc
+        if self.barrier is not None:
+            self.barrier.fill(q, G[r:], hi[n + r:], kinematics=False, inf=_INF)
+        dq = self.solver.solve(H, f, G, lo, hi)
+        if dq is None and self.barrier is not None:
+            # Inside the margin and cannot recover at once: only forbid getting closer.
+            np.maximum(hi[n + r:], 0.0, out=hi[n + r:])
+            dq = self.solver.solve(H, f, G, lo, hi)
+            if dq is None:
+                k = int(np.argmin(self.barrier.last_distances))
+                a, bname = self.barrier.distance_model.pair_names[k]
+                raise CollisionError(f"IK step infeasible: {a!r}-{bname!r} at "
+                                     f"{self.barrier.last_distances[k] * 1e3:.2f} mm (margin "
+                                     f"{self.barrier.margin * 1e3:.2f} mm) and no step within the joint "
+                                     f"limits backs out; start from a collision-free configuration")
+        if dq is None:
+            raise UnreachableError("IK QP infeasible at q = "
+                                   f"{np.array2string(q, precision=4)}: the joint/configuration limits admit no "
+                                   "step; start from a configuration within the limits")
+        return dq
+
+    @property
+    def last_distances(self) -> np.ndarray:
+        """Pair distances (m) at the last step's q (empty without a scene)."""
+        return self.barrier.last_distances if self.barrier is not None else np.zeros(0)
+
+
+def solve_ik(robot: Robot, scene, target, q0: np.ndarray | None = None, tol_pos: float = 1e-4,
+             tol_ang: float = float(np.deg2rad(1.0)), max_iters: int = 200, ik: DiffIK | None = None,
+             step_dt: float = 0.2, check_collision: bool = True) -> np.ndarray:
+    """Joint vector reaching ``target`` (4x4 pose or (p, z_axis), base frame) from ``q0``.
+
+    Iterates ``DiffIK.step`` (Gauss-Newton steps within the joint limits, velocity
+    limits as a trust region of v_max * step_dt, and collision dampers) until the
+    tip is within ``tol_pos`` (m) and the tool axis within ``tol_ang`` (rad); roll
+    about the tool axis is free. Pass a kept-alive ``ik`` to reuse its solver
+    (then ``step_dt`` is ignored). Raises UnreachableError naming the target and
+    the residual after ``max_iters`` or when progress stalls; CollisionError when
+    the solution is closer to the scene than the margin.
+    """
+    if ik is None:
+        ik = DiffIK(robot, scene, dt=step_dt)
+    ik.set_target(target)
+    q = np.array(robot.q_home if q0 is None else q0, dtype=float)
+    if q.shape != (robot.nq,) or not np.all(np.isfinite(q)):
+        raise ValueError(f"q0 must be {robot.nq} finite joint values, got {q0}")
+    q = np.clip(q, robot.q_min, robot.q_max)
+    best = np.inf
+    stall = 0
+    e_p = e_a = np.inf
+    for it in range(max_iters):
+        e_p, e_a = ik.errors(q)
+        if e_p <= tol_pos and e_a <= tol_ang:
+            if check_collision and ik.barrier is not None:
+                ik.barrier.check(q, where=f"IK solution for target p={np.round(ik.position.target, 4)}: ")
+            return q
+        score = e_p + 0.1 * e_a
+        if score < best * 0.999:
+            best, stall = score, 0
+        else:
+            stall += 1
+            if stall >= 20:
+                break
+        q = q + ik.step(q)
+    raise UnreachableError(
+        f"IK cannot reach target p={np.round(ik.position.target, 5)} m, z={np.round(ik.axis.target, 4)}: "
+        f"residual {e_p * 1e3:.3f} mm / {np.rad2deg(e_a):.2f} deg after {it + 1} iterations "
+        f"(tolerance {tol_pos * 1e3:.3f} mm / {np.rad2deg(tol_ang):.2f} deg); the target is outside the "
+        f"workspace, blocked by joint limits or obstacles: move it or start from a closer q0")
