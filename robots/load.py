@@ -130,6 +130,25 @@ def add_cylinder(geom: pin.GeometryModel, name: str, joint: int, frame: int,
     return geom.addGeometryObject(obj)
 
 
+def add_prism(geom: pin.GeometryModel, name: str, joint: int, frame: int,
+              a: np.ndarray, b: np.ndarray, radius: float, sides: int = 24,
+              color: tuple[float, float, float, float] = (0.3, 0.3, 0.35, 1.0)) -> int:
+    """Add a regular `sides`-gon prism circumscribing the cylinder of `radius` from a to b (a coal.Convex).
+
+    Used instead of coal.Cylinder for collision: GJK on polytopes converges
+    exactly, so distances and witness points (hence distance gradients) are
+    accurate to ~1e-12 m, where a curved cylinder leaves ~1e-6 m witness errors.
+    """
+    length = float(np.linalg.norm(np.asarray(b, float) - np.asarray(a, float)))
+    ang = np.linspace(0.0, 2 * np.pi, sides, endpoint=False)
+    rc = radius / np.cos(np.pi / sides)
+    pts = coal.StdVec_Vec3s()
+    pts.extend([np.array([rc * np.cos(t), rc * np.sin(t), z]) for z in (-length / 2, length / 2) for t in ang])
+    obj = pin.GeometryObject(name, joint, frame, segment_placement(a, b), coal.Convex.convexHull(pts, False, ""))
+    obj.meshColor = np.array(color, float)
+    return geom.addGeometryObject(obj)
+
+
 def add_sphere(geom: pin.GeometryModel, name: str, joint: int, frame: int,
                centre: np.ndarray, radius: float,
                color: tuple[float, float, float, float] = (0.9, 0.2, 0.2, 1.0)) -> int:

@@ -8,8 +8,8 @@ Collision bodies (`scene.bodies`): index 0 is the organ's tissue body (from
 `surface.body()`), then the obstacles in the order given. `collision_pairs(robot)`
 lists (robot collision-geometry index, body index) pairs, excluding
 - robot geometries whose name starts with a prefix in the body's `ignore`
-  (the organ ignores "tip": the palpation sphere and what holds it touch the
-  tissue on purpose; the rest of the tool is checked), and
+  (the organ ignores CONTACT_PREFIXES "tip", "stub": the palpation sphere and what
+  holds it touch the tissue on purpose; the rest of the tool is checked), and
 - robot geometries fixed to the robot base (joint 0): their distance is constant.
 
 `scene.distances(robot, q)` evaluates every pair with coal through one
@@ -28,6 +28,13 @@ import pinocchio as pin
 from robots.errors import ModelError
 from robots.robot import Robot
 from robots.surface import DEFAULT_EXTENT, DomeSurface, FlatSurface, Surface
+
+
+#: Robot geometries named with these prefixes are the palpation contact part (the
+#: sphere and what holds it: UR5 tip_sphere/tip_stylus, PSM tip_sphere/tip_jaw,
+#: IREP tip_sphere/stub): they touch the organ on purpose and are not checked against it.
+CONTACT_PREFIXES: tuple[str, ...] = ("tip", "stub")
+GJK_TOLERANCE = 1e-9   # m, coal's GJK/EPA stopping tolerance for non-analytic pairs
 
 
 @dataclass
@@ -94,7 +101,7 @@ class Scene:
     """An organ surface plus obstacles, with a safety `margin` (m) for collision avoidance."""
 
     def __init__(self, surface: Surface, obstacles: Sequence[Obstacle] = (), margin: float = 0.005,
-                 organ_ignore: tuple[str, ...] = ("tip",)) -> None:
+                 organ_ignore: tuple[str, ...] = CONTACT_PREFIXES) -> None:
         if not isinstance(surface, Surface):
             raise ModelError(f"Scene needs a robots.surface.Surface, got {type(surface).__name__}")
         if not (np.isfinite(margin) and margin >= 0):
@@ -122,26 +129,29 @@ class Scene:
 
         ur5: organ on a table (top z = 0, the robot's mounting plane), chart centre
         0.45 m in front of the base along -x, surface 0.02 m above the table.
-        dvrk_psm: organ 0.13 m below the RCM (along the q = 0 insertion direction -z),
-        another instrument (capsule r 4.2 mm) entering through a port 0.10 m away.
-        irep (or any other robot): a small patch (default 0.02 x 0.02 m) 0.03 m in
-        front of the tip at q_home, normal facing the tip.
+        ur5 dome: the rim 0.02 m above the table, the top dome_height higher.
+        dvrk_psm: chart centre 0.13 m below the RCM (along the q = 0 insertion direction
+        -z; for a dome its top), another instrument (capsule r 4.2 mm) entering through
+        a port 0.10 m away.
+        irep (or any other robot): a small patch (default 0.02 x 0.02 m), its centre
+        (a dome's top) 0.015 m in front of the tip at q_home, normal facing the tip.
         `curved` selects a DomeSurface (height `dome_height`, default 0.15 x the smaller
         extent) instead of a FlatSurface.
         """
         name = robot.name
         if name == "ur5":
             ext = DEFAULT_EXTENT if extent is None else extent
-            centre = np.array([-0.45, 0.0, 0.02])
-            surf = cls._make_surface(centre, np.eye(3), ext, curved, dome_height)
+            # organ plane (the phantom's base / the dome's rim) 0.02 m above the table
+            surf = cls._make_surface(np.array([-0.45, 0.0, 0.02]), np.eye(3), ext, curved, dome_height)
             table = Obstacle("table", coal.Box(1.2, 1.2, 0.05), _pose(np.eye(3), [-0.3, 0.0, -0.025]),
                              color=(0.55, 0.4, 0.25, 1.0))
             return cls(surf, [table], margin=margin)
         if name == "dvrk_psm":
             ext = DEFAULT_EXTENT if extent is None else extent
             depth = 0.13
-            centre = np.array([0.0, 0.0, -depth])
-            surf = cls._make_surface(centre, np.eye(3), ext, curved, dome_height)
+            # the chart centre (the dome's top when curved) `depth` below the RCM
+            h = cls._dome_height(ext, curved, dome_height)
+            surf = cls._make_surface(np.array([0.0, 0.0, -depth - h]), np.eye(3), ext, curved, dome_height)
             port = np.array([0.10, 0.0, 0.0])
             tip = np.array([ext[0] / 2 + 0.025, 0.0, -depth + 0.03])
             back = port + 0.15 * (port - tip) / np.linalg.norm(port - tip)
@@ -151,7 +161,7 @@ class Scene:
         ext = (0.02, 0.02) if extent is None else extent
         T = robot.fk(robot.q_home)
         z_tool = T[:3, 2]
-        centre = T[:3, 3] + 0.03 * z_tool
+        centre = T[:3, 3] + (0.015 + cls._dome_height(ext, curved, dome_height)) * z_tool
         ez = -z_tool
         helper = np.array([1.0, 0, 0]) if abs(ez[0]) < 0.9 else np.array([0, 1.0, 0])
         ex = np.cross(helper, ez)
@@ -160,15 +170,24 @@ class Scene:
         return cls(cls._make_surface(centre, R, ext, curved, dome_height), [], margin=margin)
 
     @staticmethod
-    def _make_surface(centre: np.ndarray, R: np.ndarray, ext: tuple[float, float], curved: bool,
+    def _dome_height(ext: tuple[float, float], curved: bool, dome_height: float | None) -> float:
+        """Dome height (m): 0 when flat, else `dome_height` or 0.15 x the smaller extent."""
+        if not curved:
+            return 0.0
+        return 0.15 * min(ext) if dome_height is None else float(dome_height)
+
+    @classmethod
+    def _make_surface(cls, plane_centre: np.ndarray, R: np.ndarray, ext: tuple[float, float], curved: bool,
                       dome_height: float | None) -> Surface:
-        """Surface with its chart centre at `centre` (base frame), organ axes R (z = outward normal)."""
+        """Surface whose organ plane (z = 0 of the organ frame) is centred at `plane_centre` (base frame).
+
+        R: organ axes in the base frame (z = outward normal). A dome rises above the plane.
+        """
         ext = (float(ext[0]), float(ext[1]))
+        origin = _pose(R, plane_centre - R @ np.array([ext[0] / 2, ext[1] / 2, 0.0]))
         if curved:
-            h = 0.15 * min(ext) if dome_height is None else float(dome_height)
-            origin = _pose(R, centre - R @ np.array([ext[0] / 2, ext[1] / 2, h]))
-            return DomeSurface(origin, ext, height=h)
-        return FlatSurface(_pose(R, centre - R @ np.array([ext[0] / 2, ext[1] / 2, 0.0])), ext)
+            return DomeSurface(origin, ext, height=cls._dome_height(ext, curved, dome_height))
+        return FlatSurface(origin, ext)
 
     # ------------------------------------------------------------------ collision
     def collision_pairs(self, robot: Robot) -> list[CollisionPair]:
@@ -239,6 +258,9 @@ class SceneCollision:
             gm.addCollisionPair(pin.CollisionPair(p.geometry, self.n_robot + p.body))
         self.geometry_model = gm
         self.geometry_data = pin.GeometryData(gm)
+        for req in self.geometry_data.distanceRequests:   # GJK to 1e-9 m (default 1e-6): smooth gradients
+            req.gjk_tolerance = GJK_TOLERANCE
+            req.epa_tolerance = GJK_TOLERANCE
         self.data = robot.model.createData()
         self._results = list(self.geometry_data.distanceResults)   # references, refreshed in place
         model = robot.model

@@ -10,7 +10,8 @@ Frames
 - `tool0`: the flange, identical to the standard-DH frame 6 (checked in
   tests/robots/test_ur5.py, no fixed rotation needed with this re-rooting).
 - palpation tool on `tool0` (built in code, see `PalpationTool`): an F/T sensor
-  cylinder, a rod, a thin stylus and the sphere; frame `tip` at the sphere centre,
+  (collision: a 24-gon prism circumscribing the cylinder, exact GJK), a rod, a thin
+  stylus and the sphere; frame `tip` at the sphere centre,
   axes parallel to tool0 (z along the rod, out of the tool).
 
 Collision geometry: one capsule per link sized from the UR5 DH numbers
@@ -35,11 +36,12 @@ import importlib.metadata
 from dataclasses import dataclass
 from pathlib import Path
 
+import coal
 import numpy as np
 import pinocchio as pin
 
 from robots.errors import ModelError
-from robots.load import (add_capsule, add_cylinder, add_fixed_frame, add_sphere, build_model_from_urdf,
+from robots.load import (add_capsule, add_fixed_frame, add_prism, add_sphere, build_model_from_urdf,
                          check_robot, copy_geometry)
 from robots.robot import Robot
 
@@ -167,7 +169,7 @@ def load_ur5(tool: PalpationTool | None = None, urdf_path: str | Path | None = N
     f0 = fid("tool0")
     j0, P = model.frames[f0].parentJoint, model.frames[f0].placement
     s, r_end = t.sensor_length, t.tip_offset - t.stylus_length
-    add_cylinder(geom, "ft_sensor", j0, f0, P.act(0.0 * z), P.act(s * z), t.sensor_radius, (0.2, 0.2, 0.2, 1.0))
+    add_prism(geom, "ft_sensor", j0, f0, P.act(0.0 * z), P.act(s * z), t.sensor_radius, color=(0.2, 0.2, 0.2, 1.0))
     add_capsule(geom, "tool_rod", j0, f0, P.act(s * z), P.act(r_end * z), t.rod_radius, (0.8, 0.8, 0.8, 1.0))
     add_capsule(geom, "tip_stylus", j0, f0, P.act(r_end * z), P.act(t.tip_offset * z), t.stylus_radius,
                 (0.8, 0.8, 0.8, 1.0))
@@ -176,7 +178,10 @@ def load_ur5(tool: PalpationTool | None = None, urdf_path: str | Path | None = N
     model.lowerPositionLimit = Q_MIN.copy()
     model.upperPositionLimit = Q_MAX.copy()
     model.velocityLimit = V_MAX.copy()
-    robot = Robot(name="ur5", model=model, collision_model=geom, visual_model=copy_geometry(geom),
+    visual = copy_geometry(geom)
+    k = visual.getGeometryId("ft_sensor")
+    visual.geometryObjects[k].geometry = coal.Cylinder(t.sensor_radius, s)   # draw the round sensor
+    robot = Robot(name="ur5", model=model, collision_model=geom, visual_model=visual,
                   tip_frame="tip", joint_names=JOINT_NAMES, q_min=Q_MIN.copy(), q_max=Q_MAX.copy(),
                   v_max=V_MAX.copy(), a_max=A_MAX.copy(), j_max=J_MAX.copy(), q_home=Q_HOME.copy(),
                   servo_rate=500.0, tip_radius=t.tip_radius, force_cap=10.0)

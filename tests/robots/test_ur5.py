@@ -116,7 +116,9 @@ def test_collision_geometry_is_primitive_and_named(ur5):
                  "wrist_3_link", "ft_sensor", "tool_rod", "tip_sphere"):
         assert link in names
     for g in ur5.collision_model.geometryObjects:
-        assert isinstance(g.geometry, (coal.Capsule, coal.Sphere, coal.Cylinder)), g.name
+        assert isinstance(g.geometry, (coal.Capsule, coal.Sphere, coal.Cylinder, coal.ConvexBase)), g.name
+        if isinstance(g.geometry, coal.ConvexBase):
+            assert g.geometry.num_points <= 64, g.name      # a small polytope, not a mesh
 
 
 def test_link_capsules_cover_the_joint_origins(ur5):
