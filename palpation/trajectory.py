@@ -14,7 +14,10 @@ interpolation on the chart grid (x = linspace(0, u_max, nx), y = linspace(0, v_m
 
 Sampling rates (defaults, all configurable):
 - scoring and constraint checking: 10 per second (50 samples for a 5 x 1 s plan);
-- measurements: 2 per second (10 per plan, at t = 0.5, 1.0, ..., 5.0 s);
+- measurements: 1 per second (5 per plan, at t = 1, ..., 5 s), the original's 1 s
+  sampling. With a budget counted in measurements, a higher rate means a shorter path:
+  at 2 per second AAS recall after 60 measurements roughly halved in our trials
+  (docs/continuous.md);
 - drawing (``PlannedPath.dense``): 20 per second, start included.
 
 Receding horizon: the planner remembers its last plan and warm-starts the next CE
@@ -155,6 +158,10 @@ class TrajectoryPlanner:
         score_rate: scoring / constraint samples per second.
         measure_rate: measurement samples per second.
         dense_rate: drawing samples per second.
+        terminal_margin: clearance (m) required at the end of every plan; None picks
+            2 v_min / w_max + v_min / score_rate, which guarantees that the slow full
+            turn (v_min, +-w_max) is feasible from the end pose, so the next plan always
+            exists (recursive feasibility).
         seed: seed of the planner's own Generator, used when ``plan`` gets no rng.
 
     Raises:
@@ -174,8 +181,9 @@ class TrajectoryPlanner:
         decay: Union[Decay, float, None] = None,
         eta: float = 1.0,
         score_rate: float = 10.0,
-        measure_rate: float = 2.0,
+        measure_rate: float = 1.0,
         dense_rate: float = 20.0,
+        terminal_margin: Optional[float] = None,
         seed: Optional[int] = None,
     ) -> None:
         ext = tuple(float(e) for e in np.asarray(extent, dtype=float).reshape(-1))
@@ -200,9 +208,16 @@ class TrajectoryPlanner:
         if self.measure_times.size == 0:
             raise ConfigError(f"measure_rate {measure_rate} gives no measurement within the {self.model.horizon} s plan")
         self.score_dt = 1.0 / float(score_rate)
+        vmin, wmax = self.model.v_bounds[0], max(abs(self.model.w_bounds[0]), abs(self.model.w_bounds[1]))
+        if terminal_margin is None:
+            terminal_margin = 2.0 * vmin / wmax + vmin * self.score_dt
+        if not (np.isfinite(terminal_margin) and terminal_margin >= 0):
+            raise ConfigError(f"terminal_margin must be >= 0 metres, got {terminal_margin!r}")
+        self.terminal_margin = float(terminal_margin)
         self.optimizer = CrossEntropyOptimizer(self.model.lower, self.model.upper, self.cem_options)
         self._rng = np.random.default_rng(seed)
         self._last_z: Optional[np.ndarray] = None
+        self._last_fallback: Optional[float] = None
         self._prior_cache: dict[tuple[int, int], np.ndarray] = {}
         if self.free.obstacles and self.free.free_fraction(n=100) == 0.0:
             raise InfeasiblePlanError(
@@ -214,6 +229,7 @@ class TrajectoryPlanner:
     def reset(self) -> None:
         """Forget the last plan (no warm start for the next call)."""
         self._last_z = None
+        self._last_fallback = None
 
     @property
     def last_plan(self) -> Optional[np.ndarray]:
@@ -254,7 +270,7 @@ class TrajectoryPlanner:
             return np.zeros(np.shape(t))
         return np.asarray(self.decay(np.asarray(t, dtype=float)), dtype=float)
 
-    def _cost_fn(self, sampler: MapSampler, start: np.ndarray, t_elapsed: float):
+    def _cost_fn(self, sampler: MapSampler, start: np.ndarray, t_elapsed: float, terminal: bool = True):
         times = self.score_times
         alpha = self.prior_weight(t_elapsed + times) if self.prior is not None else None
         scale = self.eta * self.score_dt
@@ -267,6 +283,8 @@ class TrajectoryPlanner:
             else:
                 j = -scale * (vals[..., 0].sum(axis=1) + vals[..., 1] @ alpha)
             ok = self.free.path_feasible(start[:2], r.xy, r.seg_length)
+            if terminal and self.terminal_margin > 0:
+                ok &= self.free.clearance(r.xy[:, -1]) >= self.terminal_margin
             return np.where(ok, j, np.inf)
 
         return cost
@@ -279,7 +297,11 @@ class TrajectoryPlanner:
         return self._cost_fn(self._sampler(acq), start, float(t_elapsed))(np.atleast_2d(z))
 
     def _fallback_plans(self) -> np.ndarray:
-        """Slow constant-turn plans (v = v_min) tried when CE found nothing feasible."""
+        """Slow constant-turn plans (v = v_min) tried when CE found nothing feasible.
+
+        They are checked without the terminal margin: the full turn (v_min, +-w_max) stays
+        on one circle of radius v_min / w_max, and repeating it stays on that circle, so a
+        start that met the terminal margin always has this way out."""
         m = self.model
         ws = np.linspace(m.w_bounds[0], m.w_bounds[1], 41)
         z = np.empty((ws.size, m.dim))
@@ -320,7 +342,7 @@ class TrajectoryPlanner:
             z, c, nf = res.x, res.cost, res.n_feasible
         except InfeasiblePlanError:
             zf = self._fallback_plans()
-            cf = cost(zf)
+            cf = self._cost_fn(self._sampler(acq), start, float(t_elapsed), terminal=False)(zf)
             if not np.isfinite(cf).any():
                 raise InfeasiblePlanError(
                     f"no feasible path from ({start[0]:.4g}, {start[1]:.4g}) m: every sampled plan and every slow "
@@ -328,8 +350,13 @@ class TrajectoryPlanner:
                     "is smaller than the minimum motion (v_min x horizon) - move the start or relax the regions"
                 ) from None
             i = int(np.argmin(cf))
+            if self._last_fallback is not None:  # keep circling the same way: stays feasible
+                j = int(np.argmin(np.abs(zf[:, 1] - self._last_fallback)))
+                if np.isfinite(cf[j]):
+                    i = j
             z, c, nf, fallback = zf[i], float(cf[i]), int(np.isfinite(cf).sum()), True
         self._last_z = z.copy()
+        self._last_fallback = float(z[1]) if fallback else None
         return self._make_path(z, start, c, nf, fallback)
 
     def _make_path(self, z: np.ndarray, start: np.ndarray, cost: float, n_feasible: int,
