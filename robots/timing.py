@@ -1,0 +1,250 @@
+"""Time-parameterise a joint waypoint path within velocity, acceleration and jerk limits.
+
+The community ruckig (0.19) has no offline intermediate waypoints (REFERENCE section
+9), so the path is timed in three stages:
+
+1. The waypoints ``Q (N, nq)`` at path parameters ``s (N,)`` (for palpation: the
+   tip's arc length in metres) are interpolated by a cubic spline ``q(s)`` per
+   section (sections end where the robot must come to rest).
+2. A path-speed profile ``s(t)``: the speed is capped by ``speed`` and, along the
+   path, by the joint limits (``|q'| s_dot <= k v_max``, ``|q''| s_dot^2 <= k a_max``,
+   ``|q'''| s_dot^3 <= k j_max``, k = ``limit_fraction``); a backward pass makes each
+   slow-down reachable, and a 1-DOF ruckig online generator follows that envelope
+   with jerk-limited ``s``. This gives a reference ``q_ref = q(s(t))`` with
+   ``qd_ref = q' s_dot`` and ``qdd_ref = q'' s_dot^2 + q' s_ddot``.
+3. ruckig as the online generator over all joints at the servo rate: every tick its
+   target is the reference state one tick ahead (minimum duration = one tick). When
+   the reference is feasible ruckig reaches it exactly (tracking error ~1e-12);
+   where it is not, ruckig lags within the limits. Every output sample is a ruckig
+   state, so no sample exceeds v_max, a_max or j_max (jerk between samples is
+   ruckig's piecewise-constant jerk). If the tracking error exceeds ``tol`` the
+   path speed is lowered and the timing repeated.
+
+Stated tolerance: the executed joint path stays within ``tol`` (rad or m, default
+1e-5) of the spline through the waypoints; the spline passes through every waypoint.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import ruckig
+from scipy.interpolate import CubicSpline
+
+from .errors import JointLimitError, PathError
+
+__all__ = ["TimedPath", "time_waypoints"]
+
+_DEBUG = False
+_OK = (ruckig.Result.Working, ruckig.Result.Finished)
+
+
+@dataclass
+class TimedPath:
+    """Joint samples at the servo rate: t (M,) s, q/qd/qdd (M, nq), s (M,) path parameter,
+    section (M,) index of the rest-to-rest section, tracking_error (max |q - q_ref|),
+    speed_scale (1 unless the timing had to slow the path down)."""
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    s: np.ndarray
+    section: np.ndarray
+    tracking_error: float
+    speed_scale: float
+
+
+def time_waypoints(Q: np.ndarray, v_max: np.ndarray, a_max: np.ndarray, j_max: np.ndarray,
+                   rate: float, s: np.ndarray | None = None, speed=None,
+                   stops: tuple[int, ...] = (), tol: float = 1e-5, limit_fraction: float = 0.5,
+                   max_retries: int = 5) -> TimedPath:
+    """Time the joint path through ``Q (N, nq)`` at ``rate`` Hz, rest at both ends and at ``stops``.
+
+    ``s`` (N,) strictly increasing path parameter (default: cumulative joint distance
+    scaled by 1/v_max); ``speed`` cap on ds/dt (units of s per second; a number, or one
+    per section between stops; default: no cap beyond the joint limits).
+    Raises PathError for NaN or a non-increasing ``s``.
+    """
+    Q = np.asarray(Q, dtype=float)
+    if Q.ndim != 2 or Q.shape[0] < 2:
+        raise PathError(f"need at least 2 joint waypoints as an (N, nq) array, got shape {Q.shape}")
+    bad = np.flatnonzero(~np.all(np.isfinite(Q), axis=1))
+    if bad.size:
+        raise PathError(f"joint waypoint {bad[0]} is not finite: {Q[bad[0]]}")
+    v_max, a_max, j_max = (np.asarray(x, float) for x in (v_max, a_max, j_max))
+    if s is None:
+        step = np.max(np.abs(np.diff(Q, axis=0)) / v_max, axis=1)
+        s = np.concatenate([[0.0], np.cumsum(step)])
+    s = np.asarray(s, dtype=float)
+    if s.shape != (Q.shape[0],) or not np.all(np.isfinite(s)):
+        raise PathError(f"path parameter s must be {Q.shape[0]} finite values, got shape {s.shape}")
+    ds = np.diff(s)
+    if np.any(ds <= 0):
+        k = int(np.flatnonzero(ds <= 0)[0])
+        raise PathError(f"path parameter must increase strictly: waypoint {k + 1} (s={s[k + 1]}) "
+                        f"does not follow waypoint {k} (s={s[k]}); remove repeated waypoints")
+    bounds = sorted({0, Q.shape[0] - 1, *[int(i) for i in stops if 0 < int(i) < Q.shape[0] - 1]})
+    sections = [(bounds[i], bounds[i + 1]) for i in range(len(bounds) - 1)]
+    caps = np.broadcast_to(np.asarray(np.inf if speed is None else speed, dtype=float),
+                           (len(sections),)).copy()
+    if not np.all(caps > 0):
+        raise PathError(f"speed must be positive, got {speed}")
+    scale = 1.0
+    dt = 1.0 / float(rate)
+    for attempt in range(max_retries + 1):
+        ref_q, ref_qd, ref_qdd, ref_s, ref_sec = [], [], [], [], []
+        for k, (i0, i1) in enumerate(sections):
+            q, qd, qdd, ss = _section_reference(Q[i0:i1 + 1], s[i0:i1 + 1], v_max, a_max, j_max, dt,
+                                                caps[k] * scale, limit_fraction)
+            if k > 0:       # the section starts where the previous one rests
+                q, qd, qdd, ss = q[1:], qd[1:], qdd[1:], ss[1:]
+            ref_q.append(q)
+            ref_qd.append(qd)
+            ref_qdd.append(qdd)
+            ref_s.append(ss + s[i0])
+            ref_sec.append(np.full(len(ss), k))
+        rq, rqd, rqdd = np.vstack(ref_q), np.vstack(ref_qd), np.vstack(ref_qdd)
+        q, qd, qdd = _track(rq, rqd, rqdd, v_max, a_max, j_max, dt)
+        M = len(rq)
+        err = float(np.max(np.abs(q[:M] - rq)))
+        if _DEBUG:
+            print(f"timing attempt {attempt}: speed scale {scale}, tracking error {err:.3g}")
+        if err <= tol or attempt == max_retries:
+            break
+        scale *= 0.6
+        caps = np.minimum(caps, [_max_speed(x, dt) for x in ref_s])
+        limit_fraction *= 0.7
+    if err > tol:
+        raise JointLimitError(f"timing could not keep the path within {tol:g} of the waypoints "
+                              f"(tracking error {err:.3g} after {max_retries} slow-downs): the waypoints "
+                              f"are too far apart or too irregular for the jerk limits; sample them densely")
+    t = np.arange(len(q)) * dt
+    s_t = np.concatenate(ref_s)
+    sec = np.concatenate(ref_sec)
+    pad = len(q) - len(s_t)          # settling ticks at the final rest state
+    if pad > 0:
+        s_t = np.concatenate([s_t, np.full(pad, s_t[-1])])
+        sec = np.concatenate([sec, np.full(pad, sec[-1])])
+    return TimedPath(t, q, qd, qdd, s_t, sec, err, scale)
+
+
+def _max_speed(s: np.ndarray, dt: float) -> float:
+    return float(np.max(np.abs(np.diff(s))) / dt) if len(s) > 1 else np.inf
+
+
+def _section_reference(Q, s, v_max, a_max, j_max, dt, cap, kappa):
+    """Reference q, qd, qdd (M, nq) and s (M,) of one rest-to-rest section at dt."""
+    s = s - s[0]
+    S = s[-1]
+    if len(s) == 2:
+        spline = CubicSpline(s, Q, bc_type="clamped")      # straight segment, zero end slopes
+    else:
+        spline = CubicSpline(s, Q, bc_type="not-a-knot")
+    d1, d2, d3 = spline.derivative(1), spline.derivative(2), spline.derivative(3)
+    n_grid = int(min(20000, max(64, 8 * len(s))))
+    sg = np.linspace(0.0, S, n_grid)
+    a1 = np.abs(d1(sg))
+    a2 = np.abs(d2(sg))
+    a3 = np.abs(d3(sg))
+    tiny = 1e-12
+    lim = np.minimum.reduce([
+        np.full(n_grid, cap),
+        np.min(kappa * v_max / np.maximum(a1, tiny), axis=1),
+        np.min(np.sqrt(kappa * a_max / np.maximum(a2, tiny)), axis=1),
+        np.min(np.cbrt(kappa * j_max / np.maximum(a3, tiny)), axis=1),
+    ])
+    m1 = max(float(a1.max()), tiny)
+    acc = float(np.min(kappa * a_max) / m1)
+    jerk = float(np.min(kappa * j_max) / m1)
+    # Backward pass: every slow-down reachable with half the path acceleration.
+    dsg = sg[1] - sg[0]
+    env = lim.copy()      # the final stop itself is ruckig's (target velocity 0)
+    two_a_ds = acc * dsg
+    for i in range(n_grid - 2, -1, -1):
+        v = (env[i + 1] * env[i + 1] + two_a_ds) ** 0.5
+        if v < env[i]:
+            env[i] = v
+    vfloor = max(1e-6 * S, 1e-9)
+    otg = ruckig.Ruckig(1, dt)
+    inp = ruckig.InputParameter(1)
+    out = ruckig.OutputParameter(1)
+    inp.current_position = [0.0]
+    inp.current_velocity = [0.0]
+    inp.current_acceleration = [0.0]
+    inp.target_position = [S]
+    inp.target_velocity = [0.0]
+    inp.target_acceleration = [0.0]
+    inp.max_acceleration = [acc]
+    inp.max_jerk = [jerk]
+    ss, sd, sdd = [0.0], [0.0], [0.0]
+    pos = 0.0
+    max_ticks = int(50 * S / max(float(np.median(env)), vfloor) / dt) + 100000
+    for _ in range(max_ticks):
+        # Envelope at the braking point ahead (a little look-ahead for the jerk-limited brake).
+        look = pos + sd[-1] * (acc / jerk)
+        i = min(int(look / dsg) + 1, n_grid - 1)
+        inp.max_velocity = [max(min(env[i], env[i - 1]), vfloor)]
+        res = otg.update(inp, out)
+        if res not in _OK:
+            raise PathError(f"path-speed profile failed (ruckig {res}); check the waypoints")
+        pos = out.new_position[0]
+        ss.append(pos)
+        sd.append(out.new_velocity[0])
+        sdd.append(out.new_acceleration[0])
+        if res == ruckig.Result.Finished:
+            break
+        out.pass_to_input(inp)
+    ss = np.clip(np.array(ss), 0.0, S)
+    sd = np.array(sd)
+    sdd = np.array(sdd)
+    ss[-1], sd[-1], sdd[-1] = S, 0.0, 0.0
+    q = spline(ss)
+    q1 = d1(ss)
+    qd = q1 * sd[:, None]
+    qdd = d2(ss) * (sd * sd)[:, None] + q1 * sdd[:, None]
+    return q, qd, qdd, ss + 0.0
+
+
+def _track(rq, rqd, rqdd, v_max, a_max, j_max, dt):
+    """ruckig online over all joints, each tick targeting the reference one tick ahead."""
+    M, n = rq.shape
+    otg = ruckig.Ruckig(n, dt)
+    inp = ruckig.InputParameter(n)
+    out = ruckig.OutputParameter(n)
+    inp.max_velocity = v_max.tolist()
+    inp.max_acceleration = a_max.tolist()
+    inp.max_jerk = j_max.tolist()
+    inp.minimum_duration = dt
+    vt = np.clip(rqd, -0.999 * v_max, 0.999 * v_max).tolist()
+    at = np.clip(rqdd, -0.999 * a_max, 0.999 * a_max).tolist()
+    pt = rq.tolist()
+    inp.current_position = pt[0]
+    inp.current_velocity = vt[0]
+    inp.current_acceleration = at[0]
+    q = [pt[0]]
+    qd = [vt[0]]
+    qdd = [at[0]]
+    for k in range(1, M):
+        inp.target_position = pt[k]
+        inp.target_velocity = vt[k]
+        inp.target_acceleration = at[k]
+        res = otg.update(inp, out)
+        if res not in _OK:
+            raise JointLimitError(f"ruckig could not follow the reference at sample {k} ({res}): "
+                                  f"the reference state is beyond the limits")
+        q.append(out.new_position)
+        qd.append(out.new_velocity)
+        qdd.append(out.new_acceleration)
+        out.pass_to_input(inp)
+    # Settle exactly on the final (rest) state.
+    for _ in range(int(2.0 / dt)):
+        if np.max(np.abs(np.array(q[-1]) - rq[-1])) < 1e-12 and max(map(abs, qd[-1])) < 1e-12 \
+                and max(map(abs, qdd[-1])) < 1e-12:
+            break
+        res = otg.update(inp, out)
+        q.append(out.new_position)
+        qd.append(out.new_velocity)
+        qdd.append(out.new_acceleration)
+        out.pass_to_input(inp)
+    return np.array(q), np.array(qd), np.array(qdd)
