@@ -1,0 +1,180 @@
+"""Active Area Search: the closed-form expected reward against an integration over the
+unseen measurement y* with exact GP refits written here (Cholesky of the full kernel
+matrix with the new point, region covariances by Gauss-Legendre quadrature)."""
+import numpy as np
+import pytest
+from numpy.polynomial.legendre import leggauss
+from scipy.linalg import cho_factor, cho_solve
+from scipy.stats import norm
+
+from palpation.aas import ActiveAreaSearch
+from palpation.belief import Belief
+from palpation.errors import ConfigError
+from palpation.grid import Grid
+from palpation.regions import Regions
+
+EXTENT = (0.1, 0.1)
+LS = np.array([0.025, 0.02])
+SF, SN = 1.0, 0.05
+
+
+# -- independent references ---------------------------------------------------------------
+
+def ref_cov(A, B, sa, sb):
+    """Girard-corrected SE kernel: l'^2 = l^2 + sa^2 + sb^2, prefactor l / l' per axis."""
+    out = np.full((len(A), len(B)), SF ** 2)
+    for d in range(2):
+        lp2 = LS[d] ** 2 + np.add.outer(sa ** 2, sb ** 2)
+        out *= np.sqrt(LS[d] ** 2 / lp2) * np.exp(-0.5 * np.subtract.outer(A[:, d], B[:, d]) ** 2 / lp2)
+    return out
+
+
+def ref_K(X, s):
+    K = ref_cov(X, X, s, s)
+    np.fill_diagonal(K, SF ** 2)
+    return K + SN ** 2 * np.eye(len(X))
+
+
+def quad_region_stats(lo, hi, X, s, n=80):
+    """Omega (G, len(X)) = box averages of the kernel and Z (G,) = box double averages, by
+    Gauss-Legendre rules; the (Girard) SE kernel is a product over axes, so each axis's
+    integral is done separately and multiplied."""
+    t, w = leggauss(n)
+    Om, Z = np.full((len(lo), len(X)), SF ** 2), np.full(len(lo), SF ** 2)
+    for d in range(2):
+        lp2 = LS[d] ** 2 + s ** 2
+        for g in range(len(lo)):
+            a, b = lo[g, d], hi[g, d]
+            u, wu = 0.5 * (b - a) * t + 0.5 * (a + b), 0.5 * w            # wu sums to 1
+            Om[g] *= wu @ (np.sqrt(LS[d] ** 2 / lp2) * np.exp(-0.5 * np.subtract.outer(u, X[:, d]) ** 2 / lp2))
+            Z[g] *= wu @ np.exp(-0.5 * np.subtract.outer(u, u) ** 2 / LS[d] ** 2) @ wu
+    return Om, Z
+
+
+def test_quadrature_reference_is_a_2d_box_average():
+    """Self-check of the reference: the per-axis product equals a 2-D Gauss-Legendre rule."""
+    lo, hi = np.array([[0.01, 0.02]]), np.array([[0.05, 0.03]])
+    X, s = np.array([[0.02, 0.025], [0.07, 0.0]]), np.array([0.0, 0.004])
+    Om, _ = quad_region_stats(lo, hi, X, s)
+    t, w = leggauss(60)
+    P = np.stack(np.meshgrid(0.02 * t + 0.03, 0.005 * t + 0.025), -1).reshape(-1, 2)
+    W = np.outer(w, w).ravel() / 4.0
+    np.testing.assert_allclose(Om[0], W @ ref_cov(P, X, np.zeros(len(P)), s), rtol=1e-10)
+
+
+def ref_found_probability(X, y, s, xstar, regions, tau, theta, sign, cells=60_001):
+    """P(region g found after measuring y* at x*), (G,): integrate over y* ~ N(m*, V*) on a
+    fine partition; for every y* the GP is refit on the data plus (x*, y*)."""
+    cf = cho_factor(ref_K(X, s))
+    kstar = ref_cov(X, xstar[None], s, np.zeros(1))[:, 0]
+    m = kstar @ cho_solve(cf, y)
+    V = SF ** 2 + SN ** 2 - kstar @ cho_solve(cf, kstar)
+    edges = m + np.sqrt(V) * np.linspace(-10, 10, cells + 1)
+    ystar = 0.5 * (edges[1:] + edges[:-1])
+    mass = np.diff(norm.cdf(edges, m, np.sqrt(V)))
+    # refit with the new point, one data column per y* value
+    X1, s1 = np.vstack([X, xstar]), np.r_[s, 0.0]
+    cf1 = cho_factor(ref_K(X1, s1))
+    Y1 = np.vstack([np.repeat(y[:, None], cells, axis=1), ystar[None]])
+    Om, Z = quad_region_stats(regions.lo, regions.hi, X1, s1)
+    mu1 = Om @ cho_solve(cf1, Y1)                                         # (G, cells)
+    beta1 = np.sqrt(Z - np.einsum("gi,ig->g", Om, cho_solve(cf1, Om.T)))  # (G,)
+    found = norm.cdf(sign * (mu1 - tau) / beta1[:, None]) > theta
+    return found @ mass
+
+
+def build(seed, noisy, sign, tau, theta=0.8, n=8):
+    rng = np.random.default_rng(seed)
+    grid = Grid.over(EXTENT, (15, 15))
+    regions = Regions.tile(EXTENT, (3, 3))
+    belief = Belief(grid, regions, LS, SF, SN)
+    aas = ActiveAreaSearch(belief, tau=tau, theta=theta, sign=sign)
+    X = rng.uniform(0, 0.1, (n, 2))
+    y = 2.2 * np.exp(-np.sum((X - [0.07, 0.03]) ** 2, axis=1) / (2 * 0.025 ** 2)) \
+        + 0.05 * rng.standard_normal(n)
+    s = rng.uniform(0.001, 0.005, n) if noisy else np.zeros(n)
+    for xi, yi, si in zip(X, y, s):
+        aas.observe(belief.observe(xi, yi, si))
+    return aas, X, y, s
+
+
+@pytest.mark.parametrize("seed, noisy, sign, tau", [
+    (0, False, 1.0, 1.0),
+    (1, True, 1.0, 1.0),
+    (2, False, -1.0, 0.4),
+])
+def test_region_gain_matches_refit_integration(seed, noisy, sign, tau):
+    aas, X, y, s = build(seed, noisy, sign, tau)
+    b = aas.belief
+    P = aas.region_gain()
+    open_ = ~aas.found()
+    assert P.shape == (open_.sum(), len(b.grid))
+    assert 3 <= open_.sum()
+    scores = aas.scores()
+    np.testing.assert_allclose(scores, P.sum(axis=0), rtol=1e-12)
+    cand = np.r_[np.argmax(scores), np.arange(0, len(b.grid), 37)]       # best + spread
+    interesting = 0
+    for j in cand:
+        ref = ref_found_probability(X, y, s, b.grid.points[j], b.regions, tau, 0.8, sign)[open_]
+        np.testing.assert_allclose(P[:, j], ref, atol=1e-3, rtol=0, err_msg=f"candidate {j}")
+        assert scores[j] == pytest.approx(ref.sum(), abs=1e-3)
+        interesting += np.sum((ref > 0.05) & (ref < 0.95))
+    assert interesting >= 3, "the set-up should have regions with uncertain outcomes"
+
+
+def test_reported_regions_stay_closed():
+    """A region found once is collected: it leaves region_gain even if later data lower it."""
+    grid = Grid.over(EXTENT, (11, 11))
+    regions = Regions.tile(EXTENT, (2, 2))
+    b = Belief(grid, regions, 0.03, 1.0, 0.05)
+    aas = ActiveAreaSearch(b, tau=1.0, theta=0.8)
+    assert not aas.found().any()
+    assert aas.region_gain().shape == (4, len(grid))
+    for _ in range(5):                                 # region 0 = [0, 0.05]^2, high
+        aas.observe(b.observe([0.025, 0.025], 3.0))
+    assert aas.found()[0]
+    for p in ([0.01, 0.01], [0.04, 0.04], [0.01, 0.04], [0.04, 0.01]):
+        for _ in range(5):                             # now contradict it
+            aas.observe(b.observe(p, 0.0))
+    assert not b.region_post.found(1.0, 0.8)[0]
+    assert aas.found()[0]
+    assert aas.region_gain().shape[0] == (~aas.found()).sum()
+
+
+def test_select_is_argmax_and_gain_is_a_probability():
+    aas, *_ = build(3, False, 1.0, 1.0)
+    P = aas.region_gain()
+    assert np.all((P >= 0) & (P <= 1))
+    assert aas.select() == int(np.argmax(aas.scores()))
+    m = aas.normalised()
+    assert m.shape == aas.belief.grid.shape
+    assert m.min() == 0.0 and m.max() == pytest.approx(1.0)
+
+
+def test_measuring_a_region_centre_beats_a_far_corner():
+    """Sanity on the utility itself: with no data, the centre of the tiling informs more
+    regions than a corner far from most of them."""
+    grid = Grid.over(EXTENT, (15, 15))
+    b = Belief(grid, Regions.tile(EXTENT, (3, 3)), LS, SF, SN)
+    s = ActiveAreaSearch(b, tau=0.5, theta=0.6).scores().reshape(grid.shape)
+    assert s[7, 7] > s[0, 0]
+
+
+@pytest.mark.parametrize("theta", [0.4, 1.0, 1.5])
+def test_theta_out_of_range(theta):
+    b = Belief(Grid.over(EXTENT, (5, 5)), Regions.tile(EXTENT, (2, 2)), 0.02)
+    with pytest.raises(ConfigError, match="theta"):
+        ActiveAreaSearch(b, theta=theta)
+
+
+def test_bad_sign():
+    b = Belief(Grid.over(EXTENT, (5, 5)), Regions.tile(EXTENT, (2, 2)), 0.02)
+    with pytest.raises(ConfigError, match="sign"):
+        ActiveAreaSearch(b, sign=0.5)
+
+
+def test_must_be_created_before_data():
+    b = Belief(Grid.over(EXTENT, (5, 5)), Regions.tile(EXTENT, (2, 2)), 0.02)
+    b.observe([0.01, 0.01], 1.0)
+    with pytest.raises(ConfigError, match="before the first observation"):
+        ActiveAreaSearch(b)
