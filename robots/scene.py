@@ -263,6 +263,7 @@ class SceneCollision:
             req.epa_tolerance = GJK_TOLERANCE
         self.data = robot.model.createData()
         self._results = list(self.geometry_data.distanceResults)   # references, refreshed in place
+        self._all = np.arange(len(self.pairs))
         model = robot.model
         # mask[k, c] = 1 when velocity column c moves pair k's robot geometry (c supports its joint).
         self._mask = np.zeros((len(self.pairs), model.nv))
@@ -282,21 +283,24 @@ class SceneCollision:
         qp = self.robot.pin_q(q)
         pin.computeDistances(self.robot.model, self.data, self.geometry_model, self.geometry_data, qp)
         res_all = self._results
-        d_all = np.fromiter((r.min_distance for r in res_all), float, len(res_all))
-        keep = np.flatnonzero(d_all < influence) if np.isfinite(influence) else np.arange(len(res_all))
-        P = len(keep)
+        d_all = np.array([r.min_distance for r in res_all])
+        if np.isfinite(influence):
+            keep = np.flatnonzero(d_all < influence)
+            sel = [res_all[k] for k in keep.tolist()]
+        else:
+            keep, sel = self._all, res_all
+        P = len(sel)
         d = d_all[keep]
-        p1 = np.empty((P, 3))
-        p2 = np.empty((P, 3))
-        for row, k in enumerate(keep):
-            res = res_all[k]
-            p1[row] = res.getNearestPoint1()
-            p2[row] = res.getNearestPoint2()
+        if P:
+            w = np.array([(r.getNearestPoint1(), r.getNearestPoint2()) for r in sel])
+            p1, p2 = w[:, 0], w[:, 1]
+        else:
+            p1 = p2 = np.zeros((0, 3))
         if P and d.min() > 1e-6:
             n = (p1 - p2) / d[:, None]
         else:
             # coal's normal points from object 1 (robot) to object 2 (body): flip it.
-            n = -np.array([res_all[k].normal for k in keep]).reshape(P, 3)
+            n = -np.array([r.normal for r in sel]).reshape(P, 3)
         return Distances([self.pairs[k] for k in keep], d, p1, p2, n, keep)
 
     def distance_jacobian(self, q: np.ndarray, influence: float = np.inf) -> tuple[Distances, np.ndarray]:
