@@ -122,8 +122,31 @@ def _reroot(model: pin.Model, T_new_old: np.ndarray) -> None:
             model.frames[i] = fr
 
 
-def load_ur5(tool: PalpationTool | None = None, urdf_path: str | Path | None = None) -> Robot:
-    """The UR5 with our palpation tool; `tool` sets the tool dimensions (default PalpationTool())."""
+def _mesh_visuals(model: pin.Model, urdf: Path, primitives: pin.GeometryModel) -> pin.GeometryModel:
+    """Visual model: the URDF's STL link meshes (the <collision> meshes, 280 kB) plus our tool primitives."""
+    share = next(p for p in urdf.parents if p.name == "share")
+    try:
+        meshes = pin.buildGeomFromUrdf(model, str(urdf), pin.GeometryType.COLLISION, package_dirs=[str(share)])
+    except (RuntimeError, ValueError) as exc:
+        raise ModelError(f"URDF file {urdf}: link meshes could not be loaded ({exc})") from exc
+    out = pin.GeometryModel()
+    for g in meshes.geometryObjects:
+        g = pin.GeometryObject(g)
+        g.meshColor = np.array([0.75, 0.75, 0.78, 1.0])
+        out.addGeometryObject(g)
+    for g in primitives.geometryObjects:
+        if not g.name.endswith("_link"):
+            out.addGeometryObject(pin.GeometryObject(g))
+    return out
+
+
+def load_ur5(tool: PalpationTool | None = None, urdf_path: str | Path | None = None,
+             mesh_visuals: bool = False) -> Robot:
+    """The UR5 with our palpation tool; `tool` sets the tool dimensions (default PalpationTool()).
+
+    mesh_visuals: draw the arm with example-robot-data's (light, STL) link meshes
+    instead of the collision capsules (visual model only; collision stays primitive).
+    """
     tool = PalpationTool() if tool is None else tool
     path = ur5_urdf_path() if urdf_path is None else Path(urdf_path)
     model = build_model_from_urdf(path)
@@ -181,6 +204,8 @@ def load_ur5(tool: PalpationTool | None = None, urdf_path: str | Path | None = N
     visual = copy_geometry(geom)
     k = visual.getGeometryId("ft_sensor")
     visual.geometryObjects[k].geometry = coal.Cylinder(t.sensor_radius, s)   # draw the round sensor
+    if mesh_visuals:
+        visual = _mesh_visuals(model, path, visual)
     robot = Robot(name="ur5", model=model, collision_model=geom, visual_model=visual,
                   tip_frame="tip", joint_names=JOINT_NAMES, q_min=Q_MIN.copy(), q_max=Q_MAX.copy(),
                   v_max=V_MAX.copy(), a_max=A_MAX.copy(), j_max=J_MAX.copy(), q_home=Q_HOME.copy(),

@@ -131,10 +131,18 @@ def _material(color) -> mg.MeshPhongMaterial:
     return mg.MeshPhongMaterial(color=_rgb_int(color), opacity=alpha, transparent=alpha < 1.0)
 
 
-def _set_coal(vis: meshcat.Visualizer, geom: coal.CollisionGeometry, color) -> None:
-    """Set meshcat objects under `vis` drawing the coal primitive `geom` in its own frame."""
+def _set_coal(vis: meshcat.Visualizer, geom: coal.CollisionGeometry, color, mesh_path: str = "",
+              mesh_scale: np.ndarray | None = None) -> None:
+    """Set meshcat objects under `vis` drawing the coal primitive `geom` (or an STL/DAE mesh file)."""
     mat = _material(color)
-    if isinstance(geom, coal.Capsule):
+    if mesh_path and Path(mesh_path).suffix.lower() in (".stl", ".dae", ".obj") and Path(mesh_path).is_file():
+        cls = {".stl": mg.StlMeshGeometry, ".dae": mg.DaeMeshGeometry, ".obj": mg.ObjMeshGeometry}
+        vis.set_object(cls[Path(mesh_path).suffix.lower()].from_file(mesh_path), mat)
+        S = np.eye(4)
+        if mesh_scale is not None:
+            S[:3, :3] = np.diag(np.asarray(mesh_scale, float))
+        vis.set_transform(S)
+    elif isinstance(geom, coal.Capsule):
         L = 2 * geom.halfLength
         vis["body"].set_object(mg.Cylinder(L, geom.radius), mat)
         vis["body"].set_transform(_Y_TO_Z)
@@ -163,7 +171,7 @@ def show_robot(vis: meshcat.Visualizer, robot: Robot, q: np.ndarray, prefix: str
     gm = robot.collision_model if collision else robot.visual_model
     for g in gm.geometryObjects:
         node = vis[f"{prefix}/{g.name}"]
-        _set_coal(node["shape"], g.geometry, g.meshColor)
+        _set_coal(node["shape"]["mesh"], g.geometry, g.meshColor, g.meshPath, g.meshScale)
         node["shape"].set_transform(g.placement.homogeneous)
     set_robot_configuration(vis, robot, q, prefix, collision)
 

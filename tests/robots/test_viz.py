@@ -87,3 +87,16 @@ def test_colormap_and_bad_inputs(ur5):
         show_scene(vis, Scene.default(ur5), np.zeros(5))
     with pytest.raises(RobotError, match="path points"):
         show_path(vis, np.array([[0.0, 0.0, np.nan], [1.0, 0, 0]]))
+
+
+def test_ur5_mesh_visuals_embed_the_stl_links():
+    from robots.ur5 import load_ur5
+    r = load_ur5(mesh_visuals=True)
+    vis = recorder()
+    show_robot(vis, r, r.q_home)
+    cmds = decoded_commands(vis.static_html())
+    meshes = [c for c in cmds if c["type"] == "set_object" and "_link_0" in c["path"]]
+    assert len(meshes) >= 6
+    assert any(c["object"]["geometries"][0].get("format") == "stl" for c in meshes)
+    # collision geometry stays primitive
+    assert all(g.meshPath == "" or g.name.startswith("ft") for g in r.collision_model.geometryObjects)
