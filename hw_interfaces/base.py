@@ -257,14 +257,14 @@ class Adapter:
     def measured_cp(self) -> tuple[np.ndarray, float]:
         """(4x4 pose of the tip in the base frame, t s), from the measured joints."""
         r = self.safety.read_state(self.timeout)
-        return self.robot.fk(r.q).copy(), r.t
+        return self.safety.fk(r.q).copy(), r.t
 
     def measured_cf(self) -> tuple[np.ndarray, float]:
         """(wrench (6,) [f N; tau N m], t s): what the environment exerts on the tool,
         bias removed, base axes, torque about the tip centre."""
         js = self.safety.read_state(self.timeout)
         w = self.safety.read_wrench(self.timeout)
-        return self.calibration.tip_wrench(w.wrench, self.robot.fk(js.q)), w.t
+        return self.calibration.tip_wrench(w.wrench, self.safety.fk(js.q)), w.t
 
     def setpoint_js(self) -> tuple[np.ndarray, float]:
         """(last joint setpoint sent, its time); the measured position if none yet."""
@@ -302,7 +302,7 @@ class Adapter:
         r = self.robot
         self.safety.check_static(q_goal, self.clock.now())  # NaN, joint limits, workspace
         self._cancel_move()
-        q0, _ = self.measured_js()
+        q0, _ = self.setpoint_js()  # the last setpoint, or the measured joints after a hold
         sp = plan_move(q0, q_goal, r.v_max, r.a_max, r.j_max, self.period)
         self._move = MoveHandle(self, q_goal, sp, self.spec.settle_tol)
         return self._move

@@ -16,6 +16,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product of two 3-vectors (np.cross costs ~20x more for one pair)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])
+
+
 def rot_z(angle: float) -> np.ndarray:
     """3x3 rotation about z by `angle` (rad)."""
     c, s = np.cos(angle), np.sin(angle)
@@ -39,7 +45,7 @@ class SensorMount:
                          point: np.ndarray) -> np.ndarray:
         """Sensor-frame wrench (6,) of a force (N, base axes) applied at `point` (base)."""
         R_bs, p_bs = self.sensor_pose(T_base_tip)
-        torque = np.cross(point - p_bs, force)
+        torque = cross3(point - p_bs, force)
         return np.concatenate([R_bs.T @ force, R_bs.T @ torque])
 
 
@@ -59,5 +65,5 @@ class ToolCalibration:
         R_bs, p_bs = self.mount.sensor_pose(T_base_tip)
         f = R_bs @ w[:3]
         tau_s = R_bs @ w[3:]
-        tau_tip = tau_s - np.cross(T_base_tip[:3, 3] - p_bs, f)
+        tau_tip = tau_s - cross3(T_base_tip[:3, 3] - p_bs, f)
         return np.concatenate([f, tau_tip])

@@ -76,12 +76,12 @@ def resample(t: np.ndarray, q: np.ndarray, period: float) -> np.ndarray:
 
 
 def dry_run(adapter: Adapter, trajectory: Any, *, approach: bool = True,
-            raise_on_stop: bool = False, approach_tol: float = 1e-3) -> DryRunReport:
+            raise_on_stop: bool = False) -> DryRunReport:
     """Execute `trajectory` (with `t` (M,) s and `q` (M, nq)) through `adapter`.
 
-    The adapter must be enabled. If the arm is more than `approach_tol` (inf-norm) away
-    from q[0], it first moves there with move_jp (`approach=True`) or raises
-    CommandError. Samples are resampled to the servo rate when needed. A SafetyStop
+    The adapter must be enabled. If the arm's setpoint is further from q[0] than the
+    safety layer's rest deadband, it first moves there with move_jp (`approach=True`)
+    or raises CommandError. Samples are resampled to the servo rate when needed. A SafetyStop
     ends the run: the report records it (`stop`, `completed=False`), or it is raised
     when `raise_on_stop`. The arm is held at the end and on any exception.
     """
@@ -100,12 +100,12 @@ def dry_run(adapter: Adapter, trajectory: Any, *, approach: bool = True,
     T = adapter.period
     if np.max(np.abs(np.diff(t) - T)) > 1e-6 * T:
         q = resample(t, q, T)
-    q_now, _ = adapter.measured_js()
-    if np.max(np.abs(q_now - q[0])) > approach_tol:
+    q_now, _ = adapter.setpoint_js()
+    gap = float(np.max(np.abs(q_now - q[0])))
+    if gap > adapter.safety.config.rest_deadband:
         if not approach:
-            raise CommandError(f"dry_run: the arm is {np.max(np.abs(q_now - q[0])):.3g} "
-                               "from the trajectory start; move there first or pass "
-                               "approach=True")
+            raise CommandError(f"dry_run: the arm's setpoint is {gap:.3g} from the "
+                               "trajectory start; move there first or pass approach=True")
         adapter.move_jp(q[0]).wait()
     m = len(q)
     ticks = np.full(m, np.nan)

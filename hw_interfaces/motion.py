@@ -42,7 +42,7 @@ def plan_move(q0: np.ndarray, q1: np.ndarray, v_max: np.ndarray, a_max: np.ndarr
 class MoveHandle:
     """A pending `move_jp`. The move advances while `wait()` runs (it streams the
     setpoints at the servo rate on the adapter's clock), then settles on the goal and
-    holds. `wait(timeout)` raises MotionTimeout (the arm held) when the goal is not
+    stays there (streaming stops; the last setpoint is the goal). `wait(timeout)` raises MotionTimeout (the arm held) when the goal is not
     reached in `timeout` seconds of the adapter's clock."""
 
     def __init__(self, adapter: "Adapter", q_goal: np.ndarray, setpoints: np.ndarray,
@@ -102,5 +102,5 @@ class MoveHandle:
             raise
         self.done = True
         a._move_finished(self)
-        a.hold()
+        a.safety.idle()
         return self

@@ -48,6 +48,8 @@ class SafetyConfig:
     `workspace`: (lo (3,), hi (3,)) box for the tip in the base frame.
     `velocity_margin`, `acceleration_margin`: tolerated factor over the robot's v_max,
     a_max (finite differences of a sampled trajectory overshoot the continuous peak).
+    `rest_deadband` (rad or m): a first step from rest is measured from the (noisy)
+    measured position; steps below this size are not counted as acceleration.
     """
 
     force_cap: float
@@ -58,6 +60,7 @@ class SafetyConfig:
     acceleration_margin: float = 1.25
     retract_distance: float = 0.005
     retract_speed: float = 0.02
+    rest_deadband: float = 1e-5
 
 
 def quat_xyzw(R: np.ndarray) -> tuple[float, float, float, float]:
@@ -102,6 +105,7 @@ class SafetyLayer:
         self._last_tick_t: Optional[float] = None
         self._last_tick: Optional[Tick] = None
         self.max_force = 0.0
+        self._fk_cache: dict[bytes, np.ndarray] = {}
         self._lo = np.asarray(config.workspace[0], dtype=float)
         self._hi = np.asarray(config.workspace[1], dtype=float)
         backend.set_tick_callback(self._on_tick)
@@ -109,6 +113,19 @@ class SafetyLayer:
     @property
     def name(self) -> str:
         return self._backend.name
+
+    def fk(self, q: np.ndarray) -> np.ndarray:
+        """Tip pose (4x4, base) of `q`, remembering the last two (a tick's q is asked for
+        by the monitor, measured_cp and measured_cf). Do not modify the result."""
+        key = q.tobytes()
+        cache = self._fk_cache
+        T = cache.get(key)
+        if T is None:
+            T = self.robot.fk(q).copy()
+            if len(cache) >= 2:
+                cache.pop(next(iter(cache)))
+            cache[key] = T
+        return T
 
     # ---- stops -----------------------------------------------------------------
     def _trip(self, exc: SafetyStop, pending: bool) -> SafetyStop:
@@ -193,7 +210,7 @@ class SafetyLayer:
         """Raise (after tripping) if `q` is not finite, outside the joint limits or puts the
         tip outside the workspace box."""
         r = self.robot
-        if not np.all(np.isfinite(q)):
+        if not np.isfinite(q).all():
             raise self._trip(NonFiniteCommandStop(
                 f"command contains NaN/Inf at joints {np.flatnonzero(~np.isfinite(q)).tolist()}; "
                 "refused and held: check the planner output", t), pending=False)
@@ -206,7 +223,7 @@ class SafetyLayer:
                 f"{r.q_max[j]:.5f}]; refused and held: plan within the robot's limits",
                 t, joint=j, value=float(q[j])), pending=False)
         p = r.fk(q)[:3, 3]
-        if np.any(p < self._lo) or np.any(p > self._hi):
+        if (p < self._lo).any() or (p > self._hi).any():
             raise self._trip(WorkspaceStop(
                 f"command puts the tip at {np.round(p, 4).tolist()} m, outside the workspace box "
                 f"{np.round(self._lo, 3).tolist()}..{np.round(self._hi, 3).tolist()}; refused "
@@ -227,8 +244,12 @@ class SafetyLayer:
                 f"joint {r.joint_names[j]} step {q[j] - q_ref[j]:+.5f} needs {abs(v[j]):.3f}/s "
                 f"> v_max {r.v_max[j]:.3f}/s within one {T * 1e3:.2f} ms period; refused and "
                 "held: stream a timed trajectory or use move_jp", t, joint=j), pending=False)
-        v_prev = self._v_cmd if t - self._t_cmd <= 1.5 * T else np.zeros(self.n_joints)
-        a = (v - v_prev) / T
+        if not self._streaming:  # from rest: the reference may be a noisy measurement
+            dq = q - q_ref
+            v = np.sign(dq) * np.maximum(np.abs(dq) - self.config.rest_deadband, 0.0) / T
+            a = v / T
+        else:
+            a = (v - self._v_cmd) / T
         abad = np.flatnonzero(np.abs(a) > r.a_max * self.config.acceleration_margin + r.j_max * T)
         if abad.size:
             j = int(abad[0])
@@ -237,7 +258,7 @@ class SafetyLayer:
                 f"{r.a_max[j]:.2f}/s^2; refused and held: time the trajectory with the "
                 "robot's limits", t, joint=j), pending=False)
         G, h = r.config_constraints(q_ref)
-        if G.size and np.any(G @ (q - q_ref) > h + 1e-9):
+        if G.size and (G @ (q - q_ref) > h + 1e-9).any():
             raise self._trip(ConfigLimitStop(
                 f"command violates {r.name}'s configuration constraints (G dq <= h) by "
                 f"{float(np.max(G @ (q - q_ref) - h)):.3g}; refused and held", t), pending=False)
@@ -246,6 +267,7 @@ class SafetyLayer:
     def send_joint_command(self, q: object, source: str = "user") -> np.ndarray:
         """Check then forward a position setpoint; returns the setpoint sent."""
         with self._lock:
+            self._backend.read_state()  # lets a lazy backend run its ticks up to now
             self.raise_if_stopped()
             arr = self.check_shape(q)
             t = self.clock.now()
@@ -270,6 +292,13 @@ class SafetyLayer:
             self._v_cmd = np.zeros(self.n_joints)
             if self._retract is None:
                 self._q_cmd = None
+
+    def idle(self) -> None:
+        """Stop streaming but keep the last setpoint (the arm settles on it): the end of
+        a move. The watchdog is disarmed until the next command."""
+        with self._lock:
+            self._streaming = False
+            self._v_cmd = np.zeros(self.n_joints)
 
     def set_enabled(self, on: bool, timeout: float = 1.0) -> None:
         with self._lock:
@@ -305,7 +334,7 @@ class SafetyLayer:
     def read_state(self, timeout: float = 0.1) -> JointReading:
         """Latest joint sample; SensorFaultStop for NaN/Inf, StaleDataStop when old."""
         r = self._backend.read_state(timeout)
-        if not np.all(np.isfinite(r.q)):
+        if not np.isfinite(r.q).all():
             raise self._trip(SensorFaultStop(f"non-finite joint reading at t={r.t:.4f} s; held",
                                              r.t), pending=False)
         self._check_fresh(r.t, "joint state")
@@ -314,7 +343,7 @@ class SafetyLayer:
     def read_wrench(self, timeout: float = 0.1) -> WrenchReading:
         """Latest raw F/T sample; SensorFaultStop for NaN/Inf, StaleDataStop when old."""
         r = self._backend.read_wrench(timeout)
-        if not np.all(np.isfinite(r.wrench)):
+        if not np.isfinite(r.wrench).all():
             raise self._trip(SensorFaultStop(f"non-finite force reading at t={r.t:.4f} s; held",
                                              r.t), pending=False)
         self._check_fresh(r.t, "force reading")
@@ -322,15 +351,15 @@ class SafetyLayer:
 
     # ---- the per-tick monitor -----------------------------------------------------
     def _force_of(self, tick: Tick) -> np.ndarray:
-        return self.calibration.tip_wrench(tick.wrench, self.robot.fk(tick.q))
+        return self.calibration.tip_wrench(tick.wrench, self.fk(tick.q))
 
     def _on_tick(self, tick: Tick) -> None:
         with self._lock:
             cfg = self.config
-            if not (np.all(np.isfinite(tick.q)) and np.all(np.isfinite(tick.wrench))):
+            if not (np.isfinite(tick.q).all() and np.isfinite(tick.wrench).all()):
                 if self.fault is None:
                     self._trip(SensorFaultStop(
-                        f"non-finite {'joint' if not np.all(np.isfinite(tick.q)) else 'force'} "
+                        f"non-finite {'joint' if not np.isfinite(tick.q).all() else 'force'} "
                         f"reading at t={tick.t:.4f} s; held at the last setpoint", tick.t),
                         pending=True)
                 return
@@ -342,7 +371,7 @@ class SafetyLayer:
                     f"periods); held", tick.t, gap=gap), pending=True)
             self._last_tick_t = tick.t
             self._last_tick = tick
-            T_tip = self.robot.fk(tick.q)
+            T_tip = self.fk(tick.q)
             w = self.calibration.tip_wrench(tick.wrench, T_tip)
             fn = float(np.linalg.norm(w[:3]))
             self.max_force = max(self.max_force, fn)
