@@ -18,24 +18,26 @@ from robots.robot import Robot
 KNOWN_ROBOTS: tuple[str, ...] = ("ur5", "dvrk_psm", "irep")
 
 
-def load_robot(name: str) -> Robot:
-    """The robot model called `name` ("ur5", "dvrk_psm" or "irep") with default parameters.
+def load_robot(name: str, **options) -> Robot:
+    """The robot model called `name` ("ur5", "dvrk_psm" or "irep").
 
+    `options` go to the model's loader (load_ur5(tool=, mesh_visuals=),
+    load_dvrk_psm(tip_radius=), load_irep(params=)); none gives the defaults.
     Raises ModelError for an unknown name (the message lists the known names).
     """
     key = str(name).strip().lower()
     if key == "ur5":
         from robots.ur5 import load_ur5
-        return load_ur5()
+        return load_ur5(**options)
     if key == "dvrk_psm":
         from robots.dvrk_psm import load_dvrk_psm
-        return load_dvrk_psm()
+        return load_dvrk_psm(**options)
     if key == "irep":
         try:
             from robots.irep import load_irep
         except ImportError as exc:  # pragma: no cover - depends on robots/irep.py being present
             raise ModelError(f"robot 'irep' is not available: robots/irep.py could not be imported ({exc})") from exc
-        return load_irep()
+        return load_irep(**options)
     raise ModelError(f"unknown robot {name!r}: known robots are {', '.join(KNOWN_ROBOTS)}")
 
 

@@ -182,3 +182,9 @@ def test_tip_radius_is_configurable():
     np.testing.assert_allclose(r.fk(q), dh_tip(q, 0.004), atol=1e-9)
     g = r.collision_model.geometryObjects[r.collision_model.getGeometryId("tip_sphere")]
     assert g.geometry.radius == pytest.approx(0.004)
+
+
+def test_load_robot_passes_options():
+    assert load_robot("dvrk_psm", tip_radius=0.003).tip_radius == 0.003
+    with pytest.raises(TypeError):
+        load_robot("dvrk_psm", no_such_option=1)
