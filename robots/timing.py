@@ -105,9 +105,12 @@ def time_waypoints(Q: np.ndarray, v_max: np.ndarray, a_max: np.ndarray, j_max: n
             ref_s.append(ss + s[i0])
             ref_sec.append(np.full(len(ss), k))
         rq, rqd, rqdd = np.vstack(ref_q), np.vstack(ref_qd), np.vstack(ref_qdd)
-        q, qd, qdd = _track(rq, rqd, rqdd, v_max, a_max, j_max, dt)
         M = len(rq)
-        err = float(np.max(np.abs(q[:M] - rq)))
+        for lookahead in (1, 3):
+            q, qd, qdd = _track(rq, rqd, rqdd, v_max, a_max, j_max, dt, lookahead)
+            err = float(np.max(np.abs(q[:M] - rq)))
+            if err <= tol:
+                break
         if _DEBUG:
             print(f"timing attempt {attempt}: speed scale {scale}, tracking error {err:.3g}")
         if err <= tol or attempt == max_retries:
@@ -206,8 +209,9 @@ def _section_reference(Q, s, v_max, a_max, j_max, dt, cap, kappa):
     return q, qd, qdd, ss + 0.0
 
 
-def _track(rq, rqd, rqdd, v_max, a_max, j_max, dt):
-    """ruckig online over all joints, each tick targeting the reference one tick ahead."""
+def _track(rq, rqd, rqdd, v_max, a_max, j_max, dt, lookahead: int = 1):
+    """ruckig online over all joints; each tick targets the reference ``lookahead`` ticks
+    ahead, to be reached in exactly that time (minimum duration)."""
     M, n = rq.shape
     otg = ruckig.Ruckig(n, dt)
     inp = ruckig.InputParameter(n)
@@ -215,10 +219,17 @@ def _track(rq, rqd, rqdd, v_max, a_max, j_max, dt):
     inp.max_velocity = v_max.tolist()
     inp.max_acceleration = a_max.tolist()
     inp.max_jerk = j_max.tolist()
-    inp.minimum_duration = dt
-    vt = np.clip(rqd, -0.999 * v_max, 0.999 * v_max).tolist()
-    at = np.clip(rqdd, -0.999 * a_max, 0.999 * a_max).tolist()
+    inp.minimum_duration = dt * lookahead
+    vt = np.clip(rqd, -0.999 * v_max, 0.999 * v_max)
+    at = np.clip(rqdd, -0.999 * a_max, 0.999 * a_max)
+    # Snap numerically-zero rates: ruckig's exact-duration profile for a joint that
+    # barely moves can fail (then all joints are synchronised to a longer profile).
+    vt[np.abs(vt) < 1e-9] = 0.0
+    at[np.abs(at) < 1e-9] = 0.0
+    L = lookahead - 1
     pt = rq.tolist()
+    vt = vt.tolist()
+    at = at.tolist()
     inp.current_position = pt[0]
     inp.current_velocity = vt[0]
     inp.current_acceleration = at[0]
@@ -226,9 +237,10 @@ def _track(rq, rqd, rqdd, v_max, a_max, j_max, dt):
     qd = [vt[0]]
     qdd = [at[0]]
     for k in range(1, M):
-        inp.target_position = pt[k]
-        inp.target_velocity = vt[k]
-        inp.target_acceleration = at[k]
+        kk = k + L if k + L < M else M - 1
+        inp.target_position = pt[kk]
+        inp.target_velocity = vt[kk]
+        inp.target_acceleration = at[kk]
         res = otg.update(inp, out)
         if res not in _OK:
             raise JointLimitError(f"ruckig could not follow the reference at sample {k} ({res}): "

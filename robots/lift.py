@@ -1,0 +1,228 @@
+"""Lift a surface path (chart coordinates) to a timed joint trajectory.
+
+chart path (N, 2) m -> dense chart polyline (``spacing``) -> tip targets in the base
+frame (tip centre at point(uv) + normal (r - depth), tool z along -normal) ->
+approach from ``approach_height`` above the first point, palpation along the path,
+retract above the last point -> joint waypoints by the IK (warm-started along the
+path, collision dampers with the scene) -> timed by ``robots.timing`` at the robot's
+servo rate, at rest at the start, at the bottom of the approach, at the end of the
+palpation and at the end.
+
+Contact convention (shared with the sim backends): the tip sphere of radius
+r = robot.tip_radius touches the surface when its centre is at height r; lifting at
+``depth`` puts the centre at height r - depth.
+
+Errors name the waypoint and the cause: PathError (NaN, outside the chart, bad
+shape), UnreachableError (IK residual), CollisionError (an obstacle within the
+margin), JointLimitError (timing).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .collision import DistanceModel
+from .errors import CollisionError, JointLimitError, PathError, UnreachableError
+from .ik import DiffIK, solve_ik
+from .robot import Robot
+from .timing import time_waypoints
+
+__all__ = ["JointTrajectory", "lift_path", "PHASES"]
+
+PHASES = ("approach", "palpate", "retract")
+
+
+@dataclass
+class JointTrajectory:
+    """A timed joint trajectory sampled at ``1 / dt`` Hz (all in the robot base frame).
+
+    t (M,) s; q, qd, qdd (M, nq) joint position / velocity / acceleration; tip (M, 3)
+    planned tip-centre positions (m); uv (M, 2) planned chart point (the path point
+    the tip is over); phase (M,) int index into ``phases``; waypoints (K, nq) the IK
+    joint waypoints; tracking_error: max joint deviation from the spline through the
+    waypoints.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    tip: np.ndarray
+    uv: np.ndarray
+    phase: np.ndarray
+    robot_name: str
+    dt: float
+    depth: float
+    waypoints: np.ndarray
+    tracking_error: float
+    phases: tuple[str, ...] = field(default=PHASES)
+
+    @property
+    def duration(self) -> float:
+        """Duration (s)."""
+        return float(self.t[-1] - self.t[0])
+
+    def mask(self, phase: str) -> np.ndarray:
+        """Boolean (M,) of the samples in ``phase`` ("approach", "palpate" or "retract")."""
+        if phase not in self.phases:
+            raise ValueError(f"unknown phase {phase!r}: one of {self.phases}")
+        return self.phase == self.phases.index(phase)
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+
+def _densify(uv: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """Chart polyline resampled at <= spacing; returns (dense uv, index of the source segment)."""
+    if len(uv) == 1:
+        return uv.copy(), np.zeros(1, dtype=int)
+    seg = np.diff(uv, axis=0)
+    L = np.linalg.norm(seg, axis=1)
+    n = np.maximum(1, np.ceil(L / spacing).astype(int))
+    pts, src = [uv[:1]], [np.zeros(1, dtype=int)]
+    for i in range(len(seg)):
+        if L[i] == 0.0:
+            continue
+        f = np.arange(1, n[i] + 1)[:, None] / n[i]
+        pts.append(uv[i] + f * seg[i])
+        src.append(np.full(n[i], i + 1))
+    return np.vstack(pts), np.concatenate(src)
+
+
+def lift_path(robot: Robot, scene, path_uv: np.ndarray, depth: float = 0.003,
+              approach_height: float = 0.01, speed: float = 0.01, approach_speed: float | None = None,
+              q0: np.ndarray | None = None, spacing: float = 0.001, tol_pos: float = 2e-5,
+              tol_ang: float = float(np.deg2rad(0.5)), clearance: float = 0.0005,
+              check_every: int = 5) -> JointTrajectory:
+    """Timed joint trajectory that presses the tip ``depth`` (m) into the surface along ``path_uv``.
+
+    path_uv (N, 2) chart points (m, the scene surface's chart), visited in order at
+    ``speed`` (m/s of the tip); approach and retract along the normal from
+    ``approach_height`` (m, sphere above the surface) at ``approach_speed``
+    (default ``speed``). ``q0``: IK seed for the first point (default robot.q_home).
+    The IK keeps pairs ``scene.margin + clearance`` apart so that the samples between
+    waypoints stay above the margin; every ``check_every``-th sample is verified.
+    """
+    uv = np.asarray(path_uv, dtype=float)
+    if uv.ndim == 1 and uv.shape == (2,):
+        uv = uv[None, :]
+    if uv.ndim != 2 or uv.shape[1] != 2 or uv.shape[0] < 1:
+        raise PathError(f"path_uv must be an (N, 2) array of chart points in metres, got shape {uv.shape}")
+    bad = np.flatnonzero(~np.all(np.isfinite(uv), axis=1))
+    if bad.size:
+        raise PathError(f"path waypoint {bad[0]} is not finite ({uv[bad[0]]}): remove NaN/inf from the path")
+    surf = scene.surface
+    inside = np.asarray(surf.contains(uv, tol=1e-9))
+    if not np.all(inside):
+        k = int(np.flatnonzero(~inside)[0])
+        raise PathError(f"path waypoint {k} at uv={uv[k]} m is outside the chart [0, {surf.extent[0]}] x "
+                        f"[0, {surf.extent[1]}] m: clip the path to the organ surface")
+    for name, val in (("depth", depth), ("approach_height", approach_height), ("speed", speed),
+                      ("spacing", spacing)):
+        if not np.isfinite(val) or val < 0 or (name in ("speed", "spacing") and val == 0):
+            raise PathError(f"{name} must be a positive finite number (SI units), got {val}")
+    r = robot.tip_radius
+    a_speed = speed if approach_speed is None else float(approach_speed)
+
+    # --- tip targets: approach (down the normal), palpation, retract (up the normal)
+    duv, src = _densify(uv, spacing)
+    P = surf.point(duv) + surf.normal(duv) * (r - depth)
+    Z = -surf.normal(duv)
+    rise = approach_height + depth
+    n_ap = max(2, int(np.ceil(rise / spacing)) + 1)
+    h = np.linspace(rise, 0.0, n_ap)[:, None]
+    ap = P[0] - Z[0] * h
+    re = P[-1] - Z[-1] * h[::-1]
+    tips = np.vstack([ap, P[1:], re[1:]]) if len(P) > 1 else np.vstack([ap, re[1:]])
+    axes = np.vstack([np.repeat(Z[:1], n_ap, 0), Z[1:], np.repeat(Z[-1:], n_ap - 1, 0)])
+    chart = np.vstack([np.repeat(duv[:1], n_ap, 0), duv[1:], np.repeat(duv[-1:], n_ap - 1, 0)])
+    i_bottom = n_ap - 1                       # first palpation waypoint
+    i_top = i_bottom + len(P) - 1             # last palpation waypoint
+    phase_of = np.zeros(len(tips), dtype=int)
+    phase_of[i_bottom:i_top + 1] = 1
+    phase_of[i_top + 1:] = 2
+
+    def where(i: int) -> str:
+        if phase_of[i] == 1:
+            return (f"palpation waypoint {i - i_bottom} (path waypoint {int(src[i - i_bottom])}, "
+                    f"uv={np.round(chart[i], 5)} m)")
+        return f"{PHASES[phase_of[i]]} waypoint {i if phase_of[i] == 0 else i - i_top}"
+
+    # --- joint waypoints by the IK
+    margin = scene.margin
+    dm = DistanceModel.from_scene(robot, scene)
+    seed_ik = DiffIK(robot, scene, dt=0.2, margin=margin + clearance, distance_model=dm)
+    track_ik = DiffIK(robot, scene, dt=0.05, margin=margin + clearance, distance_model=dm,
+                      limit_margin=1e-4)
+    Q = np.empty((len(tips), robot.nq))
+    q = np.array(robot.q_home if q0 is None else q0, dtype=float)
+    for i in range(len(tips)):
+        target = (tips[i], axes[i])
+        try:
+            q = solve_ik(robot, None, target, q, tol_pos=tol_pos, tol_ang=tol_ang,
+                         ik=seed_ik if i == 0 else track_ik, max_iters=300 if i == 0 else 60,
+                         check_collision=False)
+        except UnreachableError as exc:
+            d = dm.distances(q)
+            k = int(np.argmin(d)) if d.size else -1
+            if d.size and d[k] < margin + clearance + 1e-4:
+                a, b = dm.pair_names[k]
+                raise CollisionError(f"{where(i)}: the target is blocked by {b!r} ({a!r} is "
+                                     f"{d[k] * 1e3:.2f} mm away, margin {margin * 1e3:.2f} mm); move the "
+                                     f"path away from the obstacle") from exc
+            raise UnreachableError(f"{where(i)} cannot be reached: {exc}") from exc
+        Q[i] = q
+    d_min = _min_distance(dm, Q)
+    if d_min[0] < margin:
+        i = d_min[1]
+        raise CollisionError(f"{where(i)}: distance {d_min[0] * 1e3:.2f} mm below the margin "
+                             f"{margin * 1e3:.2f} mm ({dm.pair_names[d_min[2]]})")
+
+    # --- timing: rest at the start, bottom of the approach, end of palpation and end
+    seg = np.linalg.norm(np.diff(tips, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    stops = (i_bottom, i_top) if i_top > i_bottom else (i_bottom,)
+    caps = [a_speed, speed, a_speed] if i_top > i_bottom else [a_speed, a_speed]
+    tp = time_waypoints(Q, robot.v_max, robot.a_max, robot.j_max, robot.servo_rate, s=s,
+                        speed=caps, stops=stops)
+    # Planned tip / chart point at each sample (interpolated along the tip polyline by s).
+    tip = np.column_stack([np.interp(tp.s, s, tips[:, c]) for c in range(3)])
+    uv_t = np.column_stack([np.interp(tp.s, s, chart[:, c]) for c in range(2)])
+    # Sections of the timing are the phases (rest between them).
+    phase = tp.section.copy() if i_top > i_bottom else np.where(tp.section == 0, 0, 2)
+
+    # --- verify the samples: joint limits and collision margin
+    lo, hi = robot.q_min - 1e-9, robot.q_max + 1e-9
+    out = np.flatnonzero(np.any((tp.q < lo) | (tp.q > hi), axis=1))
+    if out.size:
+        raise JointLimitError(f"trajectory sample {out[0]} (t={tp.t[out[0]]:.3f} s) leaves the joint limits: "
+                              f"q={tp.q[out[0]]}")
+    if type(robot).within_limits is not Robot.within_limits:
+        for k in range(0, len(tp.q), check_every):
+            if not robot.within_limits(tp.q[k], tol=1e-6):
+                raise JointLimitError(f"trajectory sample {k} (t={tp.t[k]:.3f} s) violates "
+                                      f"{robot.name}'s configuration limits")
+    idx = np.unique(np.concatenate([np.arange(0, len(tp.q), max(1, check_every)), [len(tp.q) - 1]]))
+    d_min = _min_distance(dm, tp.q[idx])
+    if d_min[0] < margin:
+        k = int(idx[d_min[1]])
+        raise CollisionError(f"trajectory sample {k} (t={tp.t[k]:.3f} s): distance {d_min[0] * 1e3:.2f} mm "
+                             f"below the margin {margin * 1e3:.2f} mm ({dm.pair_names[d_min[2]]}); "
+                             f"increase `clearance` or move the path away from the obstacle")
+    return JointTrajectory(t=tp.t, q=tp.q, qd=tp.qd, qdd=tp.qdd, tip=tip, uv=uv_t, phase=phase,
+                           robot_name=robot.name, dt=1.0 / robot.servo_rate, depth=float(depth),
+                           waypoints=Q, tracking_error=tp.tracking_error)
+
+
+def _min_distance(dm: DistanceModel, Q: np.ndarray) -> tuple[float, int, int]:
+    """(smallest distance, row of Q, pair index) over the joint vectors Q."""
+    if dm.n_pairs == 0:
+        return np.inf, 0, 0
+    best = (np.inf, 0, 0)
+    for i, q in enumerate(Q):
+        d = dm.distances(q)
+        k = int(np.argmin(d))
+        if d[k] < best[0]:
+            best = (float(d[k]), i, k)
+    return best
