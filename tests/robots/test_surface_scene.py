@@ -291,3 +291,19 @@ def test_irep_default_scene_in_front_of_the_tip():
     # radius) the distal segment comes within ~2 mm of the tissue at 3 mm indentation,
     # inside the 5 mm margin; that is the IREP geometry's limit, not the placement's.
     check_grid_reachable(robot, scene, n=3, collision=False)
+
+
+@pytest.mark.skipif(not HAVE_IREP, reason="robots/irep.py (the IREP model) is not present yet")
+def test_irep_distance_jacobian_through_pin_q():
+    robot = load_robot("irep")
+    scene = Scene.default(robot, curved=True)
+    h = 1e-6
+    q = np.array(robot.q_home, float) + np.array([0.01, 0.1, 0.05, -0.05, 0.1, 0.05])
+    dist, J = scene.distance_jacobian(robot, q)
+    assert J.shape == (len(dist.pairs), robot.nq) and len(dist.pairs) > 0
+    Jfd = np.zeros_like(J)
+    for k in range(robot.nq):
+        dq = np.zeros(robot.nq)
+        dq[k] = h
+        Jfd[:, k] = (scene.distances(robot, q + dq).d - scene.distances(robot, q - dq).d) / (2 * h)
+    np.testing.assert_allclose(J, Jfd, atol=1e-6)
