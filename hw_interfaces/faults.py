@@ -1,7 +1,8 @@
 """Fault injection: a backend wrapper that drops, delays and corrupts packets.
 
 `FaultInjector(backend, FaultConfig(...))` sits between the safety layer and a backend
-(sim or real) and, from `start` (s) on:
+(sim or real) and, from `start` (s) on (the times of `spikes`, `nan_at` and
+`unresponsive_after` count from `start`):
 
 - drops commands with probability `drop_commands` and readings / ticks with
   probability `drop_readings` (a dropped reading repeats the previous one, with its
@@ -64,7 +65,7 @@ class FaultInjector(BackendWrapper):
 
     def _dead(self) -> bool:
         u = self.config.unresponsive_after
-        return u is not None and self.clock.now() >= u
+        return u is not None and self.clock.now() >= self.config.start + u
 
     def _timeout(self, what: str, timeout: float) -> None:
         self.clock.sleep(timeout)
@@ -79,16 +80,16 @@ class FaultInjector(BackendWrapper):
     def _on_inner_tick(self, tick: Tick) -> None:
         cfg, T = self.config, self.period
         u = cfg.unresponsive_after
-        if u is not None and tick.t >= u:
+        if u is not None and tick.t >= cfg.start + u:
             return
         while self._cmds and self._cmds[0][0] <= tick.t + 1e-12:
             self.inner.send_joint_command(self._cmds.popleft()[1])
         if self._active(tick.t):
-            if self._hit(tick.t, cfg.spikes, T):
+            if self._hit(tick.t - cfg.start, cfg.spikes, T):
                 w = tick.wrench.copy()
                 w[2] += cfg.spike_force
                 tick = Tick(tick.t, tick.q, tick.qd, w)
-            if self._hit(tick.t, cfg.nan_at, T):
+            if self._hit(tick.t - cfg.start, cfg.nan_at, T):
                 tick = Tick(tick.t, np.full_like(tick.q, np.nan), tick.qd,
                             np.full_like(tick.wrench, np.nan))
         self._late.append(tick)

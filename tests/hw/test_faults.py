@@ -1,0 +1,137 @@
+"""Fault injection: every fault ends with the arm held (or braked) and the log readable."""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from hw_interfaces import (BackendTimeout, FaultConfig, ForceCapStop, OperatingState,
+                           SensorFaultStop, StaleDataStop, connect, dry_run, read_log)
+
+from conftest import InclusionTissue, UniformTissue, press_config, quintic_trajectory
+
+
+def _run(platform, tmp_path, faults=None, tissue=None, depth=None, fraction=0.3):
+    path = tmp_path / "log.mcap"
+    arm = connect(platform, tissue=tissue or UniformTissue(500.0), log=path,
+                  faults=FaultConfig())
+    with arm:
+        if faults is not None:  # faults start `faults.start` after homing
+            arm.safety._backend.config = replace(faults, start=arm.clock.now() + faults.start)
+        r = arm.robot
+        if depth is None:
+            goal = r.q_home + 0.02 * (r.q_max - r.q_min) * 0.1
+        else:
+            goal = press_config(arm, depth)
+        rep = dry_run(arm, quintic_trajectory(r.q_home, goal, r, arm.period, fraction))
+        sim = arm.safety._backend.inner
+        arm.clock.sleep(0.6)  # long enough for any retraction to finish
+        sim.read_state()
+        q1 = sim.true_q
+        arm.clock.sleep(0.1)
+        sim.read_state()
+        q2 = sim.true_q
+        state = arm.operating_state
+    log = read_log(path)
+    return rep, state, np.max(np.abs(q2 - q1)), log, arm
+
+
+def _assert_log_intact(log, arm, cause=None):
+    assert log.complete
+    a = arm.spec.arm_name
+    assert len(log[f"/{a}/measured_js"]["t"]) > 10
+    assert np.all(np.diff(log[f"/{a}/servo_jp"]["t"]) >= 0)
+    if cause is not None:
+        assert cause in log[f"/{a}/safety"]["cause"].tolist()
+
+
+@pytest.mark.parametrize("platform", ["ur5", "dvrk_psm"])
+def test_occasional_dropped_packets_are_tolerated(platform, tmp_path):
+    base, *_ = _run(platform, tmp_path / "a")
+    rep, state, drift, log, arm = _run(platform, tmp_path / "b",
+                                        FaultConfig(seed=3, drop_commands=0.1, drop_readings=0.1))
+    assert rep.ok and state is OperatingState.ENABLED
+    inj = arm.safety._backend
+    assert inj.n_dropped_commands > 0 and inj.n_dropped_readings > 0
+    assert rep.max_tracking_error < 5 * base.max_tracking_error + 1e-4
+    _assert_log_intact(log, arm)
+
+
+def test_heavy_packet_loss_is_a_stale_data_stop(tmp_path):
+    rep, state, drift, log, arm = _run("dvrk_psm", tmp_path,
+                                        FaultConfig(seed=1, start=0.02, drop_readings=0.95))
+    assert isinstance(rep.stop, StaleDataStop) and state is OperatingState.FAULT
+    assert drift < 1e-4
+    _assert_log_intact(log, arm, "stale_data")
+
+
+@pytest.mark.parametrize("platform", ["ur5", "irep"])
+def test_late_packets(platform, tmp_path):
+    base, *_ = _run(platform, tmp_path / "a")
+    rep, state, _, log, arm = _run(platform, tmp_path / "b",
+                                   FaultConfig(late_commands=2, late_readings=2))
+    assert rep.ok  # a little lateness: tracked, with a larger error
+    assert rep.max_tracking_error > base.max_tracking_error
+    _assert_log_intact(log, arm)
+    stale = arm.spec.stale_periods
+    rep, state, drift, log, arm = _run(platform, tmp_path / "c",
+                                       FaultConfig(start=0.01, late_readings=stale + 3))
+    assert isinstance(rep.stop, StaleDataStop) and state is OperatingState.FAULT
+    assert drift < 1e-4
+    _assert_log_intact(log, arm, "stale_data")
+
+
+def test_sensor_spike_trips_the_force_cap_and_retracts(tmp_path):
+    rep, state, drift, log, arm = _run("dvrk_psm", tmp_path,
+                                       FaultConfig(spikes=(0.02,), spike_force=50.0))
+    assert isinstance(rep.stop, ForceCapStop) and state is OperatingState.FAULT
+    assert rep.stop.t == pytest.approx(arm.safety.events[0].t)
+    assert drift < 1e-4  # the retraction is over and the arm holds
+    raw_z = log["/PSM1/measured_cf"]["raw"][:, 2]
+    assert raw_z.max() > 40.0  # the spike is in the log
+    _assert_log_intact(log, arm, "force_cap")
+
+
+@pytest.mark.parametrize("platform", ["ur5", "irep"])
+def test_nan_readings_are_a_sensor_fault(platform, tmp_path):
+    rep, state, drift, log, arm = _run(platform, tmp_path, FaultConfig(nan_at=(0.03,)))
+    assert isinstance(rep.stop, SensorFaultStop) and state is OperatingState.FAULT
+    assert drift < 1e-4
+    _assert_log_intact(log, arm, "sensor_fault")
+
+
+@pytest.mark.parametrize("platform", ["ur5", "dvrk_psm", "irep"])
+def test_inclusion_too_stiff_for_the_depth(platform, tmp_path):
+    probe = connect(platform)
+    cap, k0 = probe.robot.force_cap, 0.3 * probe.robot.force_cap / 0.002
+    probe.close()
+    centre = np.array([0.5, 0.5])  # chart fraction; the home tip is above the centre
+    rep_host, state, _, log, arm = _run(
+        platform, tmp_path / "a", depth=0.002,
+        tissue=InclusionTissue(k0, 50 * k0, centre * 10, 0.001))  # inclusion off the chart
+    assert rep_host.ok and 0.2 * cap < rep_host.max_force < 0.5 * cap
+    e = np.array(arm.scene.surface.extent)
+    rep, state, drift, log, arm = _run(
+        platform, tmp_path / "b", depth=0.002,
+        tissue=InclusionTissue(k0, 50 * k0, centre * e, 0.25 * e.min()))
+    assert isinstance(rep.stop, ForceCapStop) and state is OperatingState.FAULT
+    assert drift < 1e-4
+    _assert_log_intact(log, arm, "force_cap")
+
+
+@pytest.mark.parametrize("platform", ["ur5", "dvrk_psm", "irep"])
+def test_backend_that_stops_answering_times_out(platform, tmp_path):
+    path = tmp_path / "log.mcap"
+    with connect(platform, log=path, faults=FaultConfig(unresponsive_after=1e9)) as arm:
+        t_dead = arm.clock.now() + 0.01
+        arm.safety._backend.config = FaultConfig(unresponsive_after=t_dead)
+        r = arm.robot
+        h = arm.move_jp(r.q_home + 0.05 * (r.q_max - r.q_min) * 0.1)
+        with pytest.raises(BackendTimeout, match="did not answer .* within 100.0 ms"):
+            h.wait()
+        assert arm.clock.now() < t_dead + 1.0  # bounded: no hang
+        with pytest.raises(BackendTimeout):
+            arm.measured_js()
+    log = read_log(path)  # the context exit still closed the log
+    assert log.complete and len(log[f"/{arm.spec.arm_name}/servo_jp"]["t"]) > 0
