@@ -166,9 +166,8 @@ class DiffIK:
         self._G = np.zeros((m, n))
         self._lo = np.full(n + m, -_INF)
         self._hi = np.full(n + m, _INF)
-        self._reg = (posture_weight + self.damping) * np.eye(n)
-        self._wpost_gain = posture_weight * gain
         self._n = n
+        self.set_posture_weight(posture_weight)
         self._W = np.zeros((6, 6))
         self._W[:3, :3] = position_weight * np.eye(3)
         self._wa_eye = axis_weight * np.eye(3)
@@ -185,6 +184,12 @@ class DiffIK:
         self._data = self.barrier.distance_model.data if self.barrier is not None else robot.model.createData()
         self._use_roll = False
         self.T: np.ndarray | None = None      # tip pose at the last step's q
+
+    def set_posture_weight(self, weight: float) -> None:
+        """Posture-task weight (rad^-2); 0 removes its bias on the task solution."""
+        self.posture.weight = float(weight)
+        self._reg = (self.posture.weight + self.damping) * np.eye(self._n)
+        self._wpost_gain = self.posture.weight * self.posture.gain
 
     # ------------------------------------------------------------------ targets
     def set_target(self, target) -> None:
@@ -328,20 +333,29 @@ def solve_ik(robot: Robot, scene, target, q0: np.ndarray | None = None, tol_pos:
     best = np.inf
     stall = 0
     e_p = e_a = np.inf
-    for it in range(max_iters):
-        e_p, e_a = ik.errors(q)
-        if e_p <= tol_pos and e_a <= tol_ang:
-            if check_collision and ik.barrier is not None:
-                ik.barrier.check(q, where=f"IK solution for target p={np.round(ik.position.target, 4)}: ")
-            return q
-        score = e_p + 0.1 * e_a
-        if score < best * 0.999:
-            best, stall = score, 0
-        else:
-            stall += 1
-            if stall >= 20:
-                break
-        q = q + ik.step(q)
+    w_post = ik.posture.weight
+    polishing = False
+    try:
+        for it in range(max_iters):
+            e_p, e_a = ik.errors(q)
+            if e_p <= tol_pos and e_a <= tol_ang:
+                if check_collision and ik.barrier is not None:
+                    ik.barrier.check(q, where=f"IK solution for target p={np.round(ik.position.target, 4)}: ")
+                return q
+            score = e_p + 0.1 * e_a
+            if score < best * 0.999:
+                best, stall = score, 0
+            else:
+                stall += 1
+                if stall >= 10 and not polishing and w_post > 0:
+                    # The posture term biases the fixed point: polish without it.
+                    ik.set_posture_weight(0.0)
+                    polishing, stall = True, 0
+                elif stall >= 20:
+                    break
+            q = q + ik.step(q)
+    finally:
+        ik.set_posture_weight(w_post)
     raise UnreachableError(
         f"IK cannot reach target p={np.round(ik.position.target, 5)} m, z={np.round(ik.axis.target, 4)}: "
         f"residual {e_p * 1e3:.3f} mm / {np.rad2deg(e_a):.2f} deg after {it + 1} iterations "

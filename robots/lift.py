@@ -166,7 +166,7 @@ def lift_path(robot: Robot, scene, path_uv: np.ndarray, depth: float = 0.003,
         except UnreachableError as exc:
             d = dm.distances(q)
             k = int(np.argmin(d)) if d.size else -1
-            if d.size and d[k] < margin + clearance + 1e-4:
+            if d.size and d[k] < margin + clearance + 1e-3:
                 a, b = dm.pair_names[k]
                 raise CollisionError(f"{where(i)}: the target is blocked by {b!r} ({a!r} is "
                                      f"{d[k] * 1e3:.2f} mm away, margin {margin * 1e3:.2f} mm); move the "
