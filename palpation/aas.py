@@ -9,6 +9,13 @@ measurement y*_j would make found (REFERENCE section 2):
     P   = Phi((s (mu_g - tau) - beta' Phi^-1(theta)) / nu)
 
 C is kept incrementally: C -= w q^T per observation (O(GN)), never recomputed.
+
+`exploration` (gamma in [0, 1]) tempers the look-ahead variance,
+V_gamma = V^(1 - gamma) (sf^2 + sn^2)^gamma: gamma = 0 is the exact one-step
+look-ahead; gamma = 1 is what the original code computed by accident (the prior V
+cached forever), which spreads probes away from data. Measured on the paper's
+randomized protocol (100 runs, benchmarks/recall_discrete.py), gamma = 0.5 raises mean
+recall at 10/20/30 probes over gamma = 0 (0.44/0.71/0.90 -> 0.47/0.76/0.91): the default.
 """
 from __future__ import annotations
 
@@ -30,8 +37,12 @@ class ActiveAreaSearch(Acquisition):
 
     name = "aas"
 
-    def __init__(self, belief: Belief, tau: float = 1.0, theta: float = 0.8, sign: float = 1.0) -> None:
+    def __init__(self, belief: Belief, tau: float = 1.0, theta: float = 0.8, sign: float = 1.0,
+                 exploration: float = 0.5) -> None:
         super().__init__(belief)
+        if not 0.0 <= exploration <= 1.0:
+            raise ConfigError(f"exploration must be in [0, 1], got {exploration!r}")
+        self.exploration = float(exploration)
         if not 0.5 <= theta < 1.0:
             raise ConfigError(f"theta must be in [0.5, 1), got {theta!r}")
         if sign not in (1.0, -1.0, 1, -1):
@@ -39,30 +50,24 @@ class ActiveAreaSearch(Acquisition):
         self.tau, self.theta, self.sign = float(tau), float(theta), float(sign)
         self._c = float(ndtri(theta))
         r = belief.regions
-        self.C = belief.kernel.region_cov(r.lo, r.hi, belief.grid.points)   # (G, N), no data yet
-        for _ in range(belief.gp.n):                                          # attach mid-search
+        if belief.gp.n:
             raise ConfigError("create the AAS acquisition before the first observation")
+        self.C = belief.kernel.region_cov(r.lo, r.hi, belief.grid.points)   # (G, N), no data yet
+        self.reported = np.zeros(len(r), dtype=bool)
 
     def observe(self, u: Update) -> None:
         w, q = self.belief.region_post.w, self.belief.post.q
         self.C -= np.outer(w, q)
+        self.reported |= self.belief.region_post.found(self.tau, self.theta, self.sign)
 
     def found(self) -> np.ndarray:
-        """(G,) regions already found."""
-        return self.belief.region_post.found(self.tau, self.theta, self.sign)
+        """(G,) regions found so far (once found, a region's reward is collected)."""
+        return self.reported
 
-    def region_gain(self) -> np.ndarray:
-        """(G_open, N) probability that measuring at each candidate finds each open region;
-        the open regions are those not yet found, in order."""
-        b = self.belief
-        rp = b.region_post
-        open_ = ~self.found()
-        V = b.post.var + b.noise_sd ** 2
-        inv_sd = (1.0 / np.sqrt(np.maximum(V, 1e-300))).astype(np.float32)
-        a = (self.sign * (rp.mu[open_] - self.tau)).astype(np.float32)[:, None]
-        beta2 = rp.beta2[open_].astype(np.float32)[:, None]
-        nu = np.abs(self.C[open_]).astype(np.float32)
-        nu *= inv_sd
+    def _gain(self, a: np.ndarray, beta2: np.ndarray, nu2: np.ndarray) -> np.ndarray:
+        """Phi((a - beta' c) / nu) with beta'^2 = max(beta2 - nu2, 0), in float32;
+        a, beta2 (G, 1), nu2 (G, N) is overwritten."""
+        nu = np.sqrt(nu2, out=nu2)
         bp = np.square(nu)
         np.subtract(beta2, bp, out=bp)
         np.maximum(bp, 0.0, out=bp)
@@ -70,11 +75,25 @@ class ActiveAreaSearch(Acquisition):
         bp *= np.float32(-self._c)
         bp += a
         np.maximum(nu, np.float32(1e-30), out=nu)
-        bp /= nu                                     # bp is now the argument of Phi
+        bp /= nu                                     # the argument of Phi
         P = np.zeros(bp.shape)
         live = bp > _ARG_FLOOR
         P[live] = ndtr(bp[live].astype(np.float64))
         return P
+
+    def region_gain(self) -> np.ndarray:
+        """(G_open, N) probability that measuring at each candidate finds each open region;
+        the open regions are those not yet found, in order."""
+        b = self.belief
+        rp = b.region_post
+        open_ = ~self.found()
+        sn2 = b.noise_sd ** 2
+        V = (b.post.var + sn2) ** (1 - self.exploration) * (b.kernel.variance + sn2) ** self.exploration
+        a = (self.sign * (rp.mu[open_] - self.tau)).astype(np.float32)[:, None]
+        beta2 = rp.beta2[open_].astype(np.float32)[:, None]
+        nu2 = np.square(self.C[open_].astype(np.float32))
+        nu2 /= V.astype(np.float32)
+        return self._gain(a, beta2, nu2)
 
     def scores(self) -> np.ndarray:
         return self.region_gain().sum(axis=0)

@@ -85,14 +85,19 @@ class SearchState:
     recall: list = field(default_factory=list)
     precision: list = field(default_factory=list)
     path: list = field(default_factory=list)
+    claimed: np.ndarray | None = None
 
     @property
     def n(self) -> int:
         return len(self.values)
 
     def found(self) -> np.ndarray:
+        """(G,) regions reported so far: once the posterior says found, a region stays
+        reported (Ma et al.'s active search collects each region once)."""
         o = self.options
-        return self.belief.region_post.found(o["tau"], o["theta"])
+        now = self.belief.region_post.found(o["tau"], o["theta"])
+        self.claimed = now if self.claimed is None else self.claimed | now
+        return self.claimed
 
     def measure(self, x: np.ndarray) -> float:
         """Press at commanded chart point x (m): the robot lands within position_sd of it,

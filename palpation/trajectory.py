@@ -297,16 +297,16 @@ class TrajectoryPlanner:
         return self._cost_fn(self._sampler(acq), start, float(t_elapsed))(np.atleast_2d(z))
 
     def _fallback_plans(self) -> np.ndarray:
-        """Slow constant-turn plans (v = v_min) tried when CE found nothing feasible.
+        """The two slowest full turns (v_min, w = +-w_max), tried when CE found nothing feasible.
 
-        They are checked without the terminal margin: the full turn (v_min, +-w_max) stays
-        on one circle of radius v_min / w_max, and repeating it stays on that circle, so a
-        start that met the terminal margin always has this way out."""
+        They are checked without the terminal margin: a full turn stays on one circle of
+        radius v_min / w_max, within 2 v_min / w_max of its start, and repeating it stays
+        on that circle; so any start that met the terminal margin (the end of every CE
+        plan) keeps a way out for ever."""
         m = self.model
-        ws = np.linspace(m.w_bounds[0], m.w_bounds[1], 41)
-        z = np.empty((ws.size, m.dim))
+        z = np.empty((2, m.dim))
         z[:, 0::2] = m.v_bounds[0]
-        z[:, 1::2] = ws[:, None]
+        z[0, 1::2], z[1, 1::2] = m.w_bounds[1], m.w_bounds[0]
         return z
 
     # --------------------------------------------------------------------- plan
