@@ -72,7 +72,6 @@ class DistanceModel:
         self.geom_model = gm
         self.geom_data = pin.GeometryData(gm)
         for req in self.geom_data.distanceRequests:
-            req.enable_nearest_points = True
             req.enable_signed_distance = True
             req.gjk_tolerance = gjk_tolerance
         self.data = robot.model.createData()

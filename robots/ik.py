@@ -104,7 +104,7 @@ class OsqpSolver:
             self._shape = A.shape
         else:
             self._prob.update(q=f, l=lo, u=hi, Px=_triu_csc_data(H), Ax=A.T.ravel())
-        res = self._prob.solve()
+        res = self._prob.solve(raise_error=False)
         if res.info.status_val not in (1, 2):  # solved, solved inaccurate
             return None
         return res.x
@@ -163,7 +163,8 @@ class DiffIK:
             raise ValueError(f"unknown QP solver {solver!r}: use 'daqp' or 'osqp'")
         self.solver_name = solver
         m = self.config_limit.n_rows + (self.barrier.n_rows if self.barrier is not None else 0)
-        self._G = np.zeros((m, n))
+        self._G = np.zeros((max(m, 1), n))    # DAQP needs >= 1 general row: a zero row, no bounds
+        m = max(m, 1)
         self._lo = np.full(n + m, -_INF)
         self._hi = np.full(n + m, _INF)
         self._n = n

@@ -1,0 +1,144 @@
+"""IK: reaches random reachable surface targets (0.1 mm, 1 deg) on all three robots,
+collision-distance Jacobian vs finite differences, limits respected, typed errors."""
+import numpy as np
+import pytest
+
+from robots.collision import CollisionBarrier, DistanceModel
+from robots.errors import UnreachableError
+from robots.ik import DiffIK, as_target, solve_ik
+from robots.load import load_robot
+from robots.scene import Scene
+
+ROBOTS = ["ur5", "dvrk_psm", "irep"]
+MARGIN = {"ur5": 0.005, "dvrk_psm": 0.005, "irep": 0.002}
+
+
+@pytest.fixture(scope="module", params=ROBOTS)
+def setup(request):
+    robot = load_robot(request.param)
+    scene = Scene.default(robot, margin=MARGIN[request.param])
+    return robot, scene
+
+
+def _reachable_targets(robot, scene, n, rng):
+    """Targets from FK of random in-limit configurations near the surface: IK from a
+    surface point, then a random joint perturbation (so the pose is reachable by construction)."""
+    surf = scene.surface
+    out = []
+    ik = DiffIK(robot, scene, dt=0.2)
+    while len(out) < n:
+        uv = rng.uniform(0.25, 0.75, 2) * np.array(surf.extent)
+        p = surf.point(uv)
+        nrm = surf.normal(uv)
+        q = solve_ik(robot, scene, (p + nrm * (robot.tip_radius + 0.004), -nrm), robot.q_home, ik=ik)
+        q = np.clip(q + rng.normal(0, 0.02, robot.nq) * (robot.q_max - robot.q_min) / 10,
+                    robot.q_min, robot.q_max)
+        if not robot.within_limits(q) or scene.min_distance(robot, q) < scene.margin + 1e-3:
+            continue
+        out.append(robot.fk(q).copy())
+    return out
+
+
+def test_ik_reaches_random_reachable_targets(setup):
+    robot, scene = setup
+    rng = np.random.default_rng(0)
+    targets = _reachable_targets(robot, scene, 8, rng)
+    ik = DiffIK(robot, scene, dt=0.2)
+    for T in targets:
+        q = solve_ik(robot, scene, (T[:3, 3], T[:3, 2]), robot.q_home, ik=ik)
+        Tq = robot.fk(q)
+        assert np.linalg.norm(Tq[:3, 3] - T[:3, 3]) <= 1e-4
+        assert np.arccos(np.clip(Tq[:3, 2] @ T[:3, 2], -1, 1)) <= np.deg2rad(1.0)
+        assert robot.within_limits(q, tol=1e-6)
+        assert scene.min_distance(robot, q) >= scene.margin - 1e-6
+
+
+def test_osqp_option_gives_the_same_step():
+    robot = load_robot("ur5")
+    scene = Scene.default(robot)
+    uv = np.array([0.03, 0.05])
+    target = (scene.surface.point(uv), -scene.surface.normal(uv))
+    a = DiffIK(robot, scene, dt=0.05, solver="daqp")
+    b = DiffIK(robot, scene, dt=0.05, solver="osqp")
+    a.set_target(target)
+    b.set_target(target)
+    q = robot.q_home.copy()
+    for _ in range(3):
+        da, db = a.step(q), b.step(q)
+        np.testing.assert_allclose(da, db, atol=1e-5)
+        q = q + da
+
+
+def test_step_respects_velocity_and_position_limits():
+    robot = load_robot("ur5")
+    ik = DiffIK(robot, None, dt=0.01)
+    far = robot.fk(robot.q_home).copy()
+    far[:3, 3] += np.array([0.3, 0.2, 0.1])
+    ik.set_target((far[:3, 3], far[:3, 2]))
+    q = robot.q_home.copy()
+    q[1] = robot.q_max[1] - 1e-3          # next to a limit
+    for _ in range(20):
+        dq = ik.step(q)
+        assert np.all(np.abs(dq) <= robot.v_max * 0.01 + 1e-9)
+        q = q + dq
+        assert np.all(q <= robot.q_max + 1e-9) and np.all(q >= robot.q_min - 1e-9)
+
+
+def test_distance_jacobian_matches_finite_differences(setup):
+    robot, scene = setup
+    dm = DistanceModel.from_scene(robot, scene, gjk_tolerance=1e-10)
+    rng = np.random.default_rng(1)
+    eps = 1e-6
+    for _ in range(3):
+        q = np.clip(robot.q_home + rng.normal(0, 0.05, robot.nq) * (robot.q_max - robot.q_min) / 4,
+                    robot.q_min, robot.q_max)
+        d, J = dm.compute(q)
+        assert np.all(d > 0)
+        Jfd = np.column_stack([(dm.distances(q + e) - dm.distances(q - e)) / (2 * eps)
+                               for e in np.eye(robot.nq) * eps])
+        np.testing.assert_allclose(J, Jfd, atol=1e-4 * max(1.0, np.abs(Jfd).max()))
+
+
+def test_distances_agree_with_scene_helper(setup):
+    robot, scene = setup
+    dm = DistanceModel.from_scene(robot, scene)
+    q = robot.q_home
+    np.testing.assert_allclose(dm.distances(q), scene.distances(robot, q).d, atol=1e-6)
+
+
+def test_barrier_rows_only_near_pairs():
+    robot = load_robot("ur5")
+    scene = Scene.default(robot)
+    dm = DistanceModel.from_scene(robot, scene)
+    b = CollisionBarrier(dm, margin=0.005, influence=0.05, gain=0.5)
+    G, h = b.rows(robot.q_home)
+    far = b.last_distances >= 0.05
+    assert np.all(G[far] == 0) and np.all(np.isinf(h[far]))
+    near = ~far
+    np.testing.assert_allclose(h[near], 0.5 * (b.last_distances[near] - 0.005))
+
+
+def test_dampers_keep_the_margin_when_pushed_into_an_obstacle():
+    robot = load_robot("ur5")
+    scene = Scene.default(robot)
+    ik = DiffIK(robot, scene, dt=0.02)
+    uv = scene.surface.centre_uv
+    p = scene.surface.point(uv) - 0.05 * scene.surface.normal(uv)     # 5 cm into the tissue
+    ik.set_target((p, -scene.surface.normal(uv)))
+    q = robot.q_home.copy()
+    for _ in range(100):
+        q = q + ik.step(q)
+        assert scene.min_distance(robot, q) >= scene.margin - 2e-4
+
+
+def test_unreachable_target_raises_typed_error():
+    robot = load_robot("ur5")
+    with pytest.raises(UnreachableError, match="cannot reach target"):
+        solve_ik(robot, None, (np.array([3.0, 0.0, 0.5]), np.array([0, 0, -1.0])), robot.q_home,
+                 max_iters=60)
+
+
+@pytest.mark.parametrize("bad", [np.full((4, 4), np.nan), (np.zeros(3), np.zeros(3)), "x"])
+def test_bad_target_is_a_value_error(bad):
+    with pytest.raises(ValueError):
+        as_target(bad)
