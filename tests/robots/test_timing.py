@@ -1,0 +1,86 @@
+"""Timing: every sample within v/a/j limits, finite-difference consistency of q/qd/qdd,
+the executed path through the waypoints (spline) within the stated tolerance, rest at stops."""
+import numpy as np
+import pytest
+from scipy.interpolate import CubicSpline
+
+from robots.errors import PathError
+from robots.timing import time_waypoints
+
+N_J = 6
+V = np.full(N_J, 1.0)
+A = np.full(N_J, 3.0)
+JK = np.full(N_J, 30.0)
+RATE = 500.0
+DT = 1 / RATE
+
+
+def _path(n=120, seed=0):
+    rng = np.random.default_rng(seed)
+    s = np.linspace(0.0, 0.12, n)
+    w = rng.uniform(20, 60, N_J)
+    Q = 0.2 * np.sin(np.outer(s, w) + rng.uniform(0, 6, N_J))
+    return s, Q
+
+
+@pytest.mark.parametrize("speed", [0.01, 0.5])
+def test_samples_within_limits_and_consistent(speed):
+    s, Q = _path()
+    tp = time_waypoints(Q, V, A, JK, RATE, s=s, speed=speed, stops=(60,))
+    assert np.all(np.abs(tp.qd) <= V * (1 + 1e-9))
+    assert np.all(np.abs(tp.qdd) <= A * (1 + 1e-9))
+    jerk = np.diff(tp.qdd, axis=0) / DT            # mean jerk over each tick
+    assert np.all(np.abs(jerk) <= JK * (1 + 1e-6))
+    # q, qd, qdd are one consistent jerk-limited motion (trapezoid rule errors O(j dt^2)).
+    np.testing.assert_allclose(np.diff(tp.q, axis=0) / DT, 0.5 * (tp.qd[1:] + tp.qd[:-1]),
+                               atol=JK.max() * DT ** 2)
+    np.testing.assert_allclose(np.diff(tp.qd, axis=0) / DT, 0.5 * (tp.qdd[1:] + tp.qdd[:-1]),
+                               atol=JK.max() * DT)
+    np.testing.assert_allclose(tp.t, np.arange(len(tp.t)) * DT)
+
+
+def test_path_follows_the_waypoint_spline_within_tolerance():
+    s, Q = _path()
+    tol = 1e-5
+    tp = time_waypoints(Q, V, A, JK, RATE, s=s, speed=0.05, tol=tol)
+    ref = CubicSpline(s, Q)(tp.s)        # independent evaluation at the sampled path parameter
+    assert np.max(np.abs(tp.q - ref)) <= tol
+    # every waypoint is passed: the nearest sample to each is within the tolerance + one tick of motion
+    for k in range(0, len(Q), 10):
+        d = np.min(np.max(np.abs(tp.q - Q[k]), axis=1))
+        assert d <= tol + np.max(V) * DT
+
+
+def test_rest_at_ends_and_stops_and_speed_cap():
+    s, Q = _path()
+    tp = time_waypoints(Q, V, A, JK, RATE, s=s, speed=0.02, stops=(40, 80))
+    for arr in (tp.qd, tp.qdd):
+        assert np.allclose(arr[0], 0) and np.allclose(arr[-1], 0, atol=1e-9)
+    np.testing.assert_allclose(tp.q[0], Q[0], atol=1e-12)
+    np.testing.assert_allclose(tp.q[-1], Q[-1], atol=1e-9)
+    for stop in (40, 80):
+        k = np.argmin(np.abs(tp.s - s[stop]))
+        assert np.max(np.abs(tp.qd[k])) < 1e-6
+    assert np.max(np.diff(tp.s)) / DT <= 0.02 * (1 + 1e-6)
+    assert set(np.unique(tp.section)) == {0, 1, 2}
+
+
+def test_two_waypoints_rest_to_rest():
+    Q = np.array([np.zeros(N_J), np.linspace(0.1, 0.6, N_J)])
+    tp = time_waypoints(Q, V, A, JK, RATE)
+    np.testing.assert_allclose(tp.q[-1], Q[1], atol=1e-9)
+    assert np.all(np.abs(tp.qd) <= V * (1 + 1e-9))
+
+
+def test_bad_input_is_a_path_error():
+    s, Q = _path(10)
+    Qn = Q.copy()
+    Qn[3, 2] = np.nan
+    with pytest.raises(PathError, match="waypoint 3"):
+        time_waypoints(Qn, V, A, JK, RATE, s=s)
+    s2 = s.copy()
+    s2[5] = s2[4]
+    with pytest.raises(PathError, match="increase"):
+        time_waypoints(Q, V, A, JK, RATE, s=s2)
+    with pytest.raises(PathError):
+        time_waypoints(Q[:1], V, A, JK, RATE)
