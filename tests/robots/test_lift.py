@@ -1,0 +1,125 @@
+"""lift_path on all three robots: limits, collision margin, tip on the requested path
+during palpation, approach/retract geometry, typed errors naming the waypoint."""
+import numpy as np
+import pytest
+
+from robots.errors import CollisionError, PathError, UnreachableError
+from robots.lift import lift_path
+from robots.load import load_robot
+from robots.scene import Scene
+
+# The IREP's last continuum link ends 6 mm behind the tip: a 2 mm margin and 1 mm depth
+# (see the report); the others use the default 5 mm margin and 3 mm depth.
+CASES = {"ur5": (0.005, 0.003), "dvrk_psm": (0.005, 0.003), "irep": (0.002, 0.001)}
+
+
+def _lawnmower(ext, n_rows=3, inset=0.25):
+    u0, u1 = inset * ext[0], (1 - inset) * ext[0]
+    vs = np.linspace(inset * ext[1], (1 - inset) * ext[1], n_rows)
+    pts = []
+    for i, v in enumerate(vs):
+        pts += [[u0, v], [u1, v]] if i % 2 == 0 else [[u1, v], [u0, v]]
+    return np.array(pts)
+
+
+def _seg_dist(p, a, b):
+    """Distance of points p (M,3) to the polyline a[i]-b[i] (brute force over segments)."""
+    ab = b - a
+    t = np.clip(np.einsum("mkj,kj->mk", p[:, None, :] - a[None], ab) / np.maximum((ab * ab).sum(1), 1e-18),
+                0, 1)
+    c = a[None] + t[..., None] * ab[None]
+    return np.min(np.linalg.norm(p[:, None, :] - c, axis=2), axis=1)
+
+
+@pytest.fixture(scope="module", params=list(CASES))
+def lifted(request):
+    name = request.param
+    margin, depth = CASES[name]
+    robot = load_robot(name)
+    scene = Scene.default(robot, margin=margin)
+    ext = np.array(scene.surface.extent)
+    uv = _lawnmower(ext, n_rows=2, inset=0.3)
+    traj = lift_path(robot, scene, uv, depth=depth, speed=0.01)
+    return robot, scene, uv, depth, traj
+
+
+def test_samples_within_all_limits(lifted):
+    robot, scene, uv, depth, tr = lifted
+    assert np.all(tr.q >= robot.q_min - 1e-9) and np.all(tr.q <= robot.q_max + 1e-9)
+    assert np.all(np.abs(tr.qd) <= robot.v_max * (1 + 1e-9))
+    assert np.all(np.abs(tr.qdd) <= robot.a_max * (1 + 1e-9))
+    assert np.all(np.abs(np.diff(tr.qdd, axis=0)) / tr.dt <= robot.j_max * (1 + 1e-6))
+    np.testing.assert_allclose(np.diff(tr.t), 1.0 / robot.servo_rate)
+    np.testing.assert_allclose(np.diff(tr.q, axis=0) / tr.dt, 0.5 * (tr.qd[1:] + tr.qd[:-1]),
+                               atol=robot.j_max.max() * tr.dt ** 2)
+    for k in range(0, len(tr), 97):
+        assert robot.within_limits(tr.q[k], tol=1e-6)
+
+
+def test_collision_distance_never_below_margin(lifted):
+    robot, scene, uv, depth, tr = lifted
+    d = [scene.min_distance(robot, q) for q in tr.q[::7]]
+    assert min(d) >= scene.margin
+
+
+def test_tip_within_half_a_millimetre_of_the_requested_path(lifted):
+    robot, scene, uv, depth, tr = lifted
+    m = tr.mask("palpate")
+    assert m.sum() > 100
+    tips = np.array([robot.fk(q)[:3, 3] for q in tr.q[m][::3]])
+    # requested path: the chart polyline, densely mapped to the surface, pressed by depth
+    dense = np.vstack([np.linspace(uv[i], uv[i + 1], 200) for i in range(len(uv) - 1)])
+    surf = scene.surface
+    want = surf.point(dense) + surf.normal(dense) * (robot.tip_radius - depth)
+    assert np.max(_seg_dist(tips, want[:-1], want[1:])) <= 5e-4
+    # and the tool axis along -normal
+    _, h = surf.project(tips)
+    np.testing.assert_allclose(h, robot.tip_radius - depth, atol=5e-4)
+
+
+def test_approach_and_retract_from_above(lifted):
+    robot, scene, uv, depth, tr = lifted
+    _, h0 = scene.surface.project(robot.fk(tr.q[0])[:3, 3])
+    _, h1 = scene.surface.project(robot.fk(tr.q[-1])[:3, 3])
+    np.testing.assert_allclose([h0, h1], robot.tip_radius + 0.01, atol=1e-4)
+    assert tr.mask("approach")[0] and tr.mask("retract")[-1]
+    assert np.allclose(tr.qd[0], 0) and np.allclose(tr.qd[-1], 0, atol=1e-9)
+
+
+def test_nan_and_outside_chart_name_the_waypoint():
+    robot = load_robot("ur5")
+    scene = Scene.default(robot)
+    uv = np.array([[0.02, 0.02], [0.03, 0.02], [np.nan, 0.03]])
+    with pytest.raises(PathError, match="waypoint 2"):
+        lift_path(robot, scene, uv)
+    uv = np.array([[0.02, 0.02], [0.5, 0.02]])
+    with pytest.raises(PathError, match="waypoint 1.*outside the chart"):
+        lift_path(robot, scene, uv)
+    with pytest.raises(PathError):
+        lift_path(robot, scene, np.zeros((3, 3)))
+
+
+def test_path_through_an_obstacle_is_a_collision_error():
+    import coal
+    from robots.scene import Obstacle
+    robot = load_robot("ur5")
+    base = Scene.default(robot)
+    c = base.surface.point(base.surface.centre_uv)
+    T = np.eye(4)
+    T[:3, 3] = c + np.array([0.0, 0.0, 0.06])
+    block = Obstacle("clamp", coal.Box(0.02, 0.2, 0.1), T)       # a bar across the organ
+    scene = Scene(base.surface, [*base.obstacles, block], margin=base.margin)
+    ext = np.array(scene.surface.extent)
+    uv = np.array([[0.1, 0.5], [0.9, 0.5]]) * ext
+    with pytest.raises(CollisionError, match="clamp"):
+        lift_path(robot, scene, uv)
+
+
+def test_unreachable_surface_is_an_unreachable_error():
+    from robots.surface import FlatSurface
+    robot = load_robot("dvrk_psm")
+    T = np.eye(4)
+    T[:3, 3] = [0.0, 0.0, -0.6]                 # far below the RCM: beyond the insertion range
+    scene = Scene(FlatSurface(T, (0.02, 0.02)), [])
+    with pytest.raises(UnreachableError, match="approach waypoint 0"):
+        lift_path(robot, scene, np.array([[0.01, 0.01]]))
