@@ -1,0 +1,199 @@
+"""run_search in discrete mode: shapes, monotone recall, reproducibility, determinism
+without noise, the measurements themselves, and typed errors for bad input."""
+import numpy as np
+import pytest
+
+from palpation import ConfigError, Phantom, run_search
+from palpation.acquisition import ALGORITHMS
+from palpation.metrics import precision, recall
+
+BUDGET = 6
+
+
+@pytest.fixture(scope="module")
+def phantom():
+    return Phantom.random(0)
+
+
+@pytest.fixture(scope="module")
+def runs(phantom):
+    return {a: run_search(phantom, a, budget=BUDGET, seed=3, candidates=(20, 15)) for a in ALGORITHMS}
+
+
+@pytest.mark.parametrize("algorithm", ALGORITHMS)
+def test_every_algorithm_runs_and_returns_budget_long_arrays(runs, algorithm):
+    r = runs[algorithm]
+    assert r.algorithm == algorithm and r.mode == "discrete"
+    assert r.recall.shape == r.precision.shape == r.values.shape == (BUDGET,)
+    assert r.points.shape == (BUDGET, 2)
+    assert r.estimate.shape == r.variance.shape == r.grid.shape == (15, 20)
+    assert r.found.shape == r.truth.shape == (len(r.regions),) == (100,)
+    assert np.all((r.recall >= 0) & (r.recall <= 1)) and np.all((r.precision >= 0) & (r.precision <= 1))
+    assert np.all(np.diff(r.recall) >= 0), "reported regions must stay reported"
+    assert r.recall[-1] == recall(r.found, r.truth)
+    assert r.precision[-1] == precision(r.found, r.truth)
+    assert 0.0 <= r.f1 <= 1.0
+    assert r.settings["budget"] == BUDGET and r.settings["seed"] == 3
+    # every probe after the random start is a candidate node
+    pts = r.grid.points
+    for p in r.points[1:]:
+        assert np.min(np.abs(pts - p).sum(axis=1)) == 0.0
+    assert np.all(r.variance >= 0) and np.all(r.variance <= 1.0 + 1e-12)
+
+
+@pytest.mark.parametrize("algorithm", ALGORITHMS)
+def test_reproducible_with_the_same_seed(phantom, algorithm):
+    a = run_search(phantom, algorithm, budget=5, seed=11, candidates=(12, 12))
+    b = run_search(phantom, algorithm, budget=5, seed=11, candidates=(12, 12))
+    np.testing.assert_array_equal(a.points, b.points)
+    np.testing.assert_array_equal(a.values, b.values)
+    np.testing.assert_array_equal(a.recall, b.recall)
+    np.testing.assert_array_equal(a.estimate, b.estimate)
+    c = run_search(phantom, algorithm, budget=5, seed=12, candidates=(12, 12))
+    assert not np.array_equal(a.points[0], c.points[0])         # another random start
+
+
+@pytest.mark.parametrize("algorithm", ["aas", "lse", "unc", "ei"])
+def test_noise_free_search_is_deterministic_whatever_the_seed(phantom, algorithm):
+    kw = dict(budget=6, candidates=(12, 12), force_noise_sd=0.0, position_sd=0.0, start=(0.05, 0.07))
+    a = run_search(phantom, algorithm, seed=1, **kw)
+    b = run_search(phantom, algorithm, seed=2, **kw)
+    np.testing.assert_array_equal(a.points, b.points)
+    np.testing.assert_array_equal(a.values, b.values)
+    np.testing.assert_array_equal(a.estimate, b.estimate)
+    np.testing.assert_allclose(a.points[0], [0.05, 0.07])
+    # noise-free probes read the phantom itself
+    np.testing.assert_allclose(a.values, phantom.value_at(a.points), rtol=1e-12)
+
+
+def test_noisy_probes_scatter_around_the_phantom(phantom):
+    r = run_search(phantom, "unc", budget=40, seed=5, candidates=(12, 12))
+    err = r.values - phantom.value_at(r.points)
+    # sd of one estimate: 0.03 N / sqrt(sum (d - mean d)^2) / 300 N/m per unit, about 0.037
+    assert np.abs(err).max() < 0.2
+    assert 0.015 < err.std() < 0.07
+
+
+def test_position_noise_runs_and_is_reproducible(phantom):
+    kw = dict(budget=5, candidates=(12, 12), position_sd=0.002, seed=4)
+    a, b = run_search(phantom, "aas", **kw), run_search(phantom, "aas", **kw)
+    np.testing.assert_array_equal(a.values, b.values)
+    assert a.settings["position_sd"] == 0.002
+
+
+def test_mean_ground_truth_rule(phantom):
+    r = run_search(phantom, "unc", budget=2, seed=0, ground_truth="mean", candidates=(8, 8))
+    np.testing.assert_array_equal(r.truth, r.regions.mean_of(phantom.values, phantom.grid.x,
+                                                             phantom.grid.y) > 1.0)
+
+
+def test_callback_sees_every_measurement(phantom):
+    seen = []
+    run_search(phantom, "ei", budget=4, seed=0, candidates=(8, 8), callback=lambda s: seen.append(s.n))
+    assert seen == [1, 2, 3, 4]
+
+
+def test_default_candidates_are_the_phantom_grid():
+    ph = Phantom.load("2tumors")
+    r = run_search(ph, "unc", budget=2, seed=0)
+    assert r.estimate.shape == ph.values.shape == (51, 51)
+
+
+# -- bad input ---------------------------------------------------------------------------
+
+@pytest.mark.parametrize("budget", [0, -1, 2.5, True, "10"])
+def test_bad_budget(phantom, budget):
+    with pytest.raises(ConfigError, match="budget"):
+        run_search(phantom, "aas", budget=budget)
+
+
+def test_unknown_algorithm(phantom):
+    with pytest.raises(ConfigError, match="unknown algorithm") as e:
+        run_search(phantom, "gradient", budget=3)
+    assert all(a in str(e.value) for a in ALGORITHMS)
+
+
+def test_unknown_option_lists_valid_ones(phantom):
+    with pytest.raises(ConfigError, match="unknown option") as e:
+        run_search(phantom, "aas", budget=3, lenghtscale=0.01)
+    msg = str(e.value)
+    assert "lenghtscale" in msg and "valid options" in msg
+    for name in ("lengthscale", "theta", "tau", "force_noise_sd", "regions"):
+        assert name in msg
+
+
+def test_unknown_acquisition_parameter(phantom):
+    with pytest.raises(ConfigError, match="bad option"):
+        run_search(phantom, "ei", budget=3, acquisition={"omega": 0.5})
+
+
+def test_bad_mode(phantom):
+    with pytest.raises(ConfigError, match="mode") as e:
+        run_search(phantom, "aas", mode="continous", budget=3)
+    assert "discrete" in str(e.value)
+
+
+@pytest.mark.parametrize("theta", [0.3, 1.0, 1.2, -0.5])
+def test_theta_out_of_range(phantom, theta):
+    with pytest.raises(ConfigError, match="theta"):
+        run_search(phantom, "aas", budget=3, theta=theta)
+
+
+@pytest.mark.parametrize("start", [(-0.01, 0.05), (0.05, 0.2), (0.2, 0.0), (0.1,), (0.1, 0.1, 0.1)])
+def test_start_outside_the_chart(phantom, start):
+    with pytest.raises(ConfigError, match="start") as e:
+        run_search(phantom, "aas", budget=3, start=start)
+    assert "inside" in str(e.value)
+
+
+def test_option_not_a_number(phantom):
+    with pytest.raises(ConfigError, match="tau"):
+        run_search(phantom, "aas", budget=3, tau="high")
+
+
+def test_bad_ground_truth_rule(phantom):
+    with pytest.raises(ConfigError, match="ground_truth"):
+        run_search(phantom, "aas", budget=3, ground_truth="oracle")
+
+
+def test_not_a_phantom():
+    with pytest.raises(ConfigError, match="Phantom"):
+        run_search(np.ones((5, 5)), "aas", budget=3)
+
+
+def test_negative_force_noise(phantom):
+    with pytest.raises(ConfigError, match="force_noise_sd"):
+        run_search(phantom, "aas", budget=3, force_noise_sd=-0.1)
+
+
+# -- bad input that is not yet caught with a typed error (core bugs, see reasons) ------------
+
+@pytest.mark.xfail(strict=True, raises=TypeError,
+                   reason="search.py:133 compares theta without converting it: theta='high' raises "
+                          "TypeError from '<=' instead of ConfigError")
+def test_theta_not_a_number(phantom):
+    with pytest.raises(ConfigError, match="theta"):
+        run_search(phantom, "aas", budget=3, theta="high")
+
+
+@pytest.mark.xfail(strict=True, raises=IndexError,
+                   reason="search.py:177 start check uses start < 0 / start > extent, which are False for "
+                          "NaN: start=(nan, 0.01) passes and fails later with IndexError in Phantom.value_at")
+def test_start_nan(phantom):
+    with pytest.raises(ConfigError, match="start"):
+        run_search(phantom, "unc", budget=3, start=(np.nan, 0.01))
+
+
+@pytest.mark.xfail(strict=True, raises=ValueError,
+                   reason="search.py:156 builds Grid.over(extent, candidates) unchecked: candidates=(0, 5) "
+                          "gives an empty grid and a bare ValueError from argmax instead of ConfigError")
+def test_empty_candidate_grid(phantom):
+    with pytest.raises(ConfigError, match="candidates"):
+        run_search(phantom, "unc", budget=3, candidates=(0, 5))
+
+
+@pytest.mark.xfail(strict=True, reason="search.py:171 accepts a negative position_sd (-0.001) silently "
+                   "instead of raising ConfigError")
+def test_negative_position_sd(phantom):
+    with pytest.raises(ConfigError, match="position_sd"):
+        run_search(phantom, "unc", budget=3, position_sd=-0.001)
