@@ -1,6 +1,8 @@
 """Active Area Search: the closed-form expected reward against an integration over the
 unseen measurement y* with exact GP refits written here (Cholesky of the full kernel
-matrix with the new point, region covariances by Gauss-Legendre quadrature)."""
+matrix with the new point, region covariances by Gauss-Legendre quadrature). The exact
+one-step look-ahead is exploration = 0; the tempered variance (exploration > 0, the
+default) is checked against its closed form."""
 import numpy as np
 import pytest
 from numpy.polynomial.legendre import leggauss
@@ -83,12 +85,12 @@ def ref_found_probability(X, y, s, xstar, regions, tau, theta, sign, cells=60_00
     return found @ mass
 
 
-def build(seed, noisy, sign, tau, theta=0.8, n=8):
+def build(seed, noisy, sign, tau, theta=0.8, n=8, exploration=0.0):
     rng = np.random.default_rng(seed)
     grid = Grid.over(EXTENT, (15, 15))
     regions = Regions.tile(EXTENT, (3, 3))
     belief = Belief(grid, regions, LS, SF, SN)
-    aas = ActiveAreaSearch(belief, tau=tau, theta=theta, sign=sign)
+    aas = ActiveAreaSearch(belief, tau=tau, theta=theta, sign=sign, exploration=exploration)
     X = rng.uniform(0, 0.1, (n, 2))
     y = 2.2 * np.exp(-np.sum((X - [0.07, 0.03]) ** 2, axis=1) / (2 * 0.025 ** 2)) \
         + 0.05 * rng.standard_normal(n)
@@ -120,6 +122,37 @@ def test_region_gain_matches_refit_integration(seed, noisy, sign, tau):
         assert scores[j] == pytest.approx(ref.sum(), abs=1e-3)
         interesting += np.sum((ref > 0.05) & (ref < 0.95))
     assert interesting >= 3, "the set-up should have regions with uncertain outcomes"
+
+
+@pytest.mark.parametrize("gamma", [0.0, 0.5, 1.0])
+def test_tempered_lookahead_closed_form(gamma):
+    """exploration = gamma replaces V by V^(1 - gamma) (sf^2 + sn^2)^gamma in the closed
+    form; C = Cov(f_g, y* | data), mu_g and beta_g from a full refit written here."""
+    aas, X, y, s = build(4, True, 1.0, 1.0, exploration=gamma)
+    b = aas.belief
+    P = b.grid.points
+    cf = cho_factor(ref_K(X, s))
+    Ks = ref_cov(X, P, s, np.zeros(len(P)))
+    V = SF ** 2 + SN ** 2 - np.einsum("ij,ij->j", Ks, cho_solve(cf, Ks))
+    Vg = V ** (1 - gamma) * (SF ** 2 + SN ** 2) ** gamma
+    Om, Z = quad_region_stats(b.regions.lo, b.regions.hi, X, s)
+    Om_star, _ = quad_region_stats(b.regions.lo, b.regions.hi, P, np.zeros(len(P)))
+    C = Om_star - Om @ cho_solve(cf, Ks)
+    mu = Om @ cho_solve(cf, y)
+    beta2 = Z - np.einsum("gi,ig->g", Om, cho_solve(cf, Om.T))
+    open_ = ~aas.found()
+    nu = np.abs(C[open_]) / np.sqrt(Vg)
+    bp = np.sqrt(np.maximum(beta2[open_, None] - nu ** 2, 0))
+    ref = norm.cdf((mu[open_, None] - 1.0 - bp * norm.ppf(0.8)) / nu)
+    np.testing.assert_allclose(aas.region_gain(), ref, atol=1e-4, rtol=0)
+    if gamma == 1.0:                                   # the original's cached prior V
+        assert np.ptp(Vg) < 1e-12
+
+
+def test_bad_exploration():
+    b = Belief(Grid.over(EXTENT, (5, 5)), Regions.tile(EXTENT, (2, 2)), 0.02)
+    with pytest.raises(ConfigError, match="exploration"):
+        ActiveAreaSearch(b, exploration=1.5)
 
 
 def test_reported_regions_stay_closed():
