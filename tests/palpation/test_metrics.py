@@ -133,3 +133,20 @@ def test_ground_truth_rule_errors():
     assert all(r in str(e.value) for r in RULES)
     with pytest.raises(ConfigError, match="kernel"):
         true_regions(np.ones((5, 5)), grid, regions, rule="gp")
+
+
+@pytest.mark.xfail(strict=True, reason="metrics.py:42-43: with noise_sd=0 the clipped zero eigenvalues make "
+                   "D = 0, so K^-1 y is inf/NaN: every mu_g is NaN, true_regions is all False and "
+                   "run_search(noise_sd=0) reports recall 1.0 from the first probe; expected finite "
+                   "values (jitter / pseudo-inverse) or a ConfigError")
+def test_noise_free_ground_truth_is_finite_or_refused():
+    ph_grid = Grid.over((0.15, 0.15), (50, 50))
+    regions = Regions.tile((0.15, 0.15), (10, 10))
+    X, Y = np.meshgrid(ph_grid.x, ph_grid.y)
+    values = 5 * np.exp(-((X - 0.05) ** 2 + (Y - 0.1) ** 2) / (2 * 0.03 ** 2))
+    try:
+        with np.errstate(all="ignore"):
+            mu, beta2 = gp_region_posterior(values, ph_grid, regions, SEKernel(0.015), 0.0)
+    except ConfigError:
+        return
+    assert np.all(np.isfinite(mu)) and np.all(np.isfinite(beta2))
