@@ -50,13 +50,14 @@ def as_target(target) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         return T[:3, 3].copy(), z, T[:3, 0].copy()
     try:
         p, z = target
-        p = np.asarray(p, float).reshape(3)
-        z = np.asarray(z, float).reshape(3)
+        p = np.asarray(p, dtype=float).reshape(3)
+        z = np.asarray(z, dtype=float).reshape(3)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"IK target must be a 4x4 pose or a (position (3,), z_axis (3,)) pair, "
                          f"got {type(target).__name__}") from exc
-    nz = np.linalg.norm(z)
-    if not (np.all(np.isfinite(p)) and np.all(np.isfinite(z)) and nz > 1e-12):
+    z0, z1, z2 = z.tolist()
+    nz = math.sqrt(z0 * z0 + z1 * z1 + z2 * z2)
+    if not (nz > 1e-12 and math.isfinite(nz) and math.isfinite(sum(p.tolist()))):
         raise ValueError(f"IK target must be finite with a non-zero z axis, got p={p}, z={z}")
     return p, z / nz, None
 
@@ -100,7 +101,7 @@ class OsqpSolver:
             Ac.data[:] = A.T.ravel()
             self._prob = osqp.OSQP()
             self._prob.setup(P, f, Ac, lo, hi, eps_abs=self._eps, eps_rel=self._eps, verbose=False,
-                             polishing=True, warm_starting=True)
+                             polishing=False, warm_starting=True)
             self._shape = A.shape
         else:
             self._prob.update(q=f, l=lo, u=hi, Px=_triu_csc_data(H), Ax=A.T.ravel())

@@ -65,7 +65,7 @@ def test_osqp_option_gives_the_same_step():
     q = robot.q_home.copy()
     for _ in range(3):
         da, db = a.step(q), b.step(q)
-        np.testing.assert_allclose(da, db, atol=1e-5)
+        np.testing.assert_allclose(da, db, atol=5e-5)   # OSQP (ADMM, no polish) ~1e-5 accurate
         q = q + da
 
 
