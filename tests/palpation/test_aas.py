@@ -48,7 +48,8 @@ def quad_region_stats(lo, hi, X, s, n=80):
         for g in range(len(lo)):
             a, b = lo[g, d], hi[g, d]
             u, wu = 0.5 * (b - a) * t + 0.5 * (a + b), 0.5 * w            # wu sums to 1
-            Om[g] *= wu @ (np.sqrt(LS[d] ** 2 / lp2) * np.exp(-0.5 * np.subtract.outer(u, X[:, d]) ** 2 / lp2))
+            kd = np.sqrt(LS[d] ** 2 / lp2) * np.exp(-0.5 * np.subtract.outer(u, X[:, d]) ** 2 / lp2)
+            Om[g] *= wu @ kd
             Z[g] *= wu @ np.exp(-0.5 * np.subtract.outer(u, u) ** 2 / LS[d] ** 2) @ wu
     return Om, Z
 

@@ -68,7 +68,8 @@ def test_samples_before_contact_are_ignored():
 def test_fallback_zero_intercept_slope():
     d = np.array([0.0, 0.001, 0.002])
     f = np.array([0.0, 0.05, 0.09])                          # only one sample above 0.08 N
-    assert estimate_stiffness(d, f) == pytest.approx((0.001 * 0.05 + 0.002 * 0.09) / (0.001 ** 2 + 0.002 ** 2))
+    ref = (0.001 * 0.05 + 0.002 * 0.09) / (0.001 ** 2 + 0.002 ** 2)
+    assert estimate_stiffness(d, f) == pytest.approx(ref)
 
 
 def test_no_indentation_gives_zero():
