@@ -94,7 +94,7 @@ def lift_path(robot: Robot, scene, path_uv: np.ndarray, depth: float = 0.003,
               approach_height: float = 0.01, speed: float = 0.01, approach_speed: float | None = None,
               q0: np.ndarray | None = None, spacing: float = 0.001, tol_pos: float = 2e-5,
               tol_ang: float = float(np.deg2rad(0.5)), clearance: float = 0.0005,
-              check_every: int = 5) -> JointTrajectory:
+              check_every: int = 10) -> JointTrajectory:
     """Timed joint trajectory that presses the tip ``depth`` (m) into the surface along ``path_uv``.
 
     path_uv (N, 2) chart points (m, the scene surface's chart), visited in order at
