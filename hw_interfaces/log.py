@@ -3,8 +3,9 @@
 Writing: JSON messages on JSON-schema'd channels (schema encoding "jsonschema", message
 encoding "json"), which Foxglove Studio opens directly (poses use the
 `foxglove.PoseInFrame` schema, so the 3-D panel shows the tip). Messages are grouped in
-chunks; a chunk is finished and the file flushed every `flush_messages` messages or
-`flush_interval` seconds of wall time (whichever first), on every safety stop and on
+chunks; a chunk is finished and the file flushed every `flush_messages` messages (64:
+~0.15 ms per flush, small enough for a 1 kHz loop) or `flush_interval` seconds of wall
+time (whichever first), on every safety stop and on
 close, so a crash (even SIGKILL) loses at most the chunk in progress.
 
 Topics (arm = "UR5", "PSM1", "IREP"): /arm/measured_js, /arm/measured_cp,
@@ -73,8 +74,8 @@ class McapLog:
     "lz4" or "zstd".
     """
 
-    def __init__(self, path: Union[str, Path], *, flush_messages: int = 2000,
-                 flush_interval: float = 0.25, compression: str = "none") -> None:
+    def __init__(self, path: Union[str, Path], *, flush_messages: int = 64,
+                 flush_interval: float = 0.1, compression: str = "none") -> None:
         if compression not in _COMPRESSION:
             raise LogFormatError(f"unknown compression {compression!r}; use one of "
                                  f"{sorted(_COMPRESSION)}")
@@ -117,7 +118,7 @@ class McapLog:
         ns = self._epoch_ns + int(round(t * 1e9))
         payload["t"] = t
         payload["timestamp"] = {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
-        data = json.dumps(payload).encode()
+        data = json.dumps(payload, separators=(",", ":"), check_circular=False).encode()
         with self._lock:
             cid = self._channel(topic, schema)
             self._writer.add_message(channel_id=cid, log_time=ns, publish_time=ns, data=data)

@@ -65,13 +65,13 @@ class MoveHandle:
         self.cancelled = True
 
     def wait(self, timeout: Optional[float] = None) -> "MoveHandle":
-        """Run the move to completion (or raise). Default timeout: duration + 1 s."""
+        """Run the move to completion (or raise). Default timeout: 2 x duration + 2 s."""
         a = self._adapter
         if self.done:
             return self
         if self.cancelled:
             raise MotionCancelled("move_jp was pre-empted by another command or a hold")
-        timeout = self.duration + 1.0 if timeout is None else float(timeout)
+        timeout = 2.0 * self.duration + 2.0 if timeout is None else float(timeout)
         clock, T = a.clock, a.period
         t_start = clock.now()
         t_next = t_start

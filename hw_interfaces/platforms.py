@@ -99,7 +99,8 @@ def connect(platform: str, backend: Union[str, Backend] = "sim", tissue: Any = N
             calibration: Optional[ToolCalibration] = None,
             safety: Optional[SafetyConfig] = None,
             workspace: Optional[tuple[np.ndarray, np.ndarray]] = None,
-            auto_enable: bool = True, timeout: float = 0.1, **options: Any) -> Adapter:
+            auto_enable: bool = True, timeout: float = 0.1, clock: Optional[Clock] = None,
+            **options: Any) -> Adapter:
     """An adapter for `platform` ("ur5", "dvrk_psm", "irep") over `backend`.
 
     `backend`: a registered name ("sim") or a Backend instance. `tissue`: object with
@@ -107,6 +108,7 @@ def connect(platform: str, backend: Union[str, Backend] = "sim", tissue: Any = N
     `realtime`: wall-clock pacing (dry runs) instead of the simulated clock. `log`: an
     MCAP path. `robot`: override the platform's model. `faults`: wrap the backend in a
     FaultInjector. `auto_enable`: the `with` block enables and homes on entry.
+    `clock`: the clock of a named backend (default SimClock, or WallClock if realtime).
     Other keyword options go to the backend factory (e.g. `sim_params=SimParams(...)`).
     """
     cls = PLATFORMS.get(platform) if isinstance(platform, str) else None
@@ -128,7 +130,8 @@ def connect(platform: str, backend: Union[str, Backend] = "sim", tissue: Any = N
         if factory is None:
             raise ConfigError(f"unknown backend {backend!r}; valid backends: "
                               f"{', '.join(sorted(BACKENDS))} (or pass a Backend instance)")
-        clock: Clock = WallClock() if realtime else SimClock()
+        if clock is None:
+            clock = WallClock() if realtime else SimClock()
         be = factory(cls, robot, clock=clock, scene=scene, tissue=tissue, seed=seed, q0=q0,
                      **options)
     else:

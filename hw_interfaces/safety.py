@@ -267,7 +267,7 @@ class SafetyLayer:
     def send_joint_command(self, q: object, source: str = "user") -> np.ndarray:
         """Check then forward a position setpoint; returns the setpoint sent."""
         with self._lock:
-            self._backend.read_state()  # lets a lazy backend run its ticks up to now
+            self._sync()
             self.raise_if_stopped()
             arr = self.check_shape(q)
             t = self.clock.now()
@@ -278,6 +278,17 @@ class SafetyLayer:
             self._streaming = True
             self._log_command(t, arr, source)
             return arr
+
+    def _sync(self) -> None:
+        """Let a lazy backend (the simulator) run its ticks up to now. When streaming
+        starts after an idle spell, repeat until the backlog is under two periods, so that
+        working off the backlog is not mistaken for a stalled planner."""
+        r = self._backend.read_state()
+        if not self._streaming:
+            for _ in range(100):
+                if self.clock.now() - r.t <= 2 * self.period:
+                    break
+                r = self._backend.read_state()
 
     def _log_command(self, t: float, q: np.ndarray, source: str) -> None:
         if self.log is not None:

@@ -1,0 +1,136 @@
+"""Servo-loop timing of the dry run (hardware in the loop) per platform.
+
+Runs a lifted palpation trajectory (robots.lift.lift_path; a synthetic smooth joint
+trajectory where lifting fails) through adapter + safety layer + simulated backend on
+the wall clock at the platform's servo rate (500 Hz UR5, 1 kHz dVRK PSM and IREP), with
+the MCAP log on, and reports the achieved rate and the period error |dt - T| (p50, p99,
+max). Anchor, same run: the same loop paced by time.sleep alone (no final spin).
+Target: the nominal rate held and p99 period error < 0.5 ms.
+
+    .venv/bin/python benchmarks/servo_loop.py [--quick] [--runs N] [--seconds S]
+"""
+import os
+import sys
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import tempfile  # noqa: E402
+from types import SimpleNamespace  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from hw_interfaces import HardwareError, WallClock, connect, dry_run  # noqa: E402
+from hw_interfaces.dryrun import resample  # noqa: E402
+
+
+class UniformTissue:
+    def __init__(self, k: float) -> None:
+        self.k = k
+
+    def stiffness_at(self, uv: np.ndarray) -> np.ndarray:
+        return np.full(len(uv), self.k)
+
+
+def trajectory(arm, seconds: float):
+    """A lifted palpation line across the chart centre, else a smooth synthetic one."""
+    r = arm.robot
+    src = "lift_path"
+    try:
+        from robots.lift import lift_path
+        e = np.array(arm.scene.surface.extent)
+        tr = lift_path(r, arm.scene, np.array([[0.3, 0.5], [0.7, 0.5]]) * e, depth=0.002,
+                       speed=0.01)
+        t, q = tr.t, tr.q
+    except Exception as exc:  # noqa: BLE001 - report and fall back
+        src = f"synthetic ({type(exc).__name__})"
+        t = np.arange(int(seconds / arm.period) + 1) * arm.period
+        amp = np.minimum(0.01 * (r.q_max - r.q_min), 0.2 * r.v_max / (np.pi * 0.5))
+        q = r.q_home + amp * (1 - np.cos(2 * np.pi * 0.5 * t))[:, None] / 2
+    if abs(np.diff(t[:2])[0] - arm.period) > 1e-9:
+        q = resample(t, q, arm.period)
+        t = t[0] + arm.period * np.arange(len(q))
+    m = min(len(t), int(seconds / arm.period) + 1)
+    return SimpleNamespace(t=t[:m], q=q[:m]), src
+
+
+def one_run(platform: str, seconds: float, spin_margin: float, log_dir: str):
+    clock = WallClock(spin_margin=spin_margin)
+    arm = connect(platform, tissue=UniformTissue(400.0), clock=clock,
+                  log=os.path.join(log_dir, f"{platform}_{spin_margin}.mcap"))
+    src = "?"
+    try:
+        with arm:
+            traj, src = trajectory(arm, seconds)
+            rep = dry_run(arm, traj)
+    except HardwareError as exc:  # e.g. homing or the approach move stopped by a stall
+        print(f"  {platform}: run failed before streaming: {type(exc).__name__}: {exc}")
+        return None, src
+    return rep, src
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="short smoke run")
+    ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--seconds", type=float, default=4.0, help="trajectory length per run")
+    a = ap.parse_args()
+    runs, seconds = (1, 0.3) if a.quick else (a.runs, a.seconds)
+    out = {}
+    ok_all = True
+    with tempfile.TemporaryDirectory() as d:
+        for platform in ("ur5", "dvrk_psm", "irep"):
+            ours, anchor = [], []
+            n_failed = 0
+            for _ in range(runs):
+                rep, src = one_run(platform, seconds, 3e-4, d)
+                ours.append(rep)
+                anchor.append(one_run(platform, seconds, 0.0, d)[0])
+            n_failed = sum(x is None for x in ours)
+            ours = [x for x in ours if x is not None]
+            anchor = [x for x in anchor if x is not None]
+            if not ours or not anchor:
+                print(f"{platform:9s} every run failed")
+                out[platform] = {"pass": False, "achieved_rate": 0.0, "period_error_p50": np.inf,
+                                 "period_error_p99": np.inf, "period_error_max": np.inf,
+                                 "anchor_period_error_p99": np.inf}
+                ok_all = False
+                continue
+            med = lambda reps, k: float(np.median([getattr(x, k) for x in reps]))  # noqa: E731
+            fig = {k: med(ours, k) for k in ("achieved_rate", "period_error_p50",
+                                             "period_error_p99", "period_error_max",
+                                             "max_tracking_error", "max_tip_error", "max_force")}
+            fig["anchor_period_error_p99"] = med(anchor, "period_error_p99")
+            fig["ratio"] = fig["anchor_period_error_p99"] / max(fig["period_error_p99"], 1e-9)
+            fig["nominal_rate"] = ours[0].nominal_rate
+            fig["completed"] = all(x.ok for x in ours) and n_failed == 0
+            fig["trajectory"] = src
+            fig["pass"] = bool(fig["completed"]
+                               and abs(fig["achieved_rate"] / fig["nominal_rate"] - 1) < 0.01
+                               and fig["period_error_p99"] < 5e-4)
+            ok_all &= fig["pass"]
+            out[platform] = fig
+            print(f"{platform:9s} {fig['nominal_rate']:6.0f} Hz nominal: achieved "
+                  f"{fig['achieved_rate']:8.2f} Hz, period error p50 "
+                  f"{fig['period_error_p50'] * 1e6:6.1f} us, p99 {fig['period_error_p99'] * 1e6:6.1f} us, "
+                  f"max {fig['period_error_max'] * 1e6:7.1f} us | anchor (sleep only) p99 "
+                  f"{fig['anchor_period_error_p99'] * 1e6:6.1f} us, ratio {fig['ratio']:.1f} | "
+                  f"tracking {fig['max_tracking_error']:.2e}, tip {fig['max_tip_error'] * 1e3:.3f} mm, "
+                  f"force {fig['max_force']:.2f} N [{src}] {'PASS' if fig['pass'] else 'FAIL'}")
+    worst = max(out.values(), key=lambda f: f["period_error_p99"])
+    print(json.dumps({
+        "benchmark": "servo_loop", "ours": worst["period_error_p99"],
+        "anchor": worst["anchor_period_error_p99"], "unit": "s (p99 period error, worst platform)",
+        "ratio": worst["anchor_period_error_p99"] / max(worst["period_error_p99"], 1e-9),
+        "target": "nominal rate (500 Hz UR5, 1 kHz PSM/IREP) and p99 period error < 0.5 ms",
+        "pass": bool(ok_all),
+        "platforms": {p: {"rate_hz": f["achieved_rate"], "p50_s": f["period_error_p50"],
+                          "p99_s": f["period_error_p99"], "max_s": f["period_error_max"],
+                          "anchor_p99_s": f["anchor_period_error_p99"], "pass": f["pass"]}
+                      for p, f in out.items()}}))
+
+
+if __name__ == "__main__":
+    main()
