@@ -66,7 +66,8 @@ class Disc:
 
     def signed_distance(self, xy: np.ndarray) -> np.ndarray:
         p = _points(xy)
-        return np.hypot(p[..., 0] - self.centre[0], p[..., 1] - self.centre[1]) - self.radius
+        dx, dy = p[..., 0] - self.centre[0], p[..., 1] - self.centre[1]
+        return np.sqrt(dx * dx + dy * dy) - self.radius
 
 
 class Polygon:
@@ -189,10 +190,15 @@ class FreeSpace:
         obstacles: restricted regions.
         tip_radius: radius (m) of the tool footprint disc.
         domain_margin: required distance (m) of the tip centre from the domain edge.
+        resolution: if given (m), the obstacle term is read from a field of exact
+            clearances precomputed on nodes ``resolution`` apart, as the lower bound
+            ``C(nearest node) - resolution / sqrt(2)`` (1-Lipschitz argument): as safe as
+            the exact test, at most 0.71 x resolution more conservative, and its cost no
+            longer grows with the number of regions. None: exact every time.
     """
 
     def __init__(self, domain: Domain, obstacles: Sequence[Region] = (), tip_radius: float = 0.0,
-                 domain_margin: float = 0.0) -> None:
+                 domain_margin: float = 0.0, resolution: float | None = None) -> None:
         if not (np.isfinite(tip_radius) and tip_radius >= 0):
             raise ConfigError(f"tip_radius must be >= 0 metres, got {tip_radius!r}")
         if not (np.isfinite(domain_margin) and domain_margin >= 0):
@@ -205,12 +211,38 @@ class FreeSpace:
         self.obstacles = obs
         self.tip_radius = float(tip_radius)
         self.domain_margin = float(domain_margin)
+        self._field = None
+        if resolution is not None and obs:
+            if not (np.isfinite(resolution) and resolution > 0):
+                raise ConfigError(f"resolution must be > 0 metres or None, got {resolution!r}")
+            nx = int(np.ceil(domain.u_max / resolution)) + 1
+            ny = int(np.ceil(domain.v_max / resolution)) + 1
+            g = np.stack(np.meshgrid(np.arange(nx) * resolution, np.arange(ny) * resolution), axis=-1)
+            f = np.full((ny, nx), np.inf)
+            for o in obs:
+                f = np.minimum(f, o.signed_distance(g))
+            self._field = (f - resolution / np.sqrt(2.0)).ravel()
+            self._res, self._nx, self._ny = float(resolution), nx, ny
+
+    def obstacle_distance(self, xy: np.ndarray) -> np.ndarray:
+        """(...,) lower bound (m) of the distance to the nearest region (inf without regions)."""
+        p = _points(xy)
+        if self._field is not None:
+            ix = np.clip(np.rint(p[..., 0] / self._res), 0, self._nx - 1).astype(np.intp)
+            iy = np.clip(np.rint(p[..., 1] / self._res), 0, self._ny - 1).astype(np.intp)
+            return self._field[iy * self._nx + ix]
+        d = np.full(p.shape[:-1], np.inf)
+        for o in self.obstacles:
+            d = np.minimum(d, o.signed_distance(p))
+        return d
 
     def clearance(self, xy: np.ndarray) -> np.ndarray:
-        """(...,) clearance (m) of tip positions: >= 0 means allowed; 1-Lipschitz lower bound."""
+        """(...,) clearance (m) of tip positions: >= 0 means allowed; 1-Lipschitz lower bound.
+
+        Outside the domain the value is negative (the obstacle field is not consulted there)."""
         c = self.domain.inner_distance(xy) - self.domain_margin
-        for o in self.obstacles:
-            c = np.minimum(c, o.signed_distance(xy) - self.tip_radius)
+        if self.obstacles:
+            c = np.minimum(c, self.obstacle_distance(xy) - self.tip_radius)
         return c
 
     def path_feasible(self, start: np.ndarray, xy: np.ndarray, seg_length: np.ndarray) -> np.ndarray:
@@ -258,17 +290,20 @@ def random_discs(extent: tuple[float, float], fraction: float, rng: np.random.Ge
     if not 0 < fraction < 1:
         raise ConfigError(f"fraction must be in (0, 1), got {fraction!r}")
     rng = np.random.default_rng(rng)
+    n = 150
+    g = np.stack(np.meshgrid((np.arange(n) + 0.5) / n * extent[0], (np.arange(n) + 0.5) / n * extent[1]), axis=-1)
+    covered = np.zeros((n, n), dtype=bool)
     discs: list[Disc] = []
     for _ in range(20 * max_discs):
         if len(discs) >= max_discs:
             break
         r = float(rng.uniform(*radius_range))
-        c = (float(rng.uniform(r, extent[0] - r)), float(rng.uniform(r, extent[1] - r)))
-        cand = discs + [Disc(c, r)]
-        f = restricted_fraction(cand, extent, n=150)
-        if f > fraction * 1.1:
+        d = Disc((float(rng.uniform(r, extent[0] - r)), float(rng.uniform(r, extent[1] - r))), r)
+        new = covered | (d.signed_distance(g) < 0)
+        if new.mean() > fraction * 1.1:
             continue
-        discs = cand
-        if f >= fraction * 0.95:
+        discs.append(d)
+        covered = new
+        if covered.mean() >= fraction * 0.95:
             break
     return discs

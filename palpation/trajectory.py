@@ -159,9 +159,12 @@ class TrajectoryPlanner:
         measure_rate: measurement samples per second.
         dense_rate: drawing samples per second.
         terminal_margin: clearance (m) required at the end of every plan; None picks
-            2 v_min / w_max + v_min / score_rate, which guarantees that the slow full
+            2 v_min / w_max + v_min / score_rate (+ sqrt 2 clearance_resolution with a
+            clearance field), which guarantees that the slow full
             turn (v_min, +-w_max) is feasible from the end pose, so the next plan always
             exists (recursive feasibility).
+        clearance_resolution: node spacing (m) of the precomputed obstacle-clearance
+            field (a safe lower bound, see FreeSpace); None for exact distances per sample.
         seed: seed of the planner's own Generator, used when ``plan`` gets no rng.
 
     Raises:
@@ -184,6 +187,7 @@ class TrajectoryPlanner:
         measure_rate: float = 1.0,
         dense_rate: float = 20.0,
         terminal_margin: Optional[float] = None,
+        clearance_resolution: Optional[float] = 5e-4,
         seed: Optional[int] = None,
     ) -> None:
         ext = tuple(float(e) for e in np.asarray(extent, dtype=float).reshape(-1))
@@ -193,7 +197,7 @@ class TrajectoryPlanner:
         self.extent = ext
         self.model = model or UnicycleModel()
         self.cem_options = cem or CEMOptions()
-        self.free = FreeSpace(self.domain, obstacles, tip_radius, domain_margin)
+        self.free = FreeSpace(self.domain, obstacles, tip_radius, domain_margin, resolution=clearance_resolution)
         if not (np.isfinite(eta) and eta > 0):
             raise ConfigError(f"eta must be a positive number, got {eta!r}")
         self.eta = float(eta)
@@ -211,6 +215,8 @@ class TrajectoryPlanner:
         vmin, wmax = self.model.v_bounds[0], max(abs(self.model.w_bounds[0]), abs(self.model.w_bounds[1]))
         if terminal_margin is None:
             terminal_margin = 2.0 * vmin / wmax + vmin * self.score_dt
+            if self.free.obstacles and clearance_resolution is not None:
+                terminal_margin += np.sqrt(2.0) * clearance_resolution   # the field's look-up slack
         if not (np.isfinite(terminal_margin) and terminal_margin >= 0):
             raise ConfigError(f"terminal_margin must be >= 0 metres, got {terminal_margin!r}")
         self.terminal_margin = float(terminal_margin)
