@@ -1,0 +1,72 @@
+"""run_search(mode="continuous"): Algorithm 2 end to end, budget handling, obstacles, errors."""
+import numpy as np
+import pytest
+
+import palpation as pp
+from palpation.cem import CEMOptions
+from palpation.errors import ConfigError, InfeasiblePlanError
+from palpation.obstacles import Disc, random_discs
+
+FAST = dict(cem=CEMOptions(n_samples=200, n_iterations=5))
+
+
+@pytest.fixture(scope="module")
+def phantom():
+    return pp.Phantom.random(seed=3)
+
+
+def test_continuous_search_records_a_path_and_one_entry_per_measurement(phantom):
+    res = pp.run_search(phantom, algorithm="aas", mode="continuous", budget=13, seed=0, planner=FAST)
+    assert len(res.recall) == len(res.points) == len(res.values) == 13
+    assert res.path is not None and res.path.shape[1] == 2
+    # every measurement lies on the executed path (start, then 1 Hz samples, dense at 20 Hz)
+    d = np.linalg.norm(res.points[:, None] - res.path[None], axis=2).min(axis=1)
+    assert d.max() < 1e-12
+    # 13 = start + 5 + 5 + 2: the last plan is truncated after its 2nd measurement
+    np.testing.assert_allclose(res.path[-1], res.points[-1])
+    steps = np.linalg.norm(np.diff(res.path, axis=0), axis=1)
+    assert steps.max() <= 5e-3 / 20 * (1 + 1e-9)                # v_max over one 20 Hz step
+    assert np.all(np.diff(res.recall) >= 0)                      # found regions stay found
+
+
+def test_budget_of_one_and_bad_budget(phantom):
+    res = pp.run_search(phantom, algorithm="unc", mode="continuous", budget=1, seed=0, planner=FAST)
+    assert len(res.points) == 1 and res.path.shape == (1, 2)
+    with pytest.raises(ConfigError):
+        pp.run_search(phantom, algorithm="unc", mode="continuous", budget=0, seed=0)
+    from palpation.continuous import run_continuous
+    with pytest.raises(ConfigError):
+        run_continuous(None, np.zeros(2), 0)
+
+
+def test_obstacles_are_never_violated_and_start_checked(phantom):
+    obs = random_discs(phantom.extent, 0.15, 5)
+    tip = 0.0025
+    for seed in range(3):
+        res = pp.run_search(phantom, algorithm="aas", mode="continuous", budget=16, seed=seed, obstacles=obs,
+                            tip_radius=tip, planner=FAST)
+        clear = np.min([o.signed_distance(res.path) for o in obs], axis=0) - tip
+        assert clear.min() >= 0
+        assert np.all((res.path >= 0) & (res.path <= np.asarray(phantom.extent)))
+    c = obs[0].centre
+    with pytest.raises(InfeasiblePlanError, match="inside a restricted region"):
+        pp.run_search(phantom, algorithm="aas", mode="continuous", budget=5, seed=0, obstacles=obs,
+                      start=c, planner=FAST)
+
+
+def test_prior_and_bad_planner_option(phantom):
+    from palpation.prior import GaussianBlobs
+    res = pp.run_search(phantom, algorithm="lse", mode="continuous", budget=6, seed=1,
+                        prior=GaussianBlobs([[0.07, 0.07]], 0.01), planner=FAST)
+    assert len(res.points) == 6
+    with pytest.raises(ConfigError, match="planner option"):
+        pp.run_search(phantom, algorithm="lse", mode="continuous", budget=6, seed=1, planner=dict(bogus=1))
+    with pytest.raises(ConfigError, match="NaN"):
+        pp.run_search(phantom, algorithm="lse", mode="continuous", budget=6, seed=1,
+                      prior=np.full((50, 50), np.nan), planner=FAST)
+
+
+def test_reproducible(phantom):
+    a = pp.run_search(phantom, algorithm="ei", mode="continuous", budget=8, seed=4, planner=FAST)
+    b = pp.run_search(phantom, algorithm="ei", mode="continuous", budget=8, seed=4, planner=FAST)
+    np.testing.assert_array_equal(a.path, b.path)
