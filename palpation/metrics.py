@@ -39,7 +39,8 @@ def gp_region_posterior(values: np.ndarray, grid: Grid, regions: Regions, kernel
     sf2 = kernel.variance
     dx, Ux = np.linalg.eigh(np.exp(-0.5 * np.subtract.outer(grid.x, grid.x) ** 2 / lx ** 2))
     dy, Uy = np.linalg.eigh(np.exp(-0.5 * np.subtract.outer(grid.y, grid.y) ** 2 / ly ** 2))
-    D = sf2 * np.outer(np.clip(dy, 0, None), np.clip(dx, 0, None)) + noise_sd ** 2   # (ny, nx)
+    # (ny, nx) eigenvalues of K + sn^2 I; a tiny jitter keeps sn = 0 well posed.
+    D = sf2 * np.outer(np.clip(dy, 0, None), np.clip(dx, 0, None)) + max(noise_sd ** 2, 1e-10 * sf2)
     alpha = Uy @ ((Uy.T @ values @ Ux) / D) @ Ux.T                               # K^-1 y on the grid
     ax = _axis_region_factor(grid.x, regions.lo[:, 0], regions.hi[:, 0], lx)     # (G, nx)
     ay = _axis_region_factor(grid.y, regions.lo[:, 1], regions.hi[:, 1], ly)     # (G, ny)

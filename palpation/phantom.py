@@ -116,7 +116,7 @@ class Phantom:
             f = S @ rng.standard_normal((shape, shape)) @ S.T  # Cov(vec f) = K_y (x) K_x
             f = np.clip(f, 0.0, None)
             if f.max() > 0:
-                return cls(f * (peak / f.max()), g, name="random", lengthscale_hint=0.015)
+                return cls((f / f.max()) * peak, g, name="random", lengthscale_hint=0.015)
         raise PhantomError("GP draw was non-positive 100 times; use another seed")  # pragma: no cover
 
     @classmethod

@@ -125,7 +125,7 @@ def _check_options(options: dict) -> dict:
     if unknown:
         raise ConfigError(f"unknown option(s) {unknown}; valid options are {sorted(DEFAULTS)}")
     o = {**DEFAULTS, **options}
-    for key in ("tau", "signal_sd", "noise_sd", "force_noise_sd", "depth", "tip_radius"):
+    for key in ("tau", "theta", "signal_sd", "noise_sd", "force_noise_sd", "depth", "tip_radius"):
         try:
             o[key] = float(o[key])
         except (TypeError, ValueError):
@@ -136,6 +136,29 @@ def _check_options(options: dict) -> dict:
         raise ConfigError(f"option 'ground_truth' must be one of {RULES}, got {o['ground_truth']!r}")
     if o["force_noise_sd"] < 0 or o["depth"] <= 0:
         raise ConfigError("force_noise_sd must be >= 0 N and depth > 0 m")
+    if o["position_sd"] is not None:
+        try:
+            o["position_sd"] = float(o["position_sd"])
+        except (TypeError, ValueError):
+            raise ConfigError(f"option 'position_sd' must be a number of metres, got {o['position_sd']!r}") from None
+        if not o["position_sd"] >= 0:
+            raise ConfigError(f"option 'position_sd' must be >= 0 m, got {o['position_sd']!r}")
+    for key in ("regions", "candidates"):
+        v = o[key]
+        if v is None and key == "candidates":
+            continue
+        try:
+            ok = len(v) == 2 and all(int(n) == n and n >= (1 if key == "regions" else 2) for n in v)
+        except TypeError:
+            ok = False
+        if not ok:
+            raise ConfigError(f"option {key!r} must be a pair (nx, ny) of whole numbers "
+                              f"(>= {1 if key == 'regions' else 2}), got {v!r}")
+    if o["start"] is not None:
+        try:
+            o["start"] = np.asarray(o["start"], dtype=float)
+        except (TypeError, ValueError):
+            raise ConfigError(f"option 'start' must be a chart point (u, v) in metres, got {o['start']!r}") from None
     return o
 
 
@@ -174,7 +197,8 @@ def run_search(phantom: Phantom, algorithm: str = "aas", mode: str = "discrete",
                         rng, o, pos_sd)
     start = (rng.uniform(0, 1, 2) * np.asarray(extent)) if o["start"] is None \
         else np.asarray(o["start"], dtype=float)
-    if start.shape != (2,) or np.any(start < 0) or np.any(start > np.asarray(extent)):
+    if start.shape != (2,) or not np.all(np.isfinite(start)) or np.any(start < 0) \
+            or np.any(start > np.asarray(extent)):
         raise ConfigError(f"start must be a chart point inside [0, {extent[0]:.4g}] x "
                           f"[0, {extent[1]:.4g}] m, got {o['start']!r}")
     if mode == "discrete":

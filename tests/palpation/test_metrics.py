@@ -135,10 +135,6 @@ def test_ground_truth_rule_errors():
         true_regions(np.ones((5, 5)), grid, regions, rule="gp")
 
 
-@pytest.mark.xfail(strict=True, reason="metrics.py:42-43: with noise_sd=0 the clipped zero eigenvalues make "
-                   "D = 0, so K^-1 y is inf/NaN: every mu_g is NaN, true_regions is all False and "
-                   "run_search(noise_sd=0) reports recall 1.0 from the first probe; expected finite "
-                   "values (jitter / pseudo-inverse) or a ConfigError")
 def test_noise_free_ground_truth_is_finite_or_refused():
     ph_grid = Grid.over((0.15, 0.15), (50, 50))
     regions = Regions.tile((0.15, 0.15), (10, 10))

@@ -142,8 +142,6 @@ def test_random_protocol_shape_range_reproducible():
     np.testing.assert_array_equal(Phantom.random(g).values, Phantom.random(np.random.default_rng(7)).values)
 
 
-@pytest.mark.xfail(strict=True, reason="phantom.py:119 scales by f * (peak / f.max()), which can land "
-                   "one ulp off: seed 7 gives max 5.000000000000001; (f / f.max()) * peak is exact")
 def test_random_max_is_exactly_peak():
     assert all(Phantom.random(seed).values.max() == 5.0 for seed in range(20))
 

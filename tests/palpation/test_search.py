@@ -168,32 +168,21 @@ def test_negative_force_noise(phantom):
 
 # -- bad input that is not yet caught with a typed error (core bugs, see reasons) ------------
 
-@pytest.mark.xfail(strict=True, raises=TypeError,
-                   reason="search.py:133 compares theta without converting it: theta='high' raises "
-                          "TypeError from '<=' instead of ConfigError")
 def test_theta_not_a_number(phantom):
     with pytest.raises(ConfigError, match="theta"):
         run_search(phantom, "aas", budget=3, theta="high")
 
 
-@pytest.mark.xfail(strict=True, raises=IndexError,
-                   reason="search.py:177 start check uses start < 0 / start > extent, which are False for "
-                          "NaN: start=(nan, 0.01) passes and fails later with IndexError in Phantom.value_at")
 def test_start_nan(phantom):
     with pytest.raises(ConfigError, match="start"):
         run_search(phantom, "unc", budget=3, start=(np.nan, 0.01))
 
 
-@pytest.mark.xfail(strict=True, raises=ValueError,
-                   reason="search.py:156 builds Grid.over(extent, candidates) unchecked: candidates=(0, 5) "
-                          "gives an empty grid and a bare ValueError from argmax instead of ConfigError")
 def test_empty_candidate_grid(phantom):
     with pytest.raises(ConfigError, match="candidates"):
         run_search(phantom, "unc", budget=3, candidates=(0, 5))
 
 
-@pytest.mark.xfail(strict=True, reason="search.py:171 accepts a negative position_sd (-0.001) silently "
-                   "instead of raising ConfigError")
 def test_negative_position_sd(phantom):
     with pytest.raises(ConfigError, match="position_sd"):
         run_search(phantom, "unc", budget=3, position_sd=-0.001)
