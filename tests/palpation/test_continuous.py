@@ -70,3 +70,26 @@ def test_reproducible(phantom):
     a = pp.run_search(phantom, algorithm="ei", mode="continuous", budget=8, seed=4, planner=FAST)
     b = pp.run_search(phantom, algorithm="ei", mode="continuous", budget=8, seed=4, planner=FAST)
     np.testing.assert_array_equal(a.path, b.path)
+
+
+def test_benchmarks_smoke():
+    import subprocess
+    import sys
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[2]
+    out = subprocess.run([sys.executable, str(root / "benchmarks" / "plan_time.py"), "--quick"],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert '"benchmark": "plan_time"' in out.stdout.strip().splitlines()[-1]
+
+
+@pytest.mark.slow
+def test_recall_benchmark_quick():
+    import subprocess
+    import sys
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[2]
+    out = subprocess.run([sys.executable, str(root / "benchmarks" / "recall_continuous.py"), "--quick"],
+                         capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    assert '"violations": 0' in out.stdout.strip().splitlines()[-1]
