@@ -124,8 +124,12 @@ class Scene:
     # ------------------------------------------------------------------ defaults
     @classmethod
     def default(cls, robot: Robot, curved: bool = False, extent: tuple[float, float] | None = None,
-                margin: float = 0.005, dome_height: float | None = None) -> "Scene":
+                margin: float | None = None, dome_height: float | None = None) -> "Scene":
         """The organ placed in `robot`'s reachable workspace, tool pointing down at it.
+
+        margin (m): default 0.005 for the rigid arms; 0.002 for the IREP, whose distal
+        segment ends ~6 mm behind the tip (3 mm arm radius), so a 5 mm margin would
+        forbid any indentation.
 
         ur5: organ on a table (top z = 0, the robot's mounting plane), chart centre
         0.45 m in front of the base along -x, surface 0.02 m above the table.
@@ -139,6 +143,8 @@ class Scene:
         extent) instead of a FlatSurface.
         """
         name = robot.name
+        if margin is None:
+            margin = 0.005 if name in ("ur5", "dvrk_psm") else 0.002
         if name == "ur5":
             ext = DEFAULT_EXTENT if extent is None else extent
             # organ plane (the phantom's base / the dome's rim) 0.02 m above the table
