@@ -23,6 +23,7 @@ from types import SimpleNamespace  # noqa: E402
 import numpy as np  # noqa: E402
 
 from hw_interfaces import HardwareError, WallClock, connect, dry_run  # noqa: E402
+from hw_interfaces.clock import request_realtime_priority  # noqa: E402
 from hw_interfaces.dryrun import resample  # noqa: E402
 
 
@@ -76,7 +77,12 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="short smoke run")
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--seconds", type=float, default=4.0, help="trajectory length per run")
+    ap.add_argument("--no-rt", action="store_true",
+                    help="do not ask for SCHED_FIFO priority (time-sharing scheduler)")
     a = ap.parse_args()
+    rt = False if a.no_rt else request_realtime_priority()
+    print(f"SCHED_FIFO real-time priority: {'on' if rt else 'off'}; load average "
+          f"{os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
     runs, seconds = (1, 0.3) if a.quick else (a.runs, a.seconds)
     out = {}
     ok_all = True
@@ -125,7 +131,7 @@ def main() -> None:
         "anchor": worst["anchor_period_error_p99"], "unit": "s (p99 period error, worst platform)",
         "ratio": worst["anchor_period_error_p99"] / max(worst["period_error_p99"], 1e-9),
         "target": "nominal rate (500 Hz UR5, 1 kHz PSM/IREP) and p99 period error < 0.5 ms",
-        "pass": bool(ok_all),
+        "pass": bool(ok_all), "sched_fifo": rt, "load_average": os.getloadavg()[0],
         "platforms": {p: {"rate_hz": f["achieved_rate"], "p50_s": f["period_error_p50"],
                           "p99_s": f["period_error_p99"], "max_s": f["period_error_max"],
                           "anchor_p99_s": f["anchor_period_error_p99"], "pass": f["pass"]}

@@ -7,6 +7,7 @@ microseconds on a desktop Linux (``time.sleep`` alone overshoots by 50-100 us).
 """
 from __future__ import annotations
 
+import os
 import time
 from typing import Protocol, runtime_checkable
 
@@ -76,3 +77,21 @@ class WallClock:
 
     def sleep(self, dt: float) -> None:
         self.sleep_until(self.now() + dt)
+
+
+def request_realtime_priority(priority: int = 50) -> bool:
+    """Ask Linux for SCHED_FIFO scheduling of this process (what a lab's servo PC does,
+    with PREEMPT_RT). Needs root or CAP_SYS_NICE; returns False (unchanged) otherwise."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (AttributeError, OSError, PermissionError):
+        return False
+    return True
+
+
+def release_realtime_priority() -> None:
+    """Back to the normal time-sharing scheduler."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (AttributeError, OSError, PermissionError):
+        pass
