@@ -86,6 +86,7 @@ class SearchState:
     precision: list = field(default_factory=list)
     path: list = field(default_factory=list)
     claimed: np.ndarray | None = None
+    meta: dict = field(default_factory=dict)
 
     @property
     def n(self) -> int:
@@ -99,24 +100,40 @@ class SearchState:
         self.claimed = now if self.claimed is None else self.claimed | now
         return self.claimed
 
-    def measure(self, x: np.ndarray) -> float:
-        """Press at commanded chart point x (m): the robot lands within position_sd of it,
-        the indenter measures there, the GP learns it at x with that input noise."""
+    def sense(self, x: np.ndarray) -> float:
+        """Simulated press at commanded chart point x (m): the robot lands within
+        position_sd of it and the indenter measures there. Returns the stiffness
+        (phantom units); the belief is not touched (see `record`)."""
         x = np.asarray(x, dtype=float).reshape(2)
         hi = np.asarray(self.phantom.extent)
         actual = x if self.position_sd == 0 else np.clip(
             x + self.position_sd * self.rng.standard_normal(2), 0.0, hi)
         k = float(self.phantom.stiffness_at(actual[None])[0])
-        y = self.indenter.measure(k, self.rng) / self.phantom.stiffness_scale
-        u = self.belief.observe(x, y, self.position_sd)
+        return self.indenter.measure(k, self.rng) / self.phantom.stiffness_scale
+
+    def record(self, x: np.ndarray, y: float, position_sd: float | None = None) -> None:
+        """Feed one measurement y (phantom units) taken at chart point x (m) to the GP
+        (input noise `position_sd` m, default the state's), the acquisition and the
+        records; then the callback. Use it for values measured outside the core
+        (e.g. by a robot: palpation.session)."""
+        x = np.asarray(x, dtype=float).reshape(2)
+        sd = self.position_sd if position_sd is None else float(position_sd)
+        u = self.belief.observe(x, float(y), sd)
         self.acquisition.observe(u)
         found = self.found()
         self.points.append(x)
-        self.values.append(y)
+        self.values.append(float(y))
         self.recall.append(recall(found, self.truth))
         self.precision.append(precision(found, self.truth))
         if self.options["callback"] is not None:
             self.options["callback"](self)
+
+    def measure(self, x: np.ndarray) -> float:
+        """Press at commanded chart point x (m) (`sense`), and the GP learns it at x
+        with the state's input noise (`record`). Returns the measured stiffness."""
+        x = np.asarray(x, dtype=float).reshape(2)
+        y = self.sense(x)
+        self.record(x, y)
         return y
 
 
@@ -162,9 +179,11 @@ def _check_options(options: dict) -> dict:
     return o
 
 
-def run_search(phantom: Phantom, algorithm: str = "aas", mode: str = "discrete", budget: int = 30,
-               seed: int | np.random.Generator = 0, **options) -> SearchResult:
-    """Search `phantom` with `algorithm` for `budget` measurements; see DEFAULTS for options."""
+def prepare_search(phantom: Phantom, algorithm: str = "aas", mode: str = "discrete", budget: int = 30,
+                   seed: int | np.random.Generator = 0, **options) -> tuple[SearchState, np.ndarray]:
+    """The validated search state of `run_search` (belief, acquisition, ground truth,
+    rng) and the start point (2,) m, before any measurement; see DEFAULTS for options.
+    `state.meta` holds what `search_result` needs (algorithm, mode, budget, seed, ...)."""
     if not isinstance(phantom, Phantom):
         raise ConfigError(f"phantom must be a palpation.Phantom, got {type(phantom).__name__}")
     if algorithm not in ALGORITHMS:
@@ -201,13 +220,20 @@ def run_search(phantom: Phantom, algorithm: str = "aas", mode: str = "discrete",
             or np.any(start > np.asarray(extent)):
         raise ConfigError(f"start must be a chart point inside [0, {extent[0]:.4g}] x "
                           f"[0, {extent[1]:.4g}] m, got {o['start']!r}")
-    if mode == "discrete":
-        state.measure(start)
-        while state.n < budget:
-            state.measure(grid.points[acq.select()])
-    else:
-        from .continuous import run_continuous
-        run_continuous(state, start, int(budget))
+    state.meta = {"algorithm": algorithm, "mode": mode, "budget": int(budget), "seed": seed,
+                  "grid": grid, "regions": regions, "lengthscale": ls}
+    return state, start
+
+
+def search_result(state: SearchState, path: np.ndarray | None = None) -> SearchResult:
+    """The SearchResult of a finished search state (built by `prepare_search`).
+    `path`: the executed path (m, 2) to report, default the state's own."""
+    m = state.meta
+    algorithm, mode, budget, seed = m["algorithm"], m["mode"], m["budget"], m["seed"]
+    grid, regions, ls = m["grid"], m["regions"], m["lengthscale"]
+    belief, phantom, truth, o, pos_sd = state.belief, state.phantom, state.truth, state.options, state.position_sd
+    if path is None and state.path:
+        path = np.array(state.path)
     found = state.found()
     est = belief.mean_map()
     truth_map = phantom.value_at(grid.points).reshape(grid.shape)
@@ -220,4 +246,19 @@ def run_search(phantom: Phantom, algorithm: str = "aas", mode: str = "discrete",
         settings={k: v for k, v in o.items() if k != "callback"} | {"seed": seed if isinstance(seed, int) else None,
                                                                     "budget": int(budget), "lengthscale": ls,
                                                                     "position_sd": pos_sd},
-        path=np.array(state.path) if state.path else None)
+        path=path)
+
+
+def run_search(phantom: Phantom, algorithm: str = "aas", mode: str = "discrete", budget: int = 30,
+               seed: int | np.random.Generator = 0, **options) -> SearchResult:
+    """Search `phantom` with `algorithm` for `budget` measurements; see DEFAULTS for options."""
+    state, start = prepare_search(phantom, algorithm, mode, budget, seed, **options)
+    acq, grid = state.acquisition, state.meta["grid"]
+    if mode == "discrete":
+        state.measure(start)
+        while state.n < budget:
+            state.measure(grid.points[acq.select()])
+    else:
+        from .continuous import run_continuous
+        run_continuous(state, start, int(budget))
+    return search_result(state)
