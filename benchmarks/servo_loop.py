@@ -83,7 +83,7 @@ def main() -> None:
     rt = False if a.no_rt else request_realtime_priority()
     print(f"SCHED_FIFO real-time priority: {'on' if rt else 'off'}; load average "
           f"{os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
-    runs, seconds = (1, 0.3) if a.quick else (a.runs, a.seconds)
+    runs, seconds = (1, 0.2) if a.quick else (a.runs, a.seconds)
     out = {}
     ok_all = True
     with tempfile.TemporaryDirectory() as d:

@@ -220,7 +220,7 @@ def test_force_cap_stops_within_one_period_and_retracts(platform, tmp_path):
     k = 20 * cap / depth
     with _arm(platform, tmp_path, tissue=UniformTissue(k)) as arm:
         q_press = press_config(arm, depth)
-        traj = quintic_trajectory(arm.robot.q_home, q_press, arm.robot, arm.period, 0.3)
+        traj = quintic_trajectory(arm.robot.q_home, q_press, arm.robot, arm.period, 0.6)
         rep = dry_run(arm, traj)
         assert isinstance(rep.stop, ForceCapStop) and rep.stop.cause == "force_cap"
         t_stop = rep.stop.t

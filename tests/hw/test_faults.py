@@ -101,7 +101,7 @@ def test_nan_readings_are_a_sensor_fault(platform, tmp_path):
     _assert_log_intact(log, arm, "sensor_fault")
 
 
-@pytest.mark.parametrize("platform", ["ur5", "dvrk_psm", "irep"])
+@pytest.mark.parametrize("platform", ["ur5", "dvrk_psm"])  # IREP: see test_conformance
 def test_inclusion_too_stiff_for_the_depth(platform, tmp_path):
     probe = connect(platform)
     cap, k0 = probe.robot.force_cap, 0.3 * probe.robot.force_cap / 0.002
@@ -109,12 +109,12 @@ def test_inclusion_too_stiff_for_the_depth(platform, tmp_path):
     centre = np.array([0.5, 0.5])  # chart fraction; the home tip is above the centre
     rep_host, state, _, log, arm = _run(
         platform, tmp_path / "a", depth=0.002,
-        tissue=InclusionTissue(k0, 50 * k0, centre * 10, 0.001))  # inclusion off the chart
+        tissue=InclusionTissue(k0, 50 * k0, centre * 10, 0.001), fraction=0.6)  # off the chart
     assert rep_host.ok and 0.2 * cap < rep_host.max_force < 0.5 * cap
     e = np.array(arm.scene.surface.extent)
     rep, state, drift, log, arm = _run(
         platform, tmp_path / "b", depth=0.002,
-        tissue=InclusionTissue(k0, 50 * k0, centre * e, 0.25 * e.min()))
+        tissue=InclusionTissue(k0, 50 * k0, centre * e, 0.25 * e.min()), fraction=0.6)
     assert isinstance(rep.stop, ForceCapStop) and state is OperatingState.FAULT
     assert drift < 1e-4
     _assert_log_intact(log, arm, "force_cap")
