@@ -48,6 +48,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("--out", default="runs", help="parent directory of the run directory")
     d.set_defaults(func=_demo)
+    from .study import register as _register_study
+    _register_study(sub)
     return p
 
 

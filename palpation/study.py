@@ -1,0 +1,524 @@
+"""Studies: many searches (phantoms x algorithms x seeds), run in parallel on the local
+cores or on a Dask cluster, persisted run by run so that an interrupted study resumes,
+and summarised as a tidy table, a recall figure and a mean ± standard-error table.
+
+    from palpation.study import run_study
+    from palpation.study_spec import protocol_spec
+    out = run_study(protocol_spec("paper-discrete", runs=100), "studies/paper-discrete")
+
+A study directory holds::
+
+    spec.json              the study's spec; a resume with another spec is refused
+    runs/<phantom>__<algorithm>__<run>.json   one finished run each (written atomically)
+    results.csv            tidy: one row per (phantom, algorithm, run, measurement count)
+    summary.csv / .md      mean ± standard error of recall (and precision) at 10/20/30/60
+    recall.png             mean recall ± one standard error vs measurements, per phantom
+
+Each run is seeded only by its own seed (the phantom of a "random" study is
+`Phantom.random(seed)`, the start point is drawn from `seed`), and every worker pins
+BLAS to one thread, so results do not depend on where or in which order runs execute.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import sys
+import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Iterable, Iterator
+
+import numpy as np
+
+from .errors import ConfigError
+from .study_spec import PROTOCOLS, PhantomSpec, StudySpec, load_spec, protocol_spec
+
+__all__ = ["Job", "StudyResult", "run_study", "execute_job", "read_results", "summarise", "register",
+           "path_length_at"]
+
+COLUMNS = ("study", "algorithm", "mode", "phantom", "run", "seed", "measurement", "recall", "precision")
+SUMMARY_AT = (10, 20, 30, 60)
+_BLAS_PINNED = False
+
+
+@dataclass(frozen=True)
+class Job:
+    """One run of a study: `algorithm` on `phantom` with `seed`; `run` is the seed's index."""
+
+    study: str
+    mode: str
+    budget: int
+    phantom: PhantomSpec
+    algorithm: str
+    run: int
+    seed: int
+    parameters: dict
+
+    @property
+    def filename(self) -> str:
+        return f"{self.phantom.key}__{self.algorithm}__{self.run:05d}.json"
+
+
+@dataclass
+class StudyResult:
+    """What `run_study` did: the output directory, runs executed now / found finished."""
+
+    out: Path
+    executed: int
+    reused: int
+    results_csv: Path
+    summary: list[dict]
+    seconds: float
+
+
+def _pin_blas() -> None:
+    """One BLAS thread in this process (two cores: OpenBLAS threads oversubscribe)."""
+    global _BLAS_PINNED
+    if not _BLAS_PINNED:
+        os.environ["OPENBLAS_NUM_THREADS"] = "1"
+        os.environ["OMP_NUM_THREADS"] = "1"
+        from threadpoolctl import threadpool_limits
+        threadpool_limits(1)
+        _BLAS_PINNED = True
+
+
+def path_length_at(path: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Arc length (m) along the executed polyline `path` (m, 2) up to each measurement of
+    `points` (n, 2), measurements in execution order: each point is projected on the
+    path, searching forward from the previous measurement's position."""
+    path = np.asarray(path, dtype=float)
+    points = np.asarray(points, dtype=float)
+    if len(path) < 2:
+        return np.zeros(len(points))
+    a, b = path[:-1], path[1:]
+    d = b - a
+    seg = np.linalg.norm(d, axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    dd = np.maximum(np.einsum("ij,ij->i", d, d), 1e-300)
+    out = np.empty(len(points))
+    j0 = 0
+    for i, p in enumerate(points):
+        t = np.clip(np.einsum("ij,ij->i", p - a[j0:], d[j0:]) / dd[j0:], 0.0, 1.0)
+        dist = np.linalg.norm(a[j0:] + t[:, None] * d[j0:] - p, axis=1)
+        on = np.flatnonzero(dist <= max(1e-9, 1e-6 * cum[-1]))
+        k = int(on[0]) if on.size else int(np.argmin(dist))
+        j0 += k
+        out[i] = cum[j0] + t[k] * seg[j0]
+    return out
+
+
+def execute_job(job: Job) -> dict:
+    """Run one search; returns the run record (recall, precision per measurement, and the
+    path length along the executed path for continuous runs)."""
+    _pin_blas()
+    from .search import run_search
+    t0 = time.perf_counter()
+    res = run_search(job.phantom.make(job.seed), job.algorithm, mode=job.mode, budget=job.budget,
+                     seed=job.seed, **job.parameters)
+    rec = {"study": job.study, "algorithm": job.algorithm, "mode": job.mode, "phantom": job.phantom.key,
+           "run": job.run, "seed": job.seed, "recall": [float(x) for x in res.recall],
+           "precision": [float(x) for x in res.precision]}
+    if job.mode == "continuous" and res.path is not None:
+        rec["path_length_m"] = [float(x) for x in path_length_at(res.path, res.points)]
+    rec["seconds"] = time.perf_counter() - t0
+    return rec
+
+
+def _jobs(spec: StudySpec) -> list[Job]:
+    return [Job(spec.name, spec.mode, spec.budget, ph, alg, i, s, spec.parameters)
+            for ph in spec.phantoms for alg in spec.algorithms for i, s in enumerate(spec.seeds)]
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    with open(tmp, "w") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def _finished(path: Path, job: Job) -> bool:
+    """A run file counts as finished if it parses and belongs to the job."""
+    try:
+        rec = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return False
+    return (rec.get("algorithm") == job.algorithm and rec.get("seed") == job.seed
+            and len(rec.get("recall", ())) == job.budget)
+
+
+class _Lock:
+    """DIR/.lock holding this process's pid, so that two processes never run one study
+    directory at once; a lock left by a dead process is taken over."""
+
+    def __init__(self, out: Path):
+        self.path = out / ".lock"
+
+    def __enter__(self) -> "_Lock":
+        for _ in range(2):
+            try:
+                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+            except FileExistsError:
+                try:
+                    pid = int(self.path.read_text() or 0)
+                except (OSError, ValueError):
+                    pid = 0
+                if pid and _alive(pid):
+                    raise ConfigError(f"another process (pid {pid}) is running the study in {self.path.parent}; "
+                                      f"wait for it, or remove {self.path} if that process is gone") from None
+                self.path.unlink(missing_ok=True)
+                continue
+            with os.fdopen(fd, "w") as f:
+                f.write(str(os.getpid()))
+            return self
+        raise ConfigError(f"cannot lock {self.path}; remove it if no study is running there")
+
+    def __exit__(self, *exc: Any) -> None:
+        self.path.unlink(missing_ok=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _prepare_dir(spec: StudySpec, out: Path, write: bool = True) -> None:
+    """Check that `out` is new or holds a study with this spec; if `write`, create
+    runs/ and spec.json and clear temp files left by an interrupted write."""
+    want = spec.to_json()
+    f = out / "spec.json"
+    if f.exists():
+        try:
+            have = json.loads(f.read_text())
+        except ValueError:
+            raise ConfigError(f"{f} is not valid JSON; remove the study directory {out} or use another --out") \
+                from None
+        if have != want:
+            diff = sorted(k for k in set(have) | set(want) if have.get(k) != want.get(k))
+            raise ConfigError(f"{out} holds a study with a different spec (differs in {diff}); "
+                              f"resume with the same settings, or choose another --out")
+    elif out.exists() and any(p.name != ".lock" for p in out.iterdir()):
+        raise ConfigError(f"{out} exists and is not a study directory (no spec.json); choose another --out")
+    if not write:
+        return
+    (out / "runs").mkdir(parents=True, exist_ok=True)
+    if not f.exists():
+        _write_atomic(f, json.dumps(want, indent=1) + "\n")
+    for stale in (out / "runs").glob(".*.tmp-*"):
+        stale.unlink(missing_ok=True)
+
+
+def _connect(address: str, timeout: float):
+    """A dask.distributed Client on `address`, or ConfigError within about `timeout` s."""
+    try:
+        from distributed import Client
+    except ImportError:  # pragma: no cover - dask is a pinned dependency
+        raise ConfigError("--scheduler needs dask.distributed: pip install 'dask[distributed]'") from None
+    try:
+        return Client(address, timeout=f"{timeout}s", set_as_default=False)
+    except (OSError, TimeoutError, ValueError) as e:
+        raise ConfigError(f"cannot reach the Dask scheduler at {address!r} within {timeout:g} s "
+                          f"({type(e).__name__}: {e}); check the address (tcp://host:8786) and "
+                          "that the scheduler is running, or drop --scheduler to run on local cores") from None
+
+
+def _local_results(jobs: list[Job], workers: int) -> Iterator[dict]:
+    if workers <= 1 or len(jobs) <= 1:
+        for job in jobs:
+            yield execute_job(job)
+        return
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), initializer=_pin_blas) as pool:
+        pending = {pool.submit(execute_job, j) for j in jobs}
+        try:
+            while pending:
+                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    yield fut.result()
+        finally:
+            for fut in pending:
+                fut.cancel()
+
+
+def _dask_results(client, jobs: list[Job]) -> Iterator[dict]:
+    from distributed import as_completed
+    futures = client.map(execute_job, jobs, pure=False)
+    try:
+        for fut in as_completed(futures, loop=client.loop):
+            yield fut.result()
+    finally:
+        client.cancel(futures)
+
+
+def run_study(spec: StudySpec, out: str | Path, workers: int | None = None, scheduler: str | None = None,
+              connect_timeout: float = 5.0, progress: bool = True, table_format: str = "csv",
+              echo: Callable[[str], Any] | None = None) -> StudyResult:
+    """Run (or resume) `spec` into directory `out`; returns what was done.
+
+    Args:
+        spec: the study (see `palpation.study_spec`).
+        out: study directory; created, or resumed if it holds the same spec.
+        workers: local processes (default os.cpu_count(); 1 = serial, in this process).
+        scheduler: a dask.distributed scheduler address (tcp://host:8786); runs go there.
+        connect_timeout: seconds to wait for the scheduler before a ConfigError.
+        progress: show a tqdm bar over runs (stderr).
+        table_format: "csv" (default) or "parquet" (needs pyarrow) for the tidy table.
+        echo: where the summary table is printed (default: not printed).
+
+    Raises:
+        ConfigError: a different study in `out`, an unreachable scheduler, a bad format
+        (before anything is written).
+    """
+    t0 = time.perf_counter()
+    if table_format not in ("csv", "parquet"):
+        raise ConfigError(f"unknown table format {table_format!r}; valid formats are ['csv', 'parquet']")
+    if table_format == "parquet":
+        try:
+            import pyarrow  # noqa: F401
+        except ImportError:
+            raise ConfigError("the parquet format needs pyarrow (pip install pyarrow); or use csv") from None
+    workers = (os.cpu_count() or 1) if workers is None else int(workers)
+    if workers < 1:
+        raise ConfigError(f"workers must be >= 1, got {workers}")
+    out = Path(out)
+    client = _connect(scheduler, connect_timeout) if scheduler else None
+    try:
+        _prepare_dir(spec, out, write=False)        # refuse a foreign directory before touching it
+        out.mkdir(parents=True, exist_ok=True)
+        with _Lock(out):
+            _prepare_dir(spec, out)
+            jobs = _jobs(spec)
+            runs_dir = out / "runs"
+            todo = [j for j in jobs if not _finished(runs_dir / j.filename, j)]
+            n = _execute(todo, runs_dir, client, workers,
+                         _bar(progress, len(jobs), len(jobs) - len(todo), spec.name))
+            rows = list(_rows(spec, runs_dir))
+            table = _write_table(rows, out, table_format, spec.mode == "continuous")
+            summary = summarise(rows)
+            _write_summary(summary, out)
+            _figure(rows, out, spec)
+    finally:
+        if client is not None:
+            client.close()
+    if echo is not None:
+        echo(summary_markdown(summary))
+    return StudyResult(out, n, len(jobs) - len(todo), table, summary, time.perf_counter() - t0)
+
+
+def _bar(progress: bool, total: int, initial: int, name: str):
+    if not progress:
+        return None
+    from tqdm import tqdm
+    return tqdm(total=total, initial=initial, unit="run", desc=name, file=sys.stderr, dynamic_ncols=True)
+
+
+def _execute(todo: list[Job], runs_dir: Path, client, workers: int, bar) -> int:
+    """Run `todo` (on the Dask client, or local workers) and persist each finished run."""
+    by_key = {(j.phantom.key, j.algorithm, j.run): j for j in todo}
+    results = _dask_results(client, todo) if client is not None else _local_results(todo, workers)
+    n = 0
+    try:
+        for rec in results:
+            job = by_key[(rec["phantom"], rec["algorithm"], rec["run"])]
+            _write_atomic(runs_dir / job.filename, json.dumps(rec) + "\n")
+            n += 1
+            if bar is not None:
+                bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+    return n
+
+
+def _rows(spec: StudySpec, runs_dir: Path) -> Iterator[dict]:
+    """The tidy rows, assembled from the run files in the spec's order."""
+    for job in _jobs(spec):
+        rec = json.loads((runs_dir / job.filename).read_text())
+        pl = rec.get("path_length_m")
+        for m, (r, p) in enumerate(zip(rec["recall"], rec["precision"]), start=1):
+            row = {"study": spec.name, "algorithm": job.algorithm, "mode": spec.mode, "phantom": job.phantom.key,
+                   "run": job.run, "seed": job.seed, "measurement": m, "recall": r, "precision": p}
+            if pl is not None:
+                row["path_length_m"] = pl[m - 1]
+            yield row
+
+
+def _write_table(rows: list[dict], out: Path, table_format: str, continuous: bool) -> Path:
+    cols = list(COLUMNS) + (["path_length_m"] if continuous else [])
+    if table_format == "parquet":
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+        path = out / "results.parquet"
+        tmp = path.with_name(".results.parquet.tmp")
+        pq.write_table(pa.Table.from_pydict({c: [r.get(c) for r in rows] for c in cols}), tmp)
+        os.replace(tmp, path)
+        return path
+    path = out / "results.csv"
+    tmp = path.with_name(".results.csv.tmp")
+    with open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=cols, lineterminator="\n")
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in r.items()})
+    os.replace(tmp, path)
+    return path
+
+
+def read_results(path: str | Path) -> list[dict]:
+    """Read a results.csv back (numbers as int / float)."""
+    ints, floats = ("run", "seed", "measurement"), ("recall", "precision", "path_length_m")
+    with open(path, newline="") as f:
+        return [{k: int(v) if k in ints else float(v) if k in floats else v for k, v in r.items()}
+                for r in csv.DictReader(f)]
+
+
+def _groups(rows: Iterable[dict]) -> dict[tuple[str, str], dict[str, np.ndarray]]:
+    """(phantom, algorithm) -> {"recall": (runs, budget), "precision": ..., ["path_length_m"]}."""
+    acc: dict[tuple[str, str], dict[int, dict[str, list]]] = {}
+    for r in rows:
+        runs = acc.setdefault((r["phantom"], r["algorithm"]), {})
+        d = runs.setdefault(r["run"], {})
+        for k in ("recall", "precision", "path_length_m"):
+            if k in r:
+                d.setdefault(k, []).append(r[k])
+    return {g: {k: np.array([runs[i][k] for i in sorted(runs)]) for k in next(iter(runs.values()))}
+            for g, runs in acc.items()}
+
+
+def _mean_se(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    m = a.mean(axis=0)
+    se = a.std(axis=0, ddof=1) / math.sqrt(len(a)) if len(a) > 1 else np.full_like(m, np.nan)
+    return m, se
+
+
+def summarise(rows: Iterable[dict], at: tuple[int, ...] = SUMMARY_AT) -> list[dict]:
+    """Mean and standard error (std / sqrt(runs)) of recall and precision at the
+    measurement counts `at` (those within the budget, plus the budget itself), per
+    (phantom, algorithm)."""
+    out = []
+    for (ph, alg), g in _groups(rows).items():
+        budget = g["recall"].shape[1]
+        ks = sorted({k for k in at if k <= budget} | {budget})
+        rm, rse = _mean_se(g["recall"])
+        pm, pse = _mean_se(g["precision"])
+        for k in ks:
+            row = {"phantom": ph, "algorithm": alg, "measurement": k, "runs": len(g["recall"]),
+                   "recall_mean": float(rm[k - 1]), "recall_se": float(rse[k - 1]),
+                   "precision_mean": float(pm[k - 1]), "precision_se": float(pse[k - 1])}
+            if "path_length_m" in g:
+                row["path_length_m_mean"] = float(g["path_length_m"][:, k - 1].mean())
+            out.append(row)
+    return out
+
+
+def summary_markdown(summary: list[dict]) -> str:
+    """Mean recall ± standard error per algorithm (rows) and measurement count (columns),
+    one table per phantom."""
+    lines = []
+    for ph in dict.fromkeys(r["phantom"] for r in summary):
+        rs = [r for r in summary if r["phantom"] == ph]
+        ks = sorted({r["measurement"] for r in rs})
+        algs = list(dict.fromkeys(r["algorithm"] for r in rs))
+        cell = {(r["algorithm"], r["measurement"]): r for r in rs}
+        lines += [f"phantom {ph}: mean recall ± standard error over {rs[0]['runs']} runs", "",
+                  "| algorithm | " + " | ".join(f"@{k}" for k in ks) + " | precision@" + str(ks[-1]) + " |",
+                  "|---" * (len(ks) + 2) + "|"]
+        for a in algs:
+            c = [cell[(a, k)] for k in ks]
+            lines.append(f"| {a} | " + " | ".join(f"{x['recall_mean']:.3f} ± {x['recall_se']:.3f}" for x in c)
+                         + f" | {c[-1]['precision_mean']:.3f} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _write_summary(summary: list[dict], out: Path) -> None:
+    cols = list(summary[0]) if summary else ["phantom", "algorithm", "measurement"]
+    tmp = out / ".summary.csv.tmp"
+    with open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=cols, lineterminator="\n")
+        w.writeheader()
+        w.writerows(summary)
+    os.replace(tmp, out / "summary.csv")
+    _write_atomic(out / "summary.md", summary_markdown(summary) + "\n")
+
+
+def _figure(rows: list[dict], out: Path, spec: StudySpec) -> None:
+    """recall.png: mean recall vs measurements with ± one standard-error bands, per phantom."""
+    import matplotlib
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+    groups = _groups(rows)
+    phantoms = list(dict.fromkeys(ph for ph, _ in groups))
+    fig, axes = plt.subplots(1, len(phantoms), figsize=(5.2 * len(phantoms), 4), squeeze=False)
+    for ax, ph in zip(axes[0], phantoms):
+        for alg in spec.algorithms:
+            g = groups.get((ph, alg))
+            if g is None:
+                continue
+            m, se = _mean_se(g["recall"])
+            x = np.arange(1, m.size + 1)
+            (line,) = ax.plot(x, m, label=alg.upper() if alg != "random" else "random", lw=1.6)
+            if len(g["recall"]) > 1:
+                ax.fill_between(x, m - se, m + se, color=line.get_color(), alpha=0.25, lw=0)
+        ax.set(xlabel="measurements", ylabel="recall", ylim=(0, 1.02), xlim=(1, spec.budget),
+               title=f"{spec.name}: {ph} ({len(spec.seeds)} runs, {spec.mode})")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="lower right")
+    fig.tight_layout()
+    tmp = out / ".recall.png.tmp.png"
+    fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+    os.replace(tmp, out / "recall.png")
+
+
+# -- command line ------------------------------------------------------------------------
+def _cli(args: argparse.Namespace) -> int:
+    if (args.protocol is None) == (args.config is None):
+        raise ConfigError("give exactly one of --protocol NAME or --config study.toml")
+    algs = args.algorithms.split(",") if args.algorithms else None
+    if args.protocol is not None:
+        spec = protocol_spec(args.protocol, runs=100 if args.runs is None else args.runs,
+                             algorithms=algs, budget=args.budget)
+    else:
+        spec = load_spec(args.config, runs=args.runs, budget=args.budget, algorithms=algs)
+    out = Path(args.out) if args.out else Path("studies") / spec.name
+    where = f"Dask scheduler {args.scheduler}" if args.scheduler else \
+        f"{args.workers or os.cpu_count()} local worker(s)"
+    print(f"palpate study {spec.name}: {spec.n_runs} runs ({len(spec.phantoms)} phantom(s) x "
+          f"{len(spec.algorithms)} algorithm(s) x {len(spec.seeds)} seeds), {spec.mode}, "
+          f"{spec.budget} measurements each, on {where} -> {out}/")
+    res = run_study(spec, out, workers=args.workers, scheduler=args.scheduler,
+                    connect_timeout=args.connect_timeout, progress=not args.no_progress,
+                    table_format=args.format, echo=print)
+    print(f"{res.executed} runs executed, {res.reused} reused from an earlier start, "
+          f"{res.seconds:.1f} s; wrote {res.results_csv.name}, summary.csv, summary.md, recall.png")
+    return 0
+
+
+def register(sub: Any) -> None:
+    """Add the `study` subcommand to the `palpate` subparsers `sub`."""
+    s = sub.add_parser("study", help="many searches (a paper protocol or a study file), resumable, parallel",
+                       description="Run a study: the paper's protocols or a TOML study file; "
+                                   "resumes an interrupted study in the same --out.")
+    s.add_argument("--protocol", choices=list(PROTOCOLS), help="one of the paper's protocols")
+    s.add_argument("--config", help="a study file (TOML); see examples/study.toml")
+    s.add_argument("--runs", type=int, default=None, help="seeds 0..runs-1 (protocols: default 100)")
+    s.add_argument("--out", default=None, help="study directory (default studies/<name>)")
+    s.add_argument("--scheduler", default=None, help="dask.distributed scheduler address, tcp://host:8786")
+    s.add_argument("--connect-timeout", type=float, default=5.0, help="seconds to reach the scheduler")
+    s.add_argument("--workers", type=int, default=None, help="local worker processes (default: all cores)")
+    s.add_argument("--algorithms", default=None, help="comma-separated subset, e.g. aas,lse")
+    s.add_argument("--budget", type=int, default=None, help="measurements per run (protocols: 60)")
+    s.add_argument("--format", choices=("csv", "parquet"), default="csv", help="tidy table format")
+    s.add_argument("--no-progress", action="store_true", help="no progress bar")
+    s.set_defaults(func=_cli)

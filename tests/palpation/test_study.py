@@ -1,0 +1,260 @@
+"""Studies: tidy results equal to direct run_search calls, identical serial / local pool /
+Dask LocalCluster numbers, resume without redoing finished runs, refusal of a changed
+spec, validation before anything is written, summary statistics by hand."""
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import palpation as pp
+from palpation import study
+from palpation.cli import main
+from palpation.errors import ConfigError
+from palpation.study import path_length_at, read_results, run_study, summarise
+from palpation.study_spec import load_spec, protocol_spec, spec_from_dict
+
+BUDGET, RUNS, ALGS = 8, 3, ["aas", "lse"]
+_REAL_EXECUTE = study.execute_job
+
+
+def tiny(**kw):
+    return protocol_spec("paper-discrete", runs=RUNS, algorithms=ALGS, budget=BUDGET, **kw)
+
+
+@pytest.fixture(scope="module")
+def serial(tmp_path_factory):
+    out = tmp_path_factory.mktemp("serial") / "study"
+    res = run_study(tiny(), out, workers=1, progress=False)
+    return out, res
+
+
+def test_rows_equal_direct_run_search_calls(serial):
+    out, res = serial
+    assert res.executed == len(ALGS) * RUNS and res.reused == 0
+    rows = read_results(out / "results.csv")
+    assert len(rows) == len(ALGS) * RUNS * BUDGET
+    assert set(rows[0]) == set(study.COLUMNS)
+    for alg in ALGS:
+        for run in range(RUNS):
+            ref = pp.run_search(pp.Phantom.random(run), alg, budget=BUDGET, seed=run, lengthscale=0.015)
+            mine = sorted((r for r in rows if r["algorithm"] == alg and r["run"] == run),
+                          key=lambda r: r["measurement"])
+            assert [r["measurement"] for r in mine] == list(range(1, BUDGET + 1))
+            assert all(r["seed"] == run and r["phantom"] == "random" and r["mode"] == "discrete"
+                       and r["study"] == "paper-discrete" for r in mine)
+            np.testing.assert_array_equal([r["recall"] for r in mine], ref.recall)
+            np.testing.assert_array_equal([r["precision"] for r in mine], ref.precision)
+
+
+def test_local_pool_identical_to_serial(serial, tmp_path):
+    out, _ = serial
+    run_study(tiny(), tmp_path / "pool", workers=2, progress=False)
+    assert (tmp_path / "pool" / "results.csv").read_bytes() == (out / "results.csv").read_bytes()
+    assert (tmp_path / "pool" / "summary.csv").read_bytes() == (out / "summary.csv").read_bytes()
+
+
+def test_dask_local_cluster_identical_to_serial(serial, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    out, _ = serial
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        res = run_study(tiny(), tmp_path / "dask", scheduler=cluster.scheduler_address, progress=False)
+    assert res.executed == len(ALGS) * RUNS
+    assert (tmp_path / "dask" / "results.csv").read_bytes() == (out / "results.csv").read_bytes()
+
+
+def _counting(monkeypatch, fail_after: int | None = None) -> list:
+    calls = []
+    real = _REAL_EXECUTE
+
+    def counted(job):
+        if fail_after is not None and len(calls) >= fail_after:
+            raise KeyboardInterrupt
+        calls.append((job.algorithm, job.run))
+        return real(job)
+    monkeypatch.setattr(study, "execute_job", counted)
+    return calls
+
+
+def test_interrupted_study_resumes_without_redoing(serial, tmp_path, monkeypatch):
+    out_ref, _ = serial
+    out = tmp_path / "s"
+    calls = _counting(monkeypatch, fail_after=2)
+    with pytest.raises(KeyboardInterrupt):
+        run_study(tiny(), out, workers=1, progress=False)
+    files = sorted(p.name for p in (out / "runs").iterdir())
+    assert len(files) == 2 and not any(".tmp" in f for f in files)    # finished runs only
+    assert not (out / "results.csv").exists()                         # no half table
+    calls = _counting(monkeypatch)
+    res = run_study(tiny(), out, workers=1, progress=False)
+    assert res.executed == len(calls) == len(ALGS) * RUNS - 2 and res.reused == 2
+    assert {f"random__{a}__{r:05d}.json" for a, r in calls}.isdisjoint(files)
+    assert (out / "results.csv").read_bytes() == (out_ref / "results.csv").read_bytes()
+    calls = _counting(monkeypatch)                                    # a third start: nothing to do
+    assert run_study(tiny(), out, workers=1, progress=False).executed == 0 and calls == []
+
+
+def test_truncated_or_stale_run_files_are_redone(serial, tmp_path, monkeypatch):
+    out = tmp_path / "s"
+    run_study(tiny(), out, workers=1, progress=False)
+    (out / "runs" / "random__lse__00001.json").write_text('{"recall": [0.1')   # torn write
+    (out / "runs" / ".random__aas__00000.json.tmp-999").write_text("junk")      # leftover temp
+    calls = _counting(monkeypatch)
+    run_study(tiny(), out, workers=1, progress=False)
+    assert calls == [("lse", 1)]
+    assert not list((out / "runs").glob(".*tmp*"))
+    assert (out / "results.csv").read_bytes() == (serial[0] / "results.csv").read_bytes()
+
+
+def test_resume_with_a_different_spec_is_refused(serial, tmp_path):
+    out = tmp_path / "s"
+    run_study(tiny(), out, workers=1, progress=False)
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    other = protocol_spec("paper-discrete", runs=RUNS, algorithms=ALGS, budget=BUDGET + 1)
+    with pytest.raises(ConfigError, match=r"different spec.*budget"):
+        run_study(other, out, workers=1, progress=False)
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+
+
+def test_unreachable_scheduler_fails_fast_and_writes_nothing(tmp_path, capsys):
+    out = tmp_path / "never"
+    t0 = time.monotonic()
+    with pytest.raises(ConfigError, match=r"cannot reach the Dask scheduler at 'tcp://127.0.0.1:1'"):
+        run_study(tiny(), out, scheduler="tcp://127.0.0.1:1", connect_timeout=1.0, progress=False)
+    assert time.monotonic() - t0 < 30     # generous bound: the point is that it does not hang
+    assert not out.exists()
+    rc = main(["study", "--protocol", "paper-discrete", "--runs", "2", "--out", str(out),
+               "--scheduler", "tcp://127.0.0.1:1", "--connect-timeout", "1", "--no-progress"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "cannot reach the Dask scheduler" in err[0]
+    assert not out.exists()
+
+
+GOOD = """
+name = "t"
+budget = 4
+runs = 2
+phantoms = ["2tumors"]
+algorithms = ["aas"]
+[parameters]
+force_noise_sd = 0.0
+"""
+
+
+@pytest.mark.parametrize("edit, message", [
+    (("runs = 2", "runs = 2\nbudgett = 5"), r"unknown study key\(s\) \['budgett'\]; valid keys are \['name'"),
+    (('["aas"]', '["aas", "ucb"]'), r"unknown algorithm 'ucb'; valid algorithms are \['aas', 'lse', 'unc', 'ei'"),
+    (("force_noise_sd", "force_noise"), r"unknown parameter 'force_noise'; valid parameters are \["),
+    (('["2tumors"]', '["3tumors"]'), r"unknown phantom '3tumors': valid phantoms are \['random', 'inclusions', "),
+    (("budget = 4", 'mode = "spiral"'), r"unknown mode 'spiral'; valid modes are \['discrete', 'continuous'\]"),
+    (("budget = 4", "budget = 0"), r"'budget' must be a positive whole number, got 0"),
+    (("force_noise_sd = 0.0", "theta = 2.0"), r"theta"),
+    (("force_noise_sd = 0.0", "obstacles = []"), r"parameter 'obstacles' cannot be set in a study"),
+    (("runs = 2", "runs = 2\nseeds = [1]"), r"either 'runs'.*or 'seeds'"),
+    (("[parameters]", "[parameters"), r"not valid TOML"),
+])
+def test_bad_study_files_name_the_problem_and_write_nothing(tmp_path, capsys, edit, message):
+    f = tmp_path / "study.toml"
+    f.write_text(GOOD.replace(*edit))
+    with pytest.raises(ConfigError, match=message):
+        load_spec(f)
+    out = tmp_path / "out"
+    assert main(["study", "--config", str(f), "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("palpate study: error:")
+    assert not out.exists()
+
+
+def test_cli_config_study_and_overrides(tmp_path, capsys):
+    f = tmp_path / "study.toml"
+    f.write_text(GOOD)
+    out = tmp_path / "out"
+    assert main(["study", "--config", str(f), "--out", str(out), "--no-progress", "--workers", "1",
+                 "--budget", "3"]) == 0
+    spec = json.loads((out / "spec.json").read_text())
+    assert spec["budget"] == 3 and spec["seeds"] == [0, 1] and spec["parameters"] == {"force_noise_sd": 0.0}
+    rows = read_results(out / "results.csv")
+    assert len(rows) == 2 * 3 and {r["phantom"] for r in rows} == {"2tumors"}
+    ref = pp.run_search(pp.Phantom.load("2tumors"), "aas", budget=3, seed=1, force_noise_sd=0.0)
+    np.testing.assert_array_equal([r["recall"] for r in rows if r["run"] == 1], ref.recall)
+    assert "| aas |" in capsys.readouterr().out
+    assert main(["study", "--out", str(out)]) == 2          # neither --protocol nor --config
+
+
+def test_csv_phantom_is_keyed_by_content(tmp_path):
+    src = Path(pp.__file__).parent / "data" / "phantom_2tumors" / "stiffness_map.csv"
+    (tmp_path / "m.csv").write_bytes(src.read_bytes())
+    d = {"phantoms": ["m.csv"], "algorithms": ["unc"], "runs": 1, "budget": 2}
+    spec = spec_from_dict(d, tmp_path)
+    assert spec.phantoms[0].kind == "csv" and spec.phantoms[0].key.startswith("m-")
+    run_study(spec, tmp_path / "out", workers=1, progress=False)
+    lines = (tmp_path / "m.csv").read_text().splitlines()
+    head, first = lines[0], lines[1].split(",")
+    first[2] = str(float(first[2]) + 1.0)                      # the map changed on disk
+    (tmp_path / "m.csv").write_text("\n".join([head, ",".join(first), *lines[2:]]) + "\n")
+    with pytest.raises(ConfigError, match="different spec"):
+        run_study(spec_from_dict(d, tmp_path), tmp_path / "out", workers=1, progress=False)
+
+
+def test_summary_mean_and_standard_error_by_hand(serial):
+    out, res = serial
+    rows = read_results(out / "results.csv")
+    summ = {(s["algorithm"], s["measurement"]): s for s in res.summary}
+    assert sorted({k for _, k in summ}) == [BUDGET]               # 10/20/30/60 exceed the budget
+    for alg in ALGS:
+        r = [x["recall"] for x in rows if x["algorithm"] == alg and x["measurement"] == BUDGET]
+        mean = sum(r) / len(r)
+        se = math.sqrt(sum((v - mean) ** 2 for v in r) / (len(r) - 1)) / math.sqrt(len(r))
+        assert summ[(alg, BUDGET)]["recall_mean"] == pytest.approx(mean, abs=1e-15)
+        assert summ[(alg, BUDGET)]["recall_se"] == pytest.approx(se, abs=1e-15)
+    md = (out / "summary.md").read_text()
+    assert f"{summ[('aas', BUDGET)]['recall_mean']:.3f} ± {summ[('aas', BUDGET)]['recall_se']:.3f}" in md
+    assert (out / "recall.png").stat().st_size > 1000
+    assert {s["measurement"] for s in summarise(rows, at=(2, 5, 99))} == {2, 5, BUDGET}
+
+
+def test_path_length_closed_form():
+    # an L: 3 m along u, then 4 m along v; measurements at 0, 1.5, 3 (corner), 5, 7
+    path = np.array([[0, 0], [1, 0], [3, 0], [3, 2], [3, 4]], float)
+    pts = np.array([[0, 0], [1.5, 0], [3, 0], [3, 2], [3, 4]], float)
+    np.testing.assert_allclose(path_length_at(path, pts), [0, 1.5, 3, 5, 7], atol=1e-12)
+    # a loop that passes (1, 0) twice: the second visit is the later arc length
+    loop = np.array([[0, 0], [2, 0], [2, 1], [1, 1], [1, -1]], float)
+    pts = np.array([[1, 0], [1, 1], [1, 0], [1, -1]], float)
+    np.testing.assert_allclose(path_length_at(loop, pts), [1, 4, 5, 6], atol=1e-12)
+
+
+def test_continuous_study_has_path_length(tmp_path):
+    spec = spec_from_dict({"mode": "continuous", "phantoms": ["2tumors"], "algorithms": ["unc"],
+                           "runs": 1, "budget": 6})
+    run_study(spec, tmp_path / "c", workers=1, progress=False)
+    rows = read_results(tmp_path / "c" / "results.csv")
+    ref = pp.run_search(pp.Phantom.load("2tumors"), "unc", mode="continuous", budget=6, seed=0)
+    np.testing.assert_array_equal([r["recall"] for r in rows], ref.recall)
+    pl = np.array([r["path_length_m"] for r in rows])
+    assert pl[0] == 0 and np.all(np.diff(pl) > 0)
+    total = np.sum(np.linalg.norm(np.diff(ref.path, axis=0), axis=1))
+    assert pl[-1] == pytest.approx(total, rel=1e-9)
+
+
+def test_a_running_study_locks_its_directory(serial, tmp_path):
+    import os
+    import subprocess
+    import sys
+    out = tmp_path / "s"
+    out.mkdir()
+    (out / ".lock").write_text(str(os.getpid()))               # a live process holds it
+    with pytest.raises(ConfigError, match=rf"another process \(pid {os.getpid()}\) is running the study"):
+        run_study(tiny(), out, workers=1, progress=False)
+    assert not (out / "runs").exists()
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    (out / ".lock").write_text(str(dead.pid))                   # left behind by a dead process
+    run_study(tiny(), out, workers=1, progress=False)
+    assert not (out / ".lock").exists()
+    assert (out / "results.csv").read_bytes() == (serial[0] / "results.csv").read_bytes()
