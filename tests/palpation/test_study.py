@@ -258,3 +258,33 @@ def test_a_running_study_locks_its_directory(serial, tmp_path):
     run_study(tiny(), out, workers=1, progress=False)
     assert not (out / ".lock").exists()
     assert (out / "results.csv").read_bytes() == (serial[0] / "results.csv").read_bytes()
+
+
+def test_run_all_collects_figures_and_tolerates_broken_benchmarks(tmp_path):
+    import subprocess
+    import sys
+    root = Path(__file__).resolve().parents[2]
+    b = tmp_path / "benchmarks"
+    b.mkdir()
+    (b / "step_time.py").write_text(
+        "import json, sys\nassert sys.argv[1:] == ['--quick']\nprint('aas 0.01 s')\n"
+        "print(json.dumps({'benchmark': 'aas_step', 'ours': 0.01, 'anchor': 0.2, 'unit': 's', "
+        "'ratio': 20.0, 'target': '>= 10'}))\n")
+    (b / "recall_discrete.py").write_text("import json\nprint(json.dumps({'benchmark': 'recall_discrete', "
+                                          "'runs': 5, 'aas@10': 0.4, 'aas@30': 0.9}))\n")
+    (b / "plan_time.py").write_text("import sys\nprint('boom', file=sys.stderr)\nsys.exit(3)\n")
+    (b / "ik_step.py").write_text("print('no json here')\n")
+    out = tmp_path / "bench.md"
+    out.write_text("# old\n\n## Notes\n\nhand-written study timing\n")
+    p = subprocess.run([sys.executable, str(root / "benchmarks" / "run_all.py"), "--quick", "--dir", str(b),
+                        "--out", str(out)], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    summary = json.loads(p.stdout.strip().splitlines()[-1])
+    assert summary["ok"] == 2 and summary["total"] == 7
+    assert set(summary["not_ok"]) == {"plan_time", "ik_step", "recall_continuous", "lift_path", "servo_loop"}
+    doc = out.read_text()
+    assert "| aas_step | 0.01 | 0.2 | 20 | s | >= 10 | ok |" in doc
+    assert f"| recall_discrete | 0.9 | 0.933 | {0.9 / 0.933:.4g} | aas@30 vs paper" in doc
+    assert "failed (exit 3): boom" in doc and "no JSON line printed" in doc and "| missing |" in doc
+    assert "model name" not in doc and "- nproc: " in doc and "- numpy: " in doc
+    assert doc.rstrip().endswith("hand-written study timing") and "# old" not in doc
