@@ -1,5 +1,12 @@
 """The `palpate` command line. Each subcommand has --help; errors print one line and
-exit non-zero (2 for bad input), never a traceback."""
+exit non-zero (2 for bad input), never a traceback.
+
+    palpate demo                       # simulated UR5, AAS, continuous, bundled phantom -> runs/<id>/
+    palpate run --robot dvrk_psm --algorithm aas --mode continuous --budget 60 --out runs
+    palpate run --config settings.toml # the same settings from a TOML file (flags override it)
+    palpate view runs/<id>             # (re)writes runs/<id>/scene.html and prints its path
+    palpate replay runs/<id>/log.mcap  # duration, samples per topic, max force, safety events
+"""
 from __future__ import annotations
 
 import argparse
@@ -8,57 +15,144 @@ from pathlib import Path
 
 from .errors import PalpationError
 
+#: demo settings: the full loop on the simulated UR5 (about a minute here)
+DEMO = {"robot": "ur5", "algorithm": "aas", "mode": "continuous", "budget": 40}
 
-def _demo(args: argparse.Namespace) -> int:
-    from .phantom import Phantom
-    from .report import new_run_dir, write_run
-    from .search import run_search
 
-    ph = Phantom.load("2tumors")
-    print(f"palpate demo: AAS, {args.mode}, {args.budget} measurements on the bundled phantom "
-          f"'{ph.name}' ({ph.extent[0] * 1e3:.0f} x {ph.extent[1] * 1e3:.0f} mm), simulated probe")
-    res = run_search(ph, "aas", mode=args.mode, budget=args.budget, seed=args.seed,
-                     callback=_progress(args.budget))
-    out = new_run_dir(args.out, "demo")
-    s = write_run(res, ph, out)
-    print(f"\nrecall {s['recall']:.2f}, precision {s['precision']:.2f}, F1 {s['f1']:.2f} "
-          f"({s['found_regions']} regions found of {s['true_regions']} true)")
-    print(f"report: {out}/  (stiffness_map.png, recall.csv, summary.json, settings.json)")
+def _print_result(res, wall: float) -> None:
+    s = res.summary
+    print(f"recall {s['recall']:.2f}, precision {s['precision']:.2f} ({s['found_regions']} of "
+          f"{s['true_regions']} true regions found), path {s['path_length_m'] * 1e3:.0f} mm on the organ, "
+          f"{s['duration_s']:.0f} s robot time ({wall:.0f} s here)")
+    print(f"max force {s['max_force_N']:.2f} N (cap {s['force_cap_N']:.0f} N), safety events: "
+          f"{s['n_safety_events']}, joint-limit violations: {s['joint_limit_violations']}, "
+          f"collision violations: {s['collision_violations']}")
+    print(f"report: {res.run_dir}/report.html")
+    print(f"        (scene.html, stiffness_map.png, summary.json, settings.json, recall.csv, log.mcap)")
+
+
+def _session(settings, label: str) -> int:
+    import time
+    from .session import run_session
+
+    ph = settings.phantom
+    print(f"palpate {label}: {settings.algorithm.upper()} {settings.mode}, {settings.budget} measurements, "
+          f"{settings.robot} ({settings.backend}), phantom {ph!r}", flush=True)
+    t0 = time.perf_counter()
+    res = run_session(settings, out=settings.out, progress=True)
+    _print_result(res, time.perf_counter() - t0)
     return 0
 
 
-def _progress(total: int):
-    from tqdm import tqdm
-    bar = tqdm(total=total, unit="meas", leave=False, file=sys.stderr)
+def _demo(args: argparse.Namespace) -> int:
+    from .settings import Settings
+    st = Settings(**DEMO, seed=args.seed, out=args.out, **({"budget": args.budget} if args.budget else {}))
+    return _session(st, "demo")
 
-    def cb(state) -> None:
-        bar.update(state.n - bar.n)
-        bar.set_postfix(recall=f"{state.recall[-1]:.2f}")
-        if state.n >= total:
-            bar.close()
-    return cb
+
+def _run(args: argparse.Namespace) -> int:
+    from .settings import Settings
+    flags = {k: getattr(args, k) for k in ("robot", "algorithm", "mode", "budget", "phantom", "backend",
+                                            "seed", "out", "depth", "speed")}
+    if args.organ_offset is not None:
+        flags["organ_offset"] = args.organ_offset
+    st = Settings.from_toml(args.config, **flags) if args.config else \
+        Settings.from_dict({}, source="flags", **flags)
+    return _session(st, "run")
+
+
+def _view(args: argparse.Namespace) -> int:
+    from .viewer import write_scene_html
+    path = write_scene_html(args.run_dir)
+    print(path.resolve())
+    if args.open:
+        import webbrowser
+        webbrowser.open(path.resolve().as_uri())
+    return 0
+
+
+def _replay(args: argparse.Namespace) -> int:
+    from .replay import replay_summary, render_replay
+    info = replay_summary(args.log)
+    print(info["text"])
+    if args.render:
+        print(f"scene: {render_replay(args.log, info).resolve()}")
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="palpate", description="Active search for stiff inclusions by palpation.")
+    p = argparse.ArgumentParser(prog="palpate", description="Active search for stiff inclusions by robotic palpation.")
     sub = p.add_subparsers(dest="command", required=True)
-    d = sub.add_parser("demo", help="AAS on the bundled phantom, simulated; writes runs/<id>/")
-    d.add_argument("--mode", choices=("discrete", "continuous"), default="discrete")
-    d.add_argument("--budget", type=int, default=30, help="number of measurements")
+
+    d = sub.add_parser("demo", help="the full loop on the simulated UR5 (AAS, continuous, bundled phantom)",
+                       description="The full loop on the simulated UR5: AAS, continuous palpation, the bundled "
+                                   "phantom; writes runs/<id>/ and prints where.")
+    d.add_argument("--budget", type=int, default=None, help=f"measurements (default {DEMO['budget']})")
     d.add_argument("--seed", type=int, default=0)
-    d.add_argument("--out", default="runs", help="parent directory of the run directory")
+    d.add_argument("--out", default="runs", help="parent directory of the run directory (default runs)")
     d.set_defaults(func=_demo)
+
+    r = sub.add_parser("run", help="one session with any robot, algorithm and mode",
+                       description="One palpation session. Settings from flags or a TOML file (--config); "
+                                   "flags override the file. Writes <out>/<id>/.")
+    r.add_argument("--config", metavar="FILE.toml", help="settings file (keys as the flags, plus [search], [planner])")
+    r.add_argument("--robot", help="ur5, dvrk_psm or irep (default ur5)")
+    r.add_argument("--algorithm", help="aas, lse, unc, ei or random (default aas)")
+    r.add_argument("--mode", help="continuous or discrete (default continuous)")
+    r.add_argument("--budget", type=int, help="number of measurements (default 60)")
+    r.add_argument("--phantom", metavar="NAME|FILE.csv", help="bundled phantom or CSV map x_mm,y_mm,stiffness")
+    r.add_argument("--backend", help="hardware backend (default sim)")
+    r.add_argument("--out", help="parent directory of the run directory (default runs)")
+    r.add_argument("--seed", type=int)
+    r.add_argument("--depth", type=float, help="indentation, m (default from the force cap)")
+    r.add_argument("--speed", type=float, help="tip speed along the organ, m/s (default per robot)")
+    r.add_argument("--organ-offset", type=float, nargs=3, metavar=("DX", "DY", "DZ"),
+                   help="shift of the organ from the robot's default placement, m (base frame)")
+    r.set_defaults(func=_run)
+
+    v = sub.add_parser("view", help="write (and open) the meshcat scene of a finished run",
+                       description="Rebuild DIR/scene.html (robot, organ coloured by the estimate, executed "
+                                   "path) from DIR/executed.npz and print its path.")
+    v.add_argument("run_dir", metavar="DIR")
+    v.add_argument("--open", action="store_true", help="open the page in the default browser")
+    v.set_defaults(func=_view)
+
+    y = sub.add_parser("replay", help="summarise an MCAP log (duration, samples, max force, safety events)",
+                       description="Read an MCAP log written by a run and print a summary.")
+    y.add_argument("log", metavar="LOG.mcap")
+    y.add_argument("--render", action="store_true",
+                   help="also write replay.html next to the log (robot at its last pose, measured tip path)")
+    y.set_defaults(func=_replay)
     from .study import register as _register_study
     _register_study(sub)
     return p
 
 
+def _error_types() -> tuple[type[BaseException], ...]:
+    types: list[type[BaseException]] = [PalpationError, ValueError, OSError]
+    try:
+        from robots.errors import RobotError
+        types.append(RobotError)
+    except ImportError:  # pragma: no cover
+        pass
+    try:
+        from hw_interfaces.errors import HardwareError
+        types.append(HardwareError)
+    except ImportError:  # pragma: no cover
+        pass
+    return tuple(types)
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as e:   # --help (0) or a usage error (2, argparse printed one line)
+        return int(e.code or 0)
     try:
         return args.func(args)
-    except (PalpationError, ValueError, OSError) as e:
-        print(f"palpate {args.command}: error: {e}", file=sys.stderr)
+    except _error_types() as e:
+        msg = " ".join(str(e).split())
+        print(f"palpate {args.command}: error: {msg}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"palpate {args.command}: interrupted", file=sys.stderr)

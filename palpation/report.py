@@ -49,8 +49,12 @@ def write_recall_csv(res: SearchResult, path: Path) -> None:
             w.writerow([i, f"{p[0]:.6f}", f"{p[1]:.6f}", f"{y:.6f}", f"{r:.4f}", f"{q:.4f}"])
 
 
-def plot_search(res: SearchResult, phantom: Phantom, path: Path) -> None:
-    """Estimate with probes / path beside the ground truth, and the recall curve."""
+def plot_search(res: SearchResult, phantom: Phantom, path: Path, restricted: np.ndarray | None = None,
+                title: str | None = None) -> None:
+    """Estimate with probes / path beside the ground truth, and the recall curve.
+
+    restricted: optional (ny, nx) bool cells over the chart (e.g. what the robot cannot
+    reach), shaded grey on both maps. title: optional figure title."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -64,6 +68,13 @@ def plot_search(res: SearchResult, phantom: Phantom, path: Path) -> None:
         ax[0].plot(res.path[:, 0] * mm, res.path[:, 1] * mm, "-", color="w", lw=1.2, label="path")
     ax[0].plot(res.points[:, 0] * mm, res.points[:, 1] * mm, "o", ms=3.5, mfc="r", mec="k", label="measurements")
     ax[0].set_title(f"estimate ({res.algorithm}, {res.mode}, {len(res.values)} measurements)")
+    if restricted is not None and np.any(restricted):
+        shade = np.where(np.asarray(restricted, bool), 1.0, np.nan)
+        for a in ax[:2]:
+            a.imshow(shade, origin="lower", extent=ext, cmap="gray", vmin=0, vmax=2, alpha=0.6,
+                     interpolation="nearest")
+    if title:
+        fig.suptitle(title)
     ax[1].imshow(phantom.values, origin="lower", extent=ext, vmin=0, vmax=vmax, cmap="viridis")
     ax[1].set_title(f"ground truth ({phantom.name})")
     for g in np.flatnonzero(res.truth | res.found):
@@ -89,14 +100,16 @@ def plot_search(res: SearchResult, phantom: Phantom, path: Path) -> None:
     plt.close(fig)
 
 
-def write_run(res: SearchResult, phantom: Phantom, out: Path, extra: dict | None = None) -> dict:
-    """settings.json, recall.csv, stiffness_map.png, summary.json in `out`; returns the summary."""
+def write_run(res: SearchResult, phantom: Phantom, out: Path, extra: dict | None = None,
+              restricted: np.ndarray | None = None, title: str | None = None) -> dict:
+    """settings.json, recall.csv, stiffness_map.png, summary.json in `out`; returns the summary.
+    `extra` entries are added to (and override) the summary; `restricted`, `title`: see plot_search."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "settings.json").write_text(json.dumps(_jsonable(res.settings | {
         "algorithm": res.algorithm, "mode": res.mode, "phantom": phantom.name}), indent=2))
     write_recall_csv(res, out / "recall.csv")
-    plot_search(res, phantom, out / "stiffness_map.png")
+    plot_search(res, phantom, out / "stiffness_map.png", restricted=restricted, title=title)
     path_len = float(np.linalg.norm(np.diff(res.path, axis=0), axis=1).sum()) if res.path is not None else 0.0
     summary = {"algorithm": res.algorithm, "mode": res.mode, "phantom": phantom.name,
                "measurements": int(len(res.values)), "recall": float(res.recall[-1]),
@@ -105,3 +118,54 @@ def write_run(res: SearchResult, phantom: Phantom, out: Path, extra: dict | None
                "path_length_m": path_len} | (extra or {})
     (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2))
     return summary
+
+
+def write_session(result, phantom: Phantom, robot, scene, out: Path) -> dict:
+    """A robot session's run directory (palpation.session): settings.json (session and
+    search settings), recall.csv, stiffness_map.png, summary.json, executed.npz,
+    scene.html (meshcat) and report.html; log.mcap is written by the adapter during the
+    run. Returns {name: path}."""
+    from .viewer import save_run_data, write_scene_html
+
+    out = Path(out)
+    s = result.summary
+    title = (f"{s['robot']} ({s['backend']}), {s['algorithm']} {s['mode']}: recall {s['recall']:.2f}, "
+             f"max force {s['max_force_N']:.2f} N (cap {s['force_cap_N']:.0f} N)")
+    write_run(result.search, phantom, out, extra=s, restricted=~result.reach_ok, title=title)
+    (out / "settings.json").write_text(json.dumps(_jsonable({
+        "session": result.settings.as_dict(), "search": result.search.settings | {
+            "algorithm": result.search.algorithm, "mode": result.search.mode, "phantom": phantom.name}}), indent=2))
+    save_run_data(result, phantom, out / "executed.npz")
+    write_scene_html(out)
+    write_report_page(out)
+    names = ("settings.json", "log.mcap", "recall.csv", "stiffness_map.png", "summary.json", "executed.npz",
+             "scene.html", "report.html")
+    return {n: out / n for n in names if (out / n).exists()}
+
+
+def write_report_page(out: Path) -> Path:
+    """report.html: the figure (inline PNG), the summary table and a link to scene.html."""
+    import base64
+    import html
+
+    out = Path(out)
+    summary = json.loads((out / "summary.json").read_text())
+    png = base64.b64encode((out / "stiffness_map.png").read_bytes()).decode()
+    rows = "".join(f"<tr><th>{html.escape(str(k))}</th><td>{html.escape(_fmt(v))}</td></tr>"
+                   for k, v in summary.items())
+    page = ("<!DOCTYPE html><html><head><meta charset=utf-8><title>palpation run</title><style>"
+            "body{font-family:sans-serif;margin:16px;background:#fff}table{border-collapse:collapse}"
+            "th,td{border:1px solid #ccc;padding:2px 8px;text-align:left;font-size:13px}</style></head><body>"
+            f"<h2>Palpation run {html.escape(out.name)}</h2>"
+            f"<img alt='stiffness map' style='max-width:100%' src='data:image/png;base64,{png}'>"
+            "<p><a href='scene.html'>3-D scene (meshcat)</a> &middot; <a href='log.mcap'>log.mcap</a></p>"
+            f"<table>{rows}</table></body></html>\n")
+    path = out / "report.html"
+    path.write_text(page)
+    return path
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)

@@ -1,0 +1,90 @@
+"""A finished run as a meshcat scene: the robot at its last measured configuration, the
+organ coloured by the estimated stiffness (viridis, the figure's colormap), the
+executed palpation path (measured tip centres, blue) and the measurement points (red),
+saved as a self-contained HTML page (`robots.viz`: no server, no network).
+
+`save_run_data` stores what the page needs in executed.npz; `write_scene_html(run_dir)`
+rebuilds robot and scene from it (the `palpate view` command), so a run directory can
+be re-rendered later.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ConfigError
+
+
+def save_run_data(result, phantom, path: Path) -> Path:
+    """executed.npz: robot name, chart scale, organ placement settings, the estimate on
+    its grid, the executed tip path (base frame, m), the measurement points (phantom
+    chart, m), the last measured joints and the reachability cells."""
+    res, st, ex = result.search, result.settings, result.executed
+    np.savez_compressed(
+        path, robot=np.array(st.robot), scale=np.array(result.scale),
+        organ_offset=np.asarray(st.organ_offset, float),
+        margin=np.array(np.nan if st.margin is None else st.margin),
+        phantom_extent=np.asarray(phantom.extent, float),
+        estimate=res.estimate, grid_x=res.grid.x, grid_y=res.grid.y,
+        tip=ex["tip"], points_uv=np.asarray(ex["points_uv"]).reshape(-1, 2), q_final=ex["q_final"],
+        reach_ok=ex["reach_ok"])
+    return path
+
+
+def _estimate_field(est: np.ndarray, gx: np.ndarray, gy: np.ndarray, scale: float):
+    from scipy.interpolate import RegularGridInterpolator
+    f = RegularGridInterpolator((gy, gx), est, bounds_error=False, fill_value=None)
+
+    def field(uv: np.ndarray) -> np.ndarray:
+        p = np.atleast_2d(uv) * scale
+        return f(np.column_stack([np.clip(p[:, 1], gy[0], gy[-1]), np.clip(p[:, 0], gx[0], gx[-1])]))
+    return field
+
+
+def write_scene_html(run_dir: str | Path, out: str | Path | None = None, show_robot: bool = True) -> Path:
+    """Write run_dir/scene.html (or `out`) from run_dir/executed.npz; returns the path.
+    `show_robot=False` leaves the robot out (tests compare both renderings)."""
+    from robots import load_robot
+    from robots import viz
+    from .session import build_scene
+
+    run_dir = Path(run_dir)
+    data_path = run_dir / "executed.npz"
+    if not data_path.is_file():
+        raise ConfigError(f"{run_dir} is not a finished run directory (no executed.npz); "
+                          "pass a directory written by `palpate run` or `palpate demo`")
+    try:
+        d = np.load(data_path, allow_pickle=False)
+        name = str(d["robot"])
+        margin = float(d["margin"])
+        robot = load_robot(name)
+        scene, scale = build_scene(robot, tuple(d["phantom_extent"]), tuple(d["organ_offset"]),
+                                   None if np.isnan(margin) else margin)
+        est, gx, gy = d["estimate"], d["grid_x"], d["grid_y"]
+        tip, pts_uv, q = d["tip"], d["points_uv"], d["q_final"]
+    except (KeyError, ValueError, OSError) as e:
+        raise ConfigError(f"{data_path} is damaged or from another version ({e}); re-run the session") from None
+    vis = viz.recorder()
+    viz.show_scene(vis, scene, _estimate_field(est, gx, gy, scale))
+    if show_robot:
+        viz.show_robot(vis, robot, q)
+    if len(tip) >= 2:
+        n = scene.surface.normal(scene.surface.project(tip)[0])
+        viz.show_path(vis, tip + 0.0005 * n, name="executed")
+    if len(pts_uv):
+        uv = np.clip(pts_uv / scale, 0.0, scene.surface.extent)
+        p = scene.surface.point(uv) + 0.001 * scene.surface.normal(uv)
+        viz.show_points(vis, p, name="measurements", size=0.004 / max(1.0, scale ** 0.5))
+    path = Path(out) if out is not None else run_dir / "scene.html"
+    viz.save_html(vis, path)
+    return path
+
+
+def run_summary(run_dir: str | Path) -> dict:
+    """summary.json of a run directory."""
+    p = Path(run_dir) / "summary.json"
+    if not p.is_file():
+        raise ConfigError(f"{run_dir} has no summary.json: not a finished run directory")
+    return json.loads(p.read_text())
