@@ -26,10 +26,13 @@ ROOT = Path(__file__).resolve().parents[1]
 #: the suite in reading order; any other benchmarks/*.py found is appended
 EXPECTED = ("step_time", "recall_discrete", "plan_time", "recall_continuous", "ik_step", "lift_path",
             "servo_loop")
-#: quality benchmarks without an "ours"/"anchor" pair: headline key, published anchor, its source
+#: benchmarks without an "ours"/"anchor" pair: name -> (headline figure from the JSON, its
+#: label, the published anchor or None, the anchor's source)
 HEADLINE = {
-    "recall_discrete": ("aas@30", 0.933, "paper Fig. 4 (AAS recall @30, 100 runs)"),
-    "recall_continuous": ("aas@30", None, None),
+    "recall_discrete": (lambda j: j.get("aas@30"), "aas@30", 0.933, "paper Fig. 4 (AAS recall @30, 100 runs)"),
+    "recall_continuous": (lambda j: j.get("aas@30"), "aas@30", None, None),
+    "lift_path": (lambda j: max((j[r] for r in ("ur5", "dvrk_psm", "irep") if r in j), default=None),
+                  "s to lift the path, worst robot", None, None),
 }
 
 
@@ -76,29 +79,32 @@ def row(result: dict) -> dict:
     j = result.get("json") or {}
     name = j.get("benchmark", result["name"])
     r = {"benchmark": name, "script": result["name"], "status": result["status"],
-         "seconds": result.get("seconds")}
+         "seconds": result.get("seconds"), "pass": j.get("pass")}
     if "ours" in j:
         r.update(ours=j.get("ours"), anchor=j.get("anchor"), ratio=j.get("ratio"), unit=j.get("unit", ""),
                  target=j.get("target", ""))
         return r
-    key, anchor, source = HEADLINE.get(result["name"], (None, None, None))
-    if key is None or key not in j:                       # first numeric figure we find
-        key = next((k for k, v in j.items() if isinstance(v, (int, float)) and not isinstance(v, bool)
-                    and k not in ("runs", "seconds")), None)
-    ours = j.get(key) if key else None
+    if result["name"] in HEADLINE:
+        get, label, anchor, source = HEADLINE[result["name"]]
+        ours = get(j) if j else None
+    else:                                                 # the first numeric figure we find
+        label = next((k for k, v in j.items() if isinstance(v, (int, float)) and not isinstance(v, bool)
+                      and k not in ("runs", "seconds")), None)
+        ours, anchor, source = (j.get(label) if label else None), None, None
     ratio = (ours / anchor) if isinstance(ours, (int, float)) and anchor else None
-    r.update(ours=ours, anchor=anchor, ratio=ratio, unit=(key or "") + (f" vs {source}" if source else ""),
+    r.update(ours=ours, anchor=anchor, ratio=ratio, unit=(label or "") + (f" vs {source}" if source else ""),
              target=j.get("target", ""))
     return r
 
 
 def table(rows: list[dict]) -> str:
     """Markdown table of the rows."""
-    out = ["| benchmark | ours | anchor | ratio | unit / figure | target | status | wall (s) |",
-           "|---|---|---|---|---|---|---|---|"]
+    out = ["| benchmark | ours | anchor | ratio | unit / figure | target | pass | status | wall (s) |",
+           "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         out.append(f"| {r['benchmark']} | {_num(r.get('ours'))} | {_num(r.get('anchor'))} | "
-                   f"{_num(r.get('ratio'))} | {r.get('unit', '')} | {r.get('target', '')} | {r['status']} | "
+                   f"{_num(r.get('ratio'))} | {r.get('unit', '')} | {r.get('target', '')} | {_num(r.get('pass'))} | "
+                   f"{r['status']} | "
                    f"{_num(r.get('seconds'))} |")
     return "\n".join(out)
 
@@ -136,7 +142,8 @@ def write_doc(path: Path, rows: list[dict], results: list[dict], info: dict, qui
                                                     "figures are indicative only)" if quick else
                                                     " (full settings)") + ". Each benchmark ran as its own "
              "subprocess with one BLAS thread; ours and the anchor come from the same run "
-             "(ratio = anchor / ours for times; for recall, ours / published).", "",
+             "(ratio = anchor / ours for times; for recall, ours / published). \"pass\" is the "
+             "benchmark's own verdict on its target where it prints one.", "",
              "## Machine", ""]
     lines += [f"- {k}: {v}" for k, v in info.items()]
     lines += ["", "## Results", "", table(rows), "", "## Raw JSON lines", ""]

@@ -224,6 +224,15 @@ def _connect(address: str, timeout: float):
         from distributed import Client
     except ImportError:  # pragma: no cover - dask is a pinned dependency
         raise ConfigError("--scheduler needs dask.distributed: pip install 'dask[distributed]'") from None
+    from distributed.comm.addressing import get_address_host_port
+    if not isinstance(address, str) or not address.startswith("inproc://"):
+        try:
+            get_address_host_port(address)
+        except (ValueError, TypeError) as e:
+            raise ConfigError(f"bad Dask scheduler address {address!r} ({e}); give it as tcp://host:port, "
+                              "e.g. tcp://10.0.0.5:8786") from None
+    if not timeout > 0:
+        raise ConfigError(f"connect timeout must be > 0 s, got {timeout!r}")
     try:
         return Client(address, timeout=f"{timeout}s", set_as_default=False)
     except (OSError, TimeoutError, ValueError) as e:

@@ -283,8 +283,15 @@ def test_run_all_collects_figures_and_tolerates_broken_benchmarks(tmp_path):
     assert summary["ok"] == 2 and summary["total"] == 7
     assert set(summary["not_ok"]) == {"plan_time", "ik_step", "recall_continuous", "lift_path", "servo_loop"}
     doc = out.read_text()
-    assert "| aas_step | 0.01 | 0.2 | 20 | s | >= 10 | ok |" in doc
+    assert "| aas_step | 0.01 | 0.2 | 20 | s | >= 10 | - | ok |" in doc
     assert f"| recall_discrete | 0.9 | 0.933 | {0.9 / 0.933:.4g} | aas@30 vs paper" in doc
     assert "failed (exit 3): boom" in doc and "no JSON line printed" in doc and "| missing |" in doc
     assert "model name" not in doc and "- nproc: " in doc and "- numpy: " in doc
     assert doc.rstrip().endswith("hand-written study timing") and "# old" not in doc
+
+
+@pytest.mark.parametrize("address", ["notanaddress", "tcp://host-without-port"])
+def test_malformed_scheduler_address(tmp_path, address):
+    with pytest.raises(ConfigError, match=r"bad Dask scheduler address .*tcp://host:port"):
+        run_study(tiny(), tmp_path / "x", scheduler=address, progress=False)
+    assert not (tmp_path / "x").exists()
