@@ -35,6 +35,7 @@ from typing import Any, Callable, Iterable, Iterator
 import numpy as np
 
 from .errors import ConfigError
+from .search import run_search
 from .study_spec import PROTOCOLS, PhantomSpec, StudySpec, load_spec, protocol_spec
 
 __all__ = ["Job", "StudyResult", "run_study", "execute_job", "read_results", "summarise", "register",
@@ -42,7 +43,6 @@ __all__ = ["Job", "StudyResult", "run_study", "execute_job", "read_results", "su
 
 COLUMNS = ("study", "algorithm", "mode", "phantom", "run", "seed", "measurement", "recall", "precision")
 SUMMARY_AT = (10, 20, 30, 60)
-_BLAS_PINNED = False
 
 
 @dataclass(frozen=True)
@@ -76,14 +76,18 @@ class StudyResult:
 
 
 def _pin_blas() -> None:
-    """One BLAS thread in this process (two cores: OpenBLAS threads oversubscribe)."""
-    global _BLAS_PINNED
-    if not _BLAS_PINNED:
-        os.environ["OPENBLAS_NUM_THREADS"] = "1"
-        os.environ["OMP_NUM_THREADS"] = "1"
-        from threadpoolctl import threadpool_limits
-        threadpool_limits(1)
-        _BLAS_PINNED = True
+    """One BLAS thread in this worker process (two cores: OpenBLAS threads oversubscribe)."""
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"
+    os.environ["OMP_NUM_THREADS"] = "1"
+    from threadpoolctl import threadpool_limits
+    threadpool_limits(1)
+
+
+def _execute_one_thread(job: Job) -> dict:
+    """`execute_job` with BLAS limited to one thread for its duration (serial and Dask)."""
+    from threadpoolctl import threadpool_limits
+    with threadpool_limits(1):
+        return execute_job(job)
 
 
 def path_length_at(path: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -114,8 +118,6 @@ def path_length_at(path: np.ndarray, points: np.ndarray) -> np.ndarray:
 def execute_job(job: Job) -> dict:
     """Run one search; returns the run record (recall, precision per measurement, and the
     path length along the executed path for continuous runs)."""
-    _pin_blas()
-    from .search import run_search
     t0 = time.perf_counter()
     res = run_search(job.phantom.make(job.seed), job.algorithm, mode=job.mode, budget=job.budget,
                      seed=job.seed, **job.parameters)
@@ -244,7 +246,7 @@ def _connect(address: str, timeout: float):
 def _local_results(jobs: list[Job], workers: int) -> Iterator[dict]:
     if workers <= 1 or len(jobs) <= 1:
         for job in jobs:
-            yield execute_job(job)
+            yield _execute_one_thread(job)
         return
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), initializer=_pin_blas) as pool:
@@ -261,7 +263,7 @@ def _local_results(jobs: list[Job], workers: int) -> Iterator[dict]:
 
 def _dask_results(client, jobs: list[Job]) -> Iterator[dict]:
     from distributed import as_completed
-    futures = client.map(execute_job, jobs, pure=False)
+    futures = client.map(_execute_one_thread, jobs, pure=False)
     try:
         for fut in as_completed(futures, loop=client.loop):
             yield fut.result()
@@ -463,12 +465,11 @@ def _write_summary(summary: list[dict], out: Path) -> None:
 
 def _figure(rows: list[dict], out: Path, spec: StudySpec) -> None:
     """recall.png: mean recall vs measurements with ± one standard-error bands, per phantom."""
-    import matplotlib
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure          # no pyplot: no global backend state
     groups = _groups(rows)
     phantoms = list(dict.fromkeys(ph for ph, _ in groups))
-    fig, axes = plt.subplots(1, len(phantoms), figsize=(5.2 * len(phantoms), 4), squeeze=False)
+    fig = Figure(figsize=(5.2 * len(phantoms), 4))
+    axes = fig.subplots(1, len(phantoms), squeeze=False)
     for ax, ph in zip(axes[0], phantoms):
         for alg in spec.algorithms:
             g = groups.get((ph, alg))
@@ -486,7 +487,6 @@ def _figure(rows: list[dict], out: Path, spec: StudySpec) -> None:
     fig.tight_layout()
     tmp = out / ".recall.png.tmp.png"
     fig.savefig(tmp, dpi=120)
-    plt.close(fig)
     os.replace(tmp, out / "recall.png")
 
 
