@@ -295,3 +295,28 @@ def test_malformed_scheduler_address(tmp_path, address):
     with pytest.raises(ConfigError, match=r"bad Dask scheduler address .*tcp://host:port"):
         run_study(tiny(), tmp_path / "x", scheduler=address, progress=False)
     assert not (tmp_path / "x").exists()
+
+
+def test_inclusions_phantom_is_a_new_ground_truth_per_seed(tmp_path):
+    spec = spec_from_dict({"phantoms": ["inclusions"], "algorithms": ["ei"], "seeds": [4, 9], "budget": 3})
+    run_study(spec, tmp_path / "i", workers=1, progress=False)
+    rows = read_results(tmp_path / "i" / "results.csv")
+    assert [r["run"] for r in rows] == [0] * 3 + [1] * 3 and [r["seed"] for r in rows] == [4] * 3 + [9] * 3
+    for seed in (4, 9):
+        ref = pp.run_search(pp.Phantom.random_inclusions(seed), "ei", budget=3, seed=seed)
+        np.testing.assert_array_equal([r["recall"] for r in rows if r["seed"] == seed], ref.recall)
+
+
+def test_bad_run_options_are_refused_before_writing(tmp_path):
+    with pytest.raises(ConfigError, match="workers must be >= 1"):
+        run_study(tiny(), tmp_path / "w", workers=0, progress=False)
+    with pytest.raises(ConfigError, match=r"unknown table format 'xlsx'"):
+        run_study(tiny(), tmp_path / "w", table_format="xlsx", progress=False)
+    try:
+        import pyarrow  # noqa: F401
+    except ImportError:
+        with pytest.raises(ConfigError, match="parquet format needs pyarrow"):
+            run_study(tiny(), tmp_path / "w", table_format="parquet", progress=False)
+    assert not (tmp_path / "w").exists()
+    with pytest.raises(ConfigError, match=r"unknown protocol 'paper'; valid protocols are \['paper-discrete'"):
+        protocol_spec("paper")
