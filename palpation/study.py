@@ -483,7 +483,7 @@ def _figure(rows: list[dict], out: Path, spec: StudySpec) -> None:
         ax.set(xlabel="measurements", ylabel="recall", ylim=(0, 1.02), xlim=(1, spec.budget),
                title=f"{spec.name}: {ph} ({len(spec.seeds)} runs, {spec.mode})")
         ax.grid(alpha=0.3)
-        ax.legend(loc="lower right")
+        ax.legend(loc="upper left", fontsize="small")
     fig.tight_layout()
     tmp = out / ".recall.png.tmp.png"
     fig.savefig(tmp, dpi=120)
