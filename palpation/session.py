@@ -186,12 +186,13 @@ class _Executor:
         return uv, np.where(inside, delta, -1.0), f_n
 
     def execute(self, traj):
-        """Move to the trajectory's start (checked move_jp), stream it, keep the data.
+        """Move to the trajectory's start (move_jp), stream it, keep the data.
         Returns the DryRunReport, or None after a safety stop (the arm re-enabled)."""
         from hw_interfaces import dry_run
         from hw_interfaces.errors import SafetyStop
 
         arm = self.arm
+        traj = _trim_final_rest(traj)
         try:
             q_now, _ = arm.setpoint_js()
             if np.max(np.abs(q_now - traj.q[0])) > arm.safety.config.rest_deadband:
@@ -299,6 +300,19 @@ class _Executor:
                 "margin_intrusions": int(np.sum(d < scene.margin)),
                 "min_clearance_m": float(d.min()) if d.size else None,
                 "checked_samples": int(len(sub))}
+
+
+def _trim_final_rest(traj, keep: int = 5):
+    """The trajectory without its trailing samples at rest (lift_path ends with up to
+    ~2 s standing still at the final configuration), `keep` samples kept."""
+    from dataclasses import replace
+
+    moving = np.flatnonzero(np.max(np.abs(traj.q - traj.q[-1]), axis=1) > 1e-12)
+    end = (int(moving[-1]) + 1 + keep) if moving.size else keep
+    if end >= len(traj.t):
+        return traj
+    return replace(traj, t=traj.t[:end], q=traj.q[:end], qd=traj.qd[:end], qdd=traj.qdd[:end],
+                   tip=traj.tip[:end], uv=traj.uv[:end], phase=traj.phase[:end])
 
 
 # ---------------------------------------------------------------------- the loop

@@ -77,9 +77,36 @@ def write_scene_html(run_dir: str | Path, out: str | Path | None = None, show_ro
         uv = np.clip(pts_uv / scale, 0.0, scene.surface.extent)
         p = scene.surface.point(uv) + 0.001 * scene.surface.normal(uv)
         viz.show_points(vis, p, name="measurements", size=0.004 / max(1.0, scale ** 0.5))
+    _set_camera(vis, robot, scene, q)
     path = Path(out) if out is not None else run_dir / "scene.html"
     viz.save_html(vis, path)
     return path
+
+
+def _set_camera(vis, robot, scene, q: np.ndarray) -> None:
+    """Centre the view on the organ (meshcat's orbit target is the world origin, so the
+    drawn groups are shifted by -organ centre) and look at it from above, beyond it as
+    seen from the robot base (the arm behind it, not in front), far enough to see the tool and the arm: distance 2.5 x max(organ diagonal, organ centre
+    to the tip at home, 3 cm)."""
+    import meshcat.transformations as tf
+
+    surf = scene.surface
+    c = surf.point(surf.centre_uv[None])[0]
+    tip = robot.fk(robot.q_home)[:3, 3]
+    size = float(np.hypot(*surf.extent))
+    d = 2.5 * max(size, float(np.linalg.norm(tip - c)), 0.03)
+    n = surf.normal(surf.centre_uv[None])[0]
+    away = c - np.dot(c, n) * n                     # from the robot base, along the organ plane
+    if np.linalg.norm(away) < 0.2 * size:           # base above the organ (PSM): look from aside
+        away = np.cross(n, [1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.cross(n, [0.0, 1.0, 0.0])
+    away /= np.linalg.norm(away)
+    side = np.cross(n, away)
+    off = d * (0.7 * n + 0.65 * away + 0.3 * side)  # beyond the organ, looking back at the robot
+    vis["/Axes"].set_property("visible", False)
+    for group in ("robot", "scene", "paths", "points"):
+        vis[group].set_transform(tf.translation_matrix(-c))
+    # the camera node is in meshcat's y-up frame: world (x, y, z) -> (x, z, -y)
+    vis["/Cameras/default/rotated/<object>"].set_property("position", [off[0], off[2], -off[1]])
 
 
 def run_summary(run_dir: str | Path) -> dict:

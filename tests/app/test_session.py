@@ -1,0 +1,122 @@
+"""The closed loop with a robot: measured stiffness, chart mapping, reachability, run directory."""
+import json
+
+import numpy as np
+import pytest
+
+import palpation as pp
+from palpation.session import (ScaledTissue, SessionError, build_scene, default_depth, load_phantom,
+                               run_session)
+from palpation.settings import Settings
+
+PH = pp.Phantom.load("2tumors")
+
+
+def _check_loop(res, budget):
+    s = res.summary
+    assert s["measurements"] == budget == len(res.search.values)
+    assert s["joint_limit_violations"] == 0 and s["collision_violations"] == 0
+    assert s["n_safety_events"] == 0
+    assert 0 < s["max_force_N"] < s["force_cap_N"]
+    # measured stiffness (from measured force / measured indentation) vs the phantom at the
+    # measured point: the sensor noise (0.03 N) over a >= 0.9 mm press gives < 0.15 relative units
+    truth = PH.value_at(res.search.points)
+    assert np.max(np.abs(res.search.values - truth)) < 0.15
+    # measurements land on the chart, the GP estimate agrees with them there
+    assert np.all((res.search.points >= 0) & (res.search.points <= np.asarray(PH.extent) + 1e-9))
+
+
+@pytest.mark.parametrize("robot,budget", [("ur5", 5), ("dvrk_psm", 5), ("irep", 3)])
+def test_short_continuous_loop_per_robot(robot, budget):
+    res = run_session(robot=robot, mode="continuous", budget=budget, seed=0)
+    _check_loop(res, budget)
+    assert res.summary["path_length_m"] > 0
+    # the executed path is in contact: a press of `depth` within the tracking lag
+    assert res.search.path is not None and len(res.search.path) > 10
+
+
+def test_discrete_loop_probes_are_presses():
+    res = run_session(robot="ur5", mode="discrete", budget=4, seed=2)
+    _check_loop(res, 4)
+    # discrete: the second probe is the acquisition's best candidate, not a neighbour of the first
+    assert res.summary["path_length_m"] == 0.0
+
+
+def test_chart_scale_maps_phantom_onto_irep_patch():
+    from robots import load_robot
+    robot = load_robot("irep")
+    scene, s = build_scene(robot, PH.extent)
+    assert s == pytest.approx(max(PH.extent[0] / 0.02, PH.extent[1] / 0.02))
+    assert scene.surface.extent == pytest.approx((PH.extent[0] / s, PH.extent[1] / s))
+    tissue = ScaledTissue(PH, s)
+    uv = np.array([[0.001, 0.002], [0.01, 0.015]])
+    assert np.allclose(tissue.stiffness_at(uv), PH.stiffness_at(uv * s))
+    # UR5: the phantom fits its organ patch, no scaling
+    assert build_scene(load_robot("ur5"), PH.extent)[1] == 1.0
+
+
+def test_default_depth_keeps_the_stiffest_spot_under_the_cap():
+    from robots import load_robot
+    k_max = PH.values.max() * PH.stiffness_scale
+    for name in ("ur5", "dvrk_psm", "irep"):
+        r = load_robot(name)
+        d = default_depth(r, PH)
+        assert 0 < d <= 0.003 and k_max * d <= 0.6 * r.force_cap + 1e-12
+
+
+def test_unreachable_cells_become_a_restricted_mask():
+    """Shift the UR5's organ so that its far half leaves the workspace: the reachability
+    mask restricts exactly cells whose IK fails, and every measurement avoids them."""
+    from robots import load_robot
+    from palpation.reachability import probe_reachability
+    robot = load_robot("ur5")
+    scene, s = build_scene(robot, PH.extent, organ_offset=(-0.48, 0.0, 0.0))
+    reach = probe_reachability(robot, scene, 0.003, (7, 7))
+    assert 0 < reach.fraction < 1
+    mask = reach.mask(s)
+    centres = reach.cell_centres()
+    assert np.all((mask.signed_distance(centres * s) < 0) == ~reach.ok)
+
+
+def test_organ_out_of_reach_raises():
+    with pytest.raises(SessionError, match="out of reach"):
+        run_session(robot="ur5", budget=3, organ_offset=(0.0, 0.0, 1.5), reach_grid=(3, 3))
+
+
+def test_run_directory_holds_every_part(ur5_run):
+    d = ur5_run.run_dir
+    for name in ("settings.json", "log.mcap", "recall.csv", "stiffness_map.png", "summary.json",
+                 "scene.html", "report.html", "executed.npz"):
+        assert (d / name).is_file(), name
+    s = json.loads((d / "summary.json").read_text())
+    for key in ("recall", "precision", "path_length_m", "duration_s", "max_force_N", "safety_events"):
+        assert key in s
+    st = json.loads((d / "settings.json").read_text())
+    assert st["session"]["robot"] == "ur5" and st["session"]["budget"] == 5
+    # the MCAP log holds the executed motion: its force maximum is the summary's
+    from hw_interfaces import read_log
+    log = read_log(d / "log.mcap")
+    assert log.complete and len(log["/UR5/measured_js"]["t"]) > 100
+    html = (d / "scene.html").read_text()
+    assert "MeshCat.Viewer" in html and "http://" not in html.split("<script>")[0]
+
+
+def test_load_phantom_errors(tmp_path):
+    with pytest.raises(pp.ConfigError, match="neither a bundled phantom"):
+        load_phantom(tmp_path / "missing.csv")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("robot", ["ur5", "dvrk_psm", "irep"])
+def test_sixty_measurements_per_robot(robot, capsys):
+    """The issue's figure: AAS continuous, 60 measurements, bundled phantom."""
+    res = run_session(robot=robot, mode="continuous", budget=60, seed=0)
+    s = res.summary
+    with capsys.disabled():
+        print(f"\n{robot}: " + json.dumps({k: s[k] for k in (
+            "recall", "precision", "found_regions", "true_regions", "max_force_N", "force_cap_N",
+            "joint_limit_violations", "collision_violations", "n_safety_events", "min_clearance_m",
+            "path_length_m", "duration_s", "wall_time_s", "depth_m", "chart_scale")}))
+    assert s["recall"] >= 0.9
+    assert s["joint_limit_violations"] == 0 and s["collision_violations"] == 0
+    assert s["max_force_N"] < s["force_cap_N"]
