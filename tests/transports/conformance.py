@@ -34,7 +34,7 @@ def check_states(make_arm, log_path, peer) -> None:
         arm.servo_jp(q)
     arm.enable()
     assert arm.operating_state is OperatingState.ENABLED
-    assert wait_until(peer.enabled)
+    assert wait_until(peer.enabled), vars(peer)
     arm.home()
     assert arm.is_homed and not arm.is_busy
     arm.pause()

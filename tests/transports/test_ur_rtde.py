@@ -102,6 +102,8 @@ def test_frozen_controller_and_silent_sensor_end_in_stale_stops(rig, tmp_path):
         assert isinstance(rep.stop, StaleDataStop) and arm.operating_state is OperatingState.FAULT
         assert ("servoStop", (2.0,)) in fake.calls  # held on the robot
         fake.frozen = False
+        be = arm.safety._backend
+        assert C.wait_until(lambda: arm.clock.now() - be.read_state().t < 0.05)  # fresh again
         arm.enable()
         ft.paused = True  # the F/T sensor goes silent
         rep = dry_run(arm, traj)
