@@ -46,7 +46,7 @@ def _session(settings, label: str) -> int:
 
 def _demo(args: argparse.Namespace) -> int:
     from .settings import Settings
-    st = Settings(**DEMO, seed=args.seed, out=args.out, **({"budget": args.budget} if args.budget else {}))
+    st = Settings(**{**DEMO, "seed": args.seed, "out": args.out, **({"budget": args.budget} if args.budget else {})})
     return _session(st, "demo")
 
 
