@@ -78,7 +78,9 @@ def check_move_and_stream(arm, log_path) -> None:
     assert rep.ok and rep.n_ticks == len(traj.t)
     assert wait_until(lambda: np.max(np.abs(arm.measured_js()[0] - q0)) < 2e-4)
     cmd = read_log(log_path)[f"/{arm.spec.arm_name}/servo_jp"]
-    v = np.diff(cmd["position"], axis=0) / arm.period
+    # the dry run's setpoints (a hold re-bases the reference on the lagging measurement,
+    # so steps across motions are not compared)
+    v = np.diff(cmd["position"][-rep.n_ticks:], axis=0) / arm.period
     assert np.all(np.abs(v) <= r.v_max * 1.05 + 1e-9)
 
 
