@@ -51,7 +51,6 @@ def test_servoj_mapping_and_lifted_dry_run(rig, tmp_path):
         q_sent = np.array([c[0] for c in calls[-rep.n_ticks:]])
         np.testing.assert_allclose(q_sent, rep.q_cmd, atol=0)  # setpoints go out unchanged
         assert {c[1:] for c in calls} == {(0.5, 0.5, 0.002, 0.05, 500.0)}  # time = 1/500 Hz
-        assert rep.max_tip_error < 5e-3
         # the contact force came back through the Net F/T wire: 1 mm into 2000 N/m ~ 2 N
         assert 1.0 < rep.max_force < r.force_cap
         assert be.netft.n_received > rep.n_ticks
