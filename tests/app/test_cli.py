@@ -97,3 +97,30 @@ def test_demo_short(tmp_path, capsys):
     for name in ("settings.json", "log.mcap", "stiffness_map.png", "recall.csv", "summary.json",
                  "scene.html", "report.html"):
         assert (run_dir / name).is_file()
+
+
+def test_settings_from_toml_and_flags(tmp_path):
+    from palpation.settings import Settings
+    cfg = tmp_path / "s.toml"
+    cfg.write_text('robot = "irep"\nbudget = 12\norgan_offset = [0.0, 0.001, 0.0]\n'
+                   '[search]\nlengthscale = 0.01\n[planner]\nv_max = 0.01\n')
+    st = Settings.from_toml(cfg, budget=7, robot=None)
+    assert st.robot == "irep" and st.budget == 7 and st.organ_offset == (0.0, 0.001, 0.0)
+    assert st.search == {"lengthscale": 0.01} and st.planner == {"v_max": 0.01}
+    # the round trip through as_dict keeps every value
+    assert Settings.from_dict(st.as_dict()).as_dict() == st.as_dict()
+
+
+@pytest.mark.parametrize("data,needle", [
+    ({"robot": "ur6"}, "did you mean 'ur5'"),
+    ({"mode": "continous"}, "did you mean 'continuous'"),
+    ({"depth": -0.001}, "'depth'"),
+    ({"reach_grid": [1, 5]}, "'reach_grid'"),
+    ({"search": {"lengthscal": 0.01}}, "search.lengthscale"),
+    ({"organ_offset": [0, 0]}, "'organ_offset'"),
+])
+def test_settings_errors_name_the_key(data, needle):
+    from palpation.errors import ConfigError
+    from palpation.settings import Settings
+    with pytest.raises(ConfigError, match=needle.replace("(", r"\(")):
+        Settings.from_dict(data)

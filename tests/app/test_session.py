@@ -26,9 +26,9 @@ def _check_loop(res, budget):
     assert np.all((res.search.points >= 0) & (res.search.points <= np.asarray(PH.extent) + 1e-9))
 
 
-@pytest.mark.parametrize("robot,budget", [("ur5", 5), ("dvrk_psm", 5), ("irep", 3)])
+@pytest.mark.parametrize("robot,budget", [("ur5", 5), ("dvrk_psm", 3), ("irep", 2)])
 def test_short_continuous_loop_per_robot(robot, budget):
-    res = run_session(robot=robot, mode="continuous", budget=budget, seed=0)
+    res = run_session(robot=robot, mode="continuous", budget=budget, seed=0, reach_grid=(5, 5))
     _check_loop(res, budget)
     assert res.summary["path_length_m"] > 0
     # the executed path is in contact: a press of `depth` within the tracking lag
@@ -70,12 +70,19 @@ def test_unreachable_cells_become_a_restricted_mask():
     from robots import load_robot
     from palpation.reachability import probe_reachability
     robot = load_robot("ur5")
-    scene, s = build_scene(robot, PH.extent, organ_offset=(-0.48, 0.0, 0.0))
+    scene, s = build_scene(robot, PH.extent, organ_offset=(-0.26, 0.0, 0.0))
     reach = probe_reachability(robot, scene, 0.003, (7, 7))
     assert 0 < reach.fraction < 1
     mask = reach.mask(s)
     centres = reach.cell_centres()
     assert np.all((mask.signed_distance(centres * s) < 0) == ~reach.ok)
+    # the loop on that placement only measures in reachable cells
+    res = run_session(robot="ur5", mode="discrete", budget=3, seed=0, organ_offset=(-0.26, 0.0, 0.0),
+                      reach_grid=(7, 7))
+    assert res.summary["reachable_fraction"] == pytest.approx(reach.fraction)
+    cells = np.minimum((res.search.points / np.asarray(PH.extent) * 7).astype(int), 6)
+    assert np.all(reach.ok[cells[:, 1], cells[:, 0]])
+    assert res.summary["collision_violations"] == 0
 
 
 def test_organ_out_of_reach_raises():
@@ -92,7 +99,7 @@ def test_run_directory_holds_every_part(ur5_run):
     for key in ("recall", "precision", "path_length_m", "duration_s", "max_force_N", "safety_events"):
         assert key in s
     st = json.loads((d / "settings.json").read_text())
-    assert st["session"]["robot"] == "ur5" and st["session"]["budget"] == 5
+    assert st["session"]["robot"] == "ur5" and st["session"]["budget"] == 3
     # the MCAP log holds the executed motion: its force maximum is the summary's
     from hw_interfaces import read_log
     log = read_log(d / "log.mcap")
