@@ -15,8 +15,8 @@ Topics under the arm name (REFERENCE section 5), ROS 1 message types:
 Every measured_js message is a tick (the safety layer's force cap and watchdog run on
 them); the wrench is the newest one received. Header stamps (ROS time) are mapped onto
 the local clock by `timebase.PeerClock`, so a node that stops publishing or publishes
-old stamps reads as stale. `set_enabled` waits for operating_state ENABLED / DISABLED
-(BackendTimeout otherwise). Reconnect is rospy's own (it re-registers with a restarted
+old stamps reads as stale. `set_enabled` resends the state command every 0.1 s until an
+operating_state ENABLED / DISABLED received after it confirms (BackendTimeout otherwise). Reconnect is rospy's own (it re-registers with a restarted
 master and reconnects to a restarted publisher); a publisher that comes back with a new
 time base resets the clock map.
 
@@ -86,6 +86,7 @@ class DvrkRosBackend:
         self.connect_timeout = float(connect_timeout)
         self.peer_clock = PeerClock()
         self.operating_state = ""
+        self._t_state = -np.inf
         self.n_messages = 0
         self.n_out_of_order = 0
         self.measured_cp: Optional[np.ndarray] = None
@@ -144,6 +145,7 @@ class DvrkRosBackend:
     def _on_state(self, msg: Any) -> None:
         with self._cond:
             self.operating_state = str(getattr(msg, "state", getattr(msg, "data", "")))
+            self._t_state = self.clock.now()
             self._cond.notify_all()
 
     # ---- Backend protocol -------------------------------------------------------------------
@@ -207,9 +209,19 @@ class DvrkRosBackend:
 
     def set_enabled(self, on: bool, timeout: float = 1.0) -> None:
         want = "ENABLED" if on else "DISABLED"
-        self._command("enable" if on else "disable")
-        with self._cond:
-            ok = self._cond.wait_for(lambda: self.operating_state == want, timeout)
+        t_cmd = self.clock.now()
+        t_end = t_cmd + timeout
+        was = self.operating_state == want
+        ok = False
+        while not ok and self.clock.now() <= t_end:  # resent every 0.1 s until confirmed
+            self._command("enable" if on else "disable")
+            with self._cond:
+                # a state received after the command (a latched old one may arrive late),
+                # or the wanted state held since before the command for 50 ms
+                ok = self._cond.wait_for(
+                    lambda: self.operating_state == want and (
+                        self._t_state > t_cmd or (was and self.clock.now() - t_cmd > 0.05)),
+                    0.1)
         if not ok:
             raise BackendTimeout(f"{self.arm} did not report operating_state {want} within "
                                  f"{timeout * 1e3:.0f} ms (it says {self.operating_state!r})")
