@@ -59,7 +59,8 @@ def check_readings(arm, window: float) -> None:
     now = arm.clock.now()
     for t in (t_q, t_p, t_w):
         assert 0.0 <= now - t < window  # stamped on the local clock, recent
-    assert t_q <= t_p <= t_w  # the stream moves on between calls, never back
+    assert t_q <= t_p  # the joint stream moves on between calls, never back (the wrench
+    # may be a stream of its own: UR Net F/T, dVRK measured_cf)
     np.testing.assert_allclose(T[:3, 3], arm.robot.fk(q)[:3, 3], atol=1e-5)  # at rest
     assert w.shape == (6,) and np.all(np.abs(w[:3]) < 0.2)  # free space, bias removed
     arm.clock.sleep(0.02)
