@@ -1,7 +1,8 @@
 """Benchmark: one discrete AAS step (n = 200 observations, 100 x 100 candidates, 100 regions).
 
 Ours: the incremental belief (rank-1 GP, grid and region posteriors) and the AAS
-look-ahead updated in place, then scored. Anchor: a straightforward implementation on
+look-ahead updated in place, then scored, with the default acquisition (tempered
+variance, fitted predictive; its hyper-parameters are frozen past 100 points). Anchor: a straightforward implementation on
 scikit-learn's GaussianProcessRegressor: refit on all data, predict on the candidates,
 recompute the region covariances and the look-ahead from scratch, score.
 
@@ -64,7 +65,7 @@ def main() -> None:
     ph = Phantom.random(0)
     grid, regions = Grid.over(EXTENT, (100, 100)), Regions.tile(EXTENT, (10, 10))
     belief = Belief(grid, regions, LS, SF, SN)
-    acq = ActiveAreaSearch(belief, TAU, THETA, exploration=0.0)
+    acq = ActiveAreaSearch(belief, TAU, THETA)          # defaults: tempered, fitted predictive
     X = rng.uniform(0, 0.15, (200 + reps, 2))
     y = ph.value_at(X)
     for i in range(200):
@@ -74,13 +75,11 @@ def main() -> None:
         i = 200 + r
         t0 = time.perf_counter()
         acq.observe(belief.observe(X[i], y[i]))
-        j_ours = acq.select()
+        acq.select()
         ours.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
-        j_anchor = anchor_step(X[: i + 1], y[: i + 1], grid.points, regions)
+        anchor_step(X[: i + 1], y[: i + 1], grid.points, regions)
         anchor.append(time.perf_counter() - t0)
-        if j_ours != j_anchor:
-            print(f"note: step {r}: ours picked {j_ours}, anchor {j_anchor} (float32 scoring ties)")
     o, a = float(np.median(ours)), float(np.median(anchor))
     print(f"one AAS step, n=200, N=10^4, G=100: ours {o * 1e3:.2f} ms, anchor (sklearn refit) "
           f"{a * 1e3:.2f} ms, ratio {a / o:.1f}x (medians of {reps})")

@@ -16,6 +16,15 @@ look-ahead; gamma = 1 is what the original code computed by accident (the prior 
 cached forever), which spreads probes away from data. Measured on the paper's
 randomized protocol (100 runs, benchmarks/recall_discrete.py), gamma = 0.5 raises mean
 recall at 10/20/30 probes over gamma = 0 (0.44/0.71/0.90 -> 0.47/0.76/0.91): the default.
+
+`predictive` says what y* is likely to be. "fixed": the reporting GP's own predictive
+N(m*, V). "fitted" (default): a GP of the same family with length-scale and signal sd
+refitted by marginal likelihood (`palpation.predictive.FittedPredictive`), variance
+floored at V: y* ~ N(m_p, max(V_p, V)). The reporting GP's update for a given y* is
+exact either way, so P = Phi((s (mu_g + C/V (m_p - m*) - tau) - beta' Phi^-1(theta))
+/ (nu sqrt(max(V_p, V) / V))). On the paper's protocol, where the inference
+length-scale (15 mm) is half the truth's (30 mm), this lifts AAS to 0.48/0.78/0.93
+at 10/20/30 probes (100 runs).
 """
 from __future__ import annotations
 
@@ -26,6 +35,7 @@ from .acquisition import Acquisition
 from .belief import Belief
 from .errors import ConfigError
 from .gp import Update
+from .predictive import FittedPredictive
 
 # Below this argument Phi < 1e-9: such (region, candidate) pairs add nothing.
 _ARG_FLOOR = -6.0
@@ -38,11 +48,15 @@ class ActiveAreaSearch(Acquisition):
     name = "aas"
 
     def __init__(self, belief: Belief, tau: float = 1.0, theta: float = 0.8, sign: float = 1.0,
-                 exploration: float = 0.5) -> None:
+                 exploration: float = 0.5, predictive: str = "fitted") -> None:
         super().__init__(belief)
         if not 0.0 <= exploration <= 1.0:
             raise ConfigError(f"exploration must be in [0, 1], got {exploration!r}")
         self.exploration = float(exploration)
+        if predictive not in ("fixed", "fitted"):
+            raise ConfigError(f"predictive must be 'fixed' or 'fitted', got {predictive!r}")
+        self.predictive = None if predictive == "fixed" else FittedPredictive(
+            belief.grid, belief.kernel.lengthscale, belief.kernel.signal_sd, belief.noise_sd)
         if not 0.5 <= theta < 1.0:
             raise ConfigError(f"theta must be in [0.5, 1), got {theta!r}")
         if sign not in (1.0, -1.0, 1, -1):
@@ -58,15 +72,18 @@ class ActiveAreaSearch(Acquisition):
     def observe(self, u: Update) -> None:
         w, q = self.belief.region_post.w, self.belief.post.q
         self.C -= np.outer(w, q)
+        if self.predictive is not None:
+            self.predictive.observe(u.x, float(self.belief.gp.y[-1]), u.s)
         self.reported |= self.belief.region_post.found(self.tau, self.theta, self.sign)
 
     def found(self) -> np.ndarray:
         """(G,) regions found so far (once found, a region's reward is collected)."""
         return self.reported
 
-    def _gain(self, a: np.ndarray, beta2: np.ndarray, nu2: np.ndarray) -> np.ndarray:
-        """Phi((a - beta' c) / nu) with beta'^2 = max(beta2 - nu2, 0), in float32;
-        a, beta2 (G, 1), nu2 (G, N) is overwritten."""
+    def _gain(self, a: np.ndarray, beta2: np.ndarray, nu2: np.ndarray,
+              scale: np.ndarray | None = None) -> np.ndarray:
+        """Phi((a - beta' c) / (nu scale)) with beta'^2 = max(beta2 - nu2, 0), in float32;
+        a (G, 1) or (G, N), beta2 (G, 1), nu2 (G, N) is overwritten, scale (N,)."""
         nu = np.sqrt(nu2, out=nu2)
         bp = np.square(nu)
         np.subtract(beta2, bp, out=bp)
@@ -74,6 +91,8 @@ class ActiveAreaSearch(Acquisition):
         np.sqrt(bp, out=bp)
         bp *= np.float32(-self._c)
         bp += a
+        if scale is not None:
+            nu *= scale
         np.maximum(nu, np.float32(1e-30), out=nu)
         bp /= nu                                     # the argument of Phi
         P = np.zeros(bp.shape)
@@ -91,9 +110,17 @@ class ActiveAreaSearch(Acquisition):
         V = (b.post.var + sn2) ** (1 - self.exploration) * (b.kernel.variance + sn2) ** self.exploration
         a = (self.sign * (rp.mu[open_] - self.tau)).astype(np.float32)[:, None]
         beta2 = rp.beta2[open_].astype(np.float32)[:, None]
-        nu2 = np.square(self.C[open_].astype(np.float32))
+        C = self.C[open_].astype(np.float32)
+        nu2 = np.square(C)
         nu2 /= V.astype(np.float32)
-        return self._gain(a, beta2, nu2)
+        if self.predictive is None:
+            return self._gain(a, beta2, nu2)
+        # y* ~ N(m_p, V_p): mu_g' = mu_g + C/V (y* - m*) has mean shifted by C/V (m_p - m*)
+        # and sd |C|/V sqrt(V_p) = nu sqrt(V_p / V).
+        p = self.predictive
+        shift = ((p.mean - b.post.mean) / V).astype(np.float32)
+        a = a + np.float32(self.sign) * C * shift
+        return self._gain(a, beta2, nu2, np.sqrt(np.maximum(p.var / V, 1.0)).astype(np.float32))
 
     def scores(self) -> np.ndarray:
         return self.region_gain().sum(axis=0)

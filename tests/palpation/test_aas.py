@@ -22,18 +22,19 @@ SF, SN = 1.0, 0.05
 
 # -- independent references ---------------------------------------------------------------
 
-def ref_cov(A, B, sa, sb):
+def ref_cov(A, B, sa, sb, ls=LS, sf=SF):
     """Girard-corrected SE kernel: l'^2 = l^2 + sa^2 + sb^2, prefactor l / l' per axis."""
-    out = np.full((len(A), len(B)), SF ** 2)
+    ls = np.broadcast_to(ls, (2,))
+    out = np.full((len(A), len(B)), sf ** 2)
     for d in range(2):
-        lp2 = LS[d] ** 2 + np.add.outer(sa ** 2, sb ** 2)
-        out *= np.sqrt(LS[d] ** 2 / lp2) * np.exp(-0.5 * np.subtract.outer(A[:, d], B[:, d]) ** 2 / lp2)
+        lp2 = ls[d] ** 2 + np.add.outer(sa ** 2, sb ** 2)
+        out *= np.sqrt(ls[d] ** 2 / lp2) * np.exp(-0.5 * np.subtract.outer(A[:, d], B[:, d]) ** 2 / lp2)
     return out
 
 
-def ref_K(X, s):
-    K = ref_cov(X, X, s, s)
-    np.fill_diagonal(K, SF ** 2)
+def ref_K(X, s, ls=LS, sf=SF):
+    K = ref_cov(X, X, s, s, ls, sf)
+    np.fill_diagonal(K, sf ** 2)
     return K + SN ** 2 * np.eye(len(X))
 
 
@@ -65,13 +66,18 @@ def test_quadrature_reference_is_a_2d_box_average():
     np.testing.assert_allclose(Om[0], W @ ref_cov(P, X, np.zeros(len(P)), s), rtol=1e-10)
 
 
-def ref_found_probability(X, y, s, xstar, regions, tau, theta, sign, cells=60_001):
-    """P(region g found after measuring y* at x*), (G,): integrate over y* ~ N(m*, V*) on a
-    fine partition; for every y* the GP is refit on the data plus (x*, y*)."""
-    cf = cho_factor(ref_K(X, s))
-    kstar = ref_cov(X, xstar[None], s, np.zeros(1))[:, 0]
-    m = kstar @ cho_solve(cf, y)
-    V = SF ** 2 + SN ** 2 - kstar @ cho_solve(cf, kstar)
+def ref_predictive(X, y, s, xstar, ls=LS, sf=SF):
+    """Mean and variance (noise included) of y* at x* under a zero-mean SE GP."""
+    cf = cho_factor(ref_K(X, s, ls, sf))
+    kstar = ref_cov(X, xstar[None], s, np.zeros(1), ls, sf)[:, 0]
+    return kstar @ cho_solve(cf, y), sf ** 2 + SN ** 2 - kstar @ cho_solve(cf, kstar)
+
+
+def ref_found_probability(X, y, s, xstar, regions, tau, theta, sign, cells=60_001, ystar_model=None):
+    """P(region g found after measuring y* at x*), (G,): integrate over y* on a fine
+    partition; for every y* the reporting GP is refit on the data plus (x*, y*).
+    y* ~ N(m*, V*) of the reporting GP, or `ystar_model` = (mean, variance) when given."""
+    m, V = ref_predictive(X, y, s, xstar) if ystar_model is None else ystar_model
     edges = m + np.sqrt(V) * np.linspace(-10, 10, cells + 1)
     ystar = 0.5 * (edges[1:] + edges[:-1])
     mass = np.diff(norm.cdf(edges, m, np.sqrt(V)))
@@ -86,12 +92,13 @@ def ref_found_probability(X, y, s, xstar, regions, tau, theta, sign, cells=60_00
     return found @ mass
 
 
-def build(seed, noisy, sign, tau, theta=0.8, n=8, exploration=0.0):
+def build(seed, noisy, sign, tau, theta=0.8, n=8, exploration=0.0, predictive="fixed"):
     rng = np.random.default_rng(seed)
     grid = Grid.over(EXTENT, (15, 15))
     regions = Regions.tile(EXTENT, (3, 3))
     belief = Belief(grid, regions, LS, SF, SN)
-    aas = ActiveAreaSearch(belief, tau=tau, theta=theta, sign=sign, exploration=exploration)
+    aas = ActiveAreaSearch(belief, tau=tau, theta=theta, sign=sign, exploration=exploration,
+                           predictive=predictive)
     X = rng.uniform(0, 0.1, (n, 2))
     y = 2.2 * np.exp(-np.sum((X - [0.07, 0.03]) ** 2, axis=1) / (2 * 0.025 ** 2)) \
         + 0.05 * rng.standard_normal(n)
@@ -125,11 +132,49 @@ def test_region_gain_matches_refit_integration(seed, noisy, sign, tau):
     assert interesting >= 3, "the set-up should have regions with uncertain outcomes"
 
 
+def ref_nll(X, y, s, ls, sf):
+    K = ref_K(X, s, ls, sf)
+    return 0.5 * y @ np.linalg.solve(K, y) + 0.5 * np.linalg.slogdet(K)[1]
+
+
+@pytest.mark.parametrize("seed, noisy", [(0, False), (1, True)])
+def test_fitted_predictive_matches_refit_integration(seed, noisy):
+    """predictive="fitted": y* ~ N(m_p, max(V_p, V)) from a GP with refitted (l, sf); the
+    reporting GP's update for each y* is still exact. Checked against the integration over
+    y* with refits, and the fitted (l, sf) against a brute-force likelihood."""
+    aas, X, y, s = build(seed, noisy, 1.0, 1.0, n=12, predictive="fitted")
+    p = aas.predictive
+    l, sf = p.lengthscale, p.signal_sd
+    assert (l, sf) != (float(np.mean(LS)), SF), "a refit should have happened at 5, 7 and 10 points"
+    X10, y10, s10 = X[:10], y[:10], s[:10]                         # the last refit saw 10 points
+    best = ref_nll(X10, y10, s10, l, sf)
+    for dl, ds in [(1.05, 1), (0.95, 1), (1, 1.05), (1, 0.95)]:
+        lo_b = (0.5 * np.mean(LS) <= l * dl <= 4 * np.mean(LS)) and (0.25 * SF <= sf * ds <= 5 * SF)
+        if lo_b:
+            assert best <= ref_nll(X10, y10, s10, l * dl, sf * ds) + 1e-6
+    b = aas.belief
+    P = aas.region_gain()
+    open_ = ~aas.found()
+    for j in np.r_[np.argmax(aas.scores()), np.arange(0, len(b.grid), 41)]:
+        xs = b.grid.points[j]
+        mp, Vp = ref_predictive(X, y, s, xs, l, sf)
+        _, V = ref_predictive(X, y, s, xs)
+        ref = ref_found_probability(X, y, s, xs, b.regions, 1.0, 0.8, 1.0,
+                                    ystar_model=(mp, max(Vp, V)))[open_]
+        np.testing.assert_allclose(P[:, j], ref, atol=1e-3, rtol=0, err_msg=f"candidate {j}")
+
+
+def test_bad_predictive():
+    b = Belief(Grid.over(EXTENT, (5, 5)), Regions.tile(EXTENT, (2, 2)), 0.02)
+    with pytest.raises(ConfigError, match="predictive"):
+        ActiveAreaSearch(b, predictive="oracle")
+
+
 @pytest.mark.parametrize("gamma", [0.0, 0.5, 1.0])
 def test_tempered_lookahead_closed_form(gamma):
     """exploration = gamma replaces V by V^(1 - gamma) (sf^2 + sn^2)^gamma in the closed
     form; C = Cov(f_g, y* | data), mu_g and beta_g from a full refit written here."""
-    aas, X, y, s = build(4, True, 1.0, 1.0, exploration=gamma)
+    aas, X, y, s = build(4, True, 1.0, 1.0, exploration=gamma)      # fixed predictive
     b = aas.belief
     P = b.grid.points
     cf = cho_factor(ref_K(X, s))
