@@ -86,7 +86,7 @@ def write_scene_html(run_dir: str | Path, out: str | Path | None = None, show_ro
 def _set_camera(vis, robot, scene, q: np.ndarray) -> None:
     """Centre the view on the organ (meshcat's orbit target is the world origin, so the
     drawn groups are shifted by -organ centre) and look at it from above, beyond it as
-    seen from the robot base (the arm behind it, not in front), far enough to see the tool and the arm: distance 2.5 x max(organ diagonal, organ centre
+    seen from the robot base (the arm behind it, not in front), far enough to see the tool and the arm: distance 1.6 x max(organ diagonal, organ centre
     to the tip at home, 3 cm)."""
     import meshcat.transformations as tf
 
@@ -94,7 +94,7 @@ def _set_camera(vis, robot, scene, q: np.ndarray) -> None:
     c = surf.point(surf.centre_uv[None])[0]
     tip = robot.fk(robot.q_home)[:3, 3]
     size = float(np.hypot(*surf.extent))
-    d = 2.5 * max(size, float(np.linalg.norm(tip - c)), 0.03)
+    d = 1.6 * max(size, float(np.linalg.norm(tip - c)), 0.03)
     n = surf.normal(surf.centre_uv[None])[0]
     away = c - np.dot(c, n) * n                     # from the robot base, along the organ plane
     if np.linalg.norm(away) < 0.2 * size:           # base above the organ (PSM): look from aside
