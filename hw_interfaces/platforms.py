@@ -128,6 +128,9 @@ def connect(platform: str, backend: Union[str, Backend] = "sim", tissue: Any = N
     if isinstance(backend, str):
         factory = BACKENDS.get(backend)
         if factory is None:
+            import hw_interfaces.transports  # noqa: F401  (registers the real transports)
+            factory = BACKENDS.get(backend)
+        if factory is None:
             raise ConfigError(f"unknown backend {backend!r}; valid backends: "
                               f"{', '.join(sorted(BACKENDS))} (or pass a Backend instance)")
         if clock is None:

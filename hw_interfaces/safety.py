@@ -116,16 +116,19 @@ class SafetyLayer:
 
     def fk(self, q: np.ndarray) -> np.ndarray:
         """Tip pose (4x4, base) of `q`, remembering the last two (a tick's q is asked for
-        by the monitor, measured_cp and measured_cf). Do not modify the result."""
+        by the monitor, measured_cp and measured_cf). Do not modify the result.
+        Thread-safe: a transport's receive thread and the caller share the robot's
+        Pinocchio data, so both the cache and the kinematics run under the lock."""
         key = q.tobytes()
-        cache = self._fk_cache
-        T = cache.get(key)
-        if T is None:
-            T = self.robot.fk(q).copy()
-            if len(cache) >= 2:
-                cache.pop(next(iter(cache)))
-            cache[key] = T
-        return T
+        with self._lock:
+            cache = self._fk_cache
+            T = cache.get(key)
+            if T is None:
+                T = self.robot.fk(q).copy()
+                if len(cache) >= 2:
+                    cache.pop(next(iter(cache)))
+                cache[key] = T
+            return T
 
     # ---- stops -----------------------------------------------------------------
     def _trip(self, exc: SafetyStop, pending: bool) -> SafetyStop:

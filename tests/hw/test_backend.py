@@ -9,13 +9,13 @@ from hw_interfaces import (BACKENDS, Backend, ConfigError, CRTKArm, SensorMount,
 from hw_interfaces.calibration import rot_z
 from robots.load import load_robot
 
-from conftest import UniformTissue, press_config, quintic_trajectory
+from hwkit import UniformTissue, press_config, quintic_trajectory
 
 
 def test_unknown_platform_and_backend_list_the_valid_names():
     with pytest.raises(ConfigError, match="unknown platform 'kuka'.*dvrk_psm, irep, ur5"):
         connect("kuka")
-    with pytest.raises(ConfigError, match="unknown backend 'ros'.*valid backends: sim"):
+    with pytest.raises(ConfigError, match="unknown backend 'ros'.*valid backends: .*sim"):
         connect("ur5", backend="ros")
 
 

@@ -10,7 +10,7 @@ from hw_interfaces import (AccelerationLimitStop, CommandError, EStopStop, Force
                            WatchdogStop, WorkspaceStop, connect, dry_run, read_log)
 from robots.errors import JointLimitError
 
-from conftest import (InclusionTissue, UniformTissue, ik_position, press_config,
+from hwkit import (InclusionTissue, UniformTissue, ik_position, press_config,
                       quintic_trajectory)
 
 

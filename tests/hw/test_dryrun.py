@@ -12,7 +12,7 @@ import pytest
 
 from hw_interfaces import CommandError, VelocityLimitStop, connect, dry_run
 
-from conftest import quintic_trajectory
+from hwkit import quintic_trajectory
 
 ROOT = Path(__file__).resolve().parents[2]
 

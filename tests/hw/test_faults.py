@@ -9,7 +9,7 @@ import pytest
 from hw_interfaces import (BackendTimeout, FaultConfig, ForceCapStop, OperatingState,
                            SensorFaultStop, StaleDataStop, connect, dry_run, read_log)
 
-from conftest import InclusionTissue, UniformTissue, press_config, quintic_trajectory
+from hwkit import InclusionTissue, UniformTissue, press_config, quintic_trajectory
 
 
 def _run(platform, tmp_path, faults=None, tissue=None, depth=None, fraction=0.3):

@@ -15,7 +15,7 @@ from mcap.reader import make_reader
 from hw_interfaces import (LogFormatError, McapLog, StateError, VelocityLimitStop, connect,
                            read_log)
 
-from conftest import UniformTissue
+from hwkit import UniformTissue
 
 ROOT = Path(__file__).resolve().parents[2]
 

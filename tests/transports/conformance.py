@@ -13,7 +13,7 @@ import pytest
 from hw_interfaces import (AccelerationLimitStop, CommandError, EStopStop, ForceCapStop,
                            NonFiniteCommandStop, OperatingState, StateError,
                            VelocityLimitStop, WatchdogStop, dry_run, read_log)
-from hw_test_helpers import press_config, quintic_trajectory
+from hwkit import press_config, quintic_trajectory
 
 
 def wait_until(pred, timeout: float = 1.0, step: float = 0.005) -> bool:

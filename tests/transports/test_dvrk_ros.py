@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 
 import conformance as C
-from conftest import ROOT, tolerant
+from wirekit import ROOT, tolerant
 from hw_interfaces import (BackendTimeout, ConfigError, OperatingState, StaleDataStop,
                            connect, dry_run)
-from hw_test_helpers import quintic_trajectory
+from hwkit import quintic_trajectory
 
 
 def _rospy_available() -> bool:

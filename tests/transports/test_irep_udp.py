@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import conformance as C
-from conftest import ServerProcess, tolerant
+from wirekit import ServerProcess, tolerant
 from hw_interfaces import (BackendTimeout, ConfigError, OperatingState, SafetyStop,
                            StaleDataStop, StateError, connect, dry_run, read_log)
 from hw_interfaces.transports import IrepUdpBackend, PeerRestartedError
@@ -164,6 +164,7 @@ def test_out_of_order_and_dropped_datagrams(tmp_path):
         srv.kill()
 
 
+@pytest.mark.slow
 def test_peer_stops_answering_then_restarts(tmp_path):
     srv = ServerProcess()
     try:

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 import conformance as C
-from conftest import tolerant
+from wirekit import tolerant
 from hw_interfaces import (ConfigError, OperatingState, StaleDataStop, StateError, connect,
                            dry_run, read_log)
 from hw_interfaces.platforms import IndustrialArm
 from hw_interfaces.transports.fakes import FakeNetFT, FakeRtde
-from hw_test_helpers import UniformTissue
+from hwkit import UniformTissue
 from robots import Scene, load_robot, lift_path
 
 

@@ -1,0 +1,71 @@
+"""Shared helpers of the hardware-interface tests: tissues, trajectories, a position IK.
+
+A module of its own (not conftest.py) so that test files import it by a unique name."""
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+
+PLATFORMS = ("ur5", "dvrk_psm", "irep")
+
+
+class UniformTissue:
+    """Stiffness `k` (N/m) everywhere on the chart."""
+
+    def __init__(self, k: float) -> None:
+        self.k = float(k)
+
+    def stiffness_at(self, uv: np.ndarray) -> np.ndarray:
+        return np.full(len(np.atleast_2d(uv)), self.k)
+
+
+class InclusionTissue:
+    """Host stiffness `k0` with a disc of stiffness `k1`, centre `c` (m), radius `rad` (m)."""
+
+    def __init__(self, k0: float, k1: float, c: np.ndarray, rad: float) -> None:
+        self.k0, self.k1, self.c, self.rad = float(k0), float(k1), np.asarray(c, float), rad
+
+    def stiffness_at(self, uv: np.ndarray) -> np.ndarray:
+        d = np.linalg.norm(np.atleast_2d(uv) - self.c, axis=1)
+        return np.where(d <= self.rad, self.k1, self.k0)
+
+
+def ik_position(robot, q0: np.ndarray, p_target: np.ndarray, iters: int = 50) -> np.ndarray:
+    """Joint vector putting the tip at `p_target` (base, m): Gauss-Newton on position."""
+    q = np.array(q0, dtype=float)
+    for _ in range(iters):
+        err = p_target - robot.fk(q)[:3, 3]
+        if np.linalg.norm(err) < 1e-9:
+            break
+        q = np.clip(q + np.linalg.lstsq(robot.jacobian(q)[:3], err, rcond=None)[0],
+                    robot.q_min, robot.q_max)
+    assert np.linalg.norm(p_target - robot.fk(q)[:3, 3]) < 1e-7
+    return q
+
+
+def quintic_trajectory(q0: np.ndarray, q1: np.ndarray, robot, period: float,
+                       fraction: float = 0.3, hold: float = 0.0) -> SimpleNamespace:
+    """Rest-to-rest quintic from q0 to q1 at `fraction` of the robot's v/a limits,
+    sampled at `period`, then `hold` seconds at q1. Fields t, q, qd."""
+    dq = np.abs(q1 - q0)
+    dur = max(float(np.max(1.875 * dq / (fraction * robot.v_max))),
+              float(np.max(np.sqrt(5.774 * dq / (fraction * robot.a_max)))), 10 * period)
+    n = int(np.ceil(dur / period)) + 1
+    tau = np.linspace(0.0, 1.0, n)
+    s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+    q = q0 + s[:, None] * (q1 - q0)
+    if hold > 0:
+        q = np.vstack([q, np.repeat(q1[None], int(hold / period), axis=0)])
+    t = np.arange(len(q)) * period
+    return SimpleNamespace(t=t, q=q, qd=np.gradient(q, period, axis=0))
+
+
+def press_config(arm, depth: float) -> np.ndarray:
+    """Joints that put the tip sphere `depth` (m) into the surface straight below home."""
+    r = arm.robot
+    T = r.fk(r.q_home)
+    surf = arm.scene.surface
+    uv, h = surf.project(T[:3, 3][None])
+    p = surf.point(uv)[0] + surf.normal(uv)[0] * (r.tip_radius - depth)
+    return ik_position(r, r.q_home, p)
