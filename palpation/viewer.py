@@ -76,7 +76,7 @@ def write_scene_html(run_dir: str | Path, out: str | Path | None = None, show_ro
     if len(pts_uv):
         uv = np.clip(pts_uv / scale, 0.0, scene.surface.extent)
         p = scene.surface.point(uv) + 0.001 * scene.surface.normal(uv)
-        viz.show_points(vis, p, name="measurements", size=0.004 / max(1.0, scale ** 0.5))
+        viz.show_points(vis, p, name="measurements", size=0.004 / max(1.0, scale))
     _set_camera(vis, robot, scene, q)
     path = Path(out) if out is not None else run_dir / "scene.html"
     viz.save_html(vis, path)
@@ -97,11 +97,15 @@ def _set_camera(vis, robot, scene, q: np.ndarray) -> None:
     d = 1.6 * max(size, float(np.linalg.norm(tip - c)), 0.03)
     n = surf.normal(surf.centre_uv[None])[0]
     away = c - np.dot(c, n) * n                     # from the robot base, along the organ plane
-    if np.linalg.norm(away) < 0.2 * size:           # base above the organ (PSM): look from aside
+    if np.linalg.norm(away) < 0.2 * size:
         away = np.cross(n, [1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.cross(n, [0.0, 1.0, 0.0])
+    if abs(np.dot(c, n)) > 0.7 * np.linalg.norm(c):  # the arm comes in along the normal (PSM, IREP):
+        w = (0.35, 0.9, 0.25)                         # a low view from aside keeps it off the organ
+    else:                                             # beyond the organ, looking back at the robot
+        w = (0.7, 0.65, 0.3)
     away /= np.linalg.norm(away)
     side = np.cross(n, away)
-    off = d * (0.7 * n + 0.65 * away + 0.3 * side)  # beyond the organ, looking back at the robot
+    off = d * (w[0] * n + w[1] * away + w[2] * side)
     vis["/Axes"].set_property("visible", False)
     for group in ("robot", "scene", "paths", "points"):
         vis[group].set_transform(tf.translation_matrix(-c))
