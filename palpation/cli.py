@@ -80,8 +80,15 @@ def _replay(args: argparse.Namespace) -> int:
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """Usage errors as one line (`palpate run: error: ...; see --help`), exit code 2."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message}; see {self.prog} --help\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="palpate", description="Active search for stiff inclusions by robotic palpation.")
+    p = _Parser(prog="palpate", description="Active search for stiff inclusions by robotic palpation.")
     sub = p.add_subparsers(dest="command", required=True)
 
     d = sub.add_parser("demo", help="the full loop on the simulated UR5 (AAS, continuous, bundled phantom)",

@@ -124,3 +124,7 @@ def test_settings_errors_name_the_key(data, needle):
     from palpation.settings import Settings
     with pytest.raises(ConfigError, match=needle.replace("(", r"\(")):
         Settings.from_dict(data)
+
+
+def test_usage_error_is_one_line(capsys):
+    _bad(capsys, ["run", "--budget", "many"], "--budget", "invalid int value")
