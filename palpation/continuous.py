@@ -19,6 +19,10 @@ plan exists from it, 16 evenly spaced headings are tried before giving up.
 Planner options come from the ``planner`` option (a dict of
 :class:`~palpation.trajectory.TrajectoryPlanner` keyword arguments, plus ``decay``
 and ``eta``); ``obstacles``, ``prior`` and ``tip_radius`` from the options of the same name.
+``planner={"replan_every": k}`` executes only the first k measurements of each plan
+before re-planning on the updated map (receding horizon); the default executes whole
+plans, as the paper's Algorithm 2. With obstacles, re-planning from a point inside a
+plan relies on the planner's fallback turn for recursive feasibility.
 """
 from __future__ import annotations
 
@@ -37,9 +41,11 @@ _MAX_START_DRAWS = 1000
 def make_planner(state: Any) -> TrajectoryPlanner:
     """The TrajectoryPlanner for a search state (its phantom's extent and the options)."""
     o = state.options
+    if not isinstance(o.get("planner") or {}, dict):
+        raise ConfigError(f"option 'planner' must be a dict of TrajectoryPlanner options, "
+                          f"got {type(o['planner']).__name__}")
     kw = dict(o.get("planner") or {})
-    if not isinstance(kw, dict):
-        raise ConfigError(f"option 'planner' must be a dict of TrajectoryPlanner options, got {type(kw).__name__}")
+    kw.pop("replan_every", None)
     kw.setdefault("obstacles", tuple(o.get("obstacles") or ()))
     kw.setdefault("tip_radius", o.get("tip_radius", 0.0))
     if o.get("prior") is not None:
@@ -102,6 +108,11 @@ def run_continuous(state: Any, start: np.ndarray, budget: int, planner: Trajecto
         raise ConfigError(f"budget must be a positive whole number of measurements, got {budget!r}")
     budget = int(budget)
     planner = planner or make_planner(state)
+    every = (state.options.get("planner") or {}).get("replan_every")
+    if every is not None and (isinstance(every, bool) or int(every) != every or every < 1):
+        raise ConfigError(f"planner option 'replan_every' must be a whole number of measurements >= 1, "
+                          f"got {every!r}")
+    every = int(every) if every is not None else None
     start = _free_start(state, planner, np.asarray(start, dtype=float).reshape(2))
     plans: list[PlannedPath] = []
     setattr(state, "plans", plans)
@@ -113,7 +124,7 @@ def run_continuous(state: Any, start: np.ndarray, budget: int, planner: Trajecto
         acq_map = state.acquisition.normalised()
         plan = _first_plan(state, planner, start, acq_map) if pose is None \
             else planner.plan(acq_map, pose, t, state.rng)
-        k = min(plan.times.size, budget - state.n)
+        k = min(plan.times.size, budget - state.n, every or plan.times.size)
         plan = plan.truncated(k)
         for p in plan.samples:
             state.measure(p)

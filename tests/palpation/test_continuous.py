@@ -93,3 +93,22 @@ def test_recall_benchmark_quick():
                          capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr
     assert '"violations": 0' in out.stdout.strip().splitlines()[-1]
+
+
+def test_replan_every_executes_at_most_k_measurements_per_plan():
+    """Receding horizon: each executed plan holds at most `replan_every` measurements, and
+    they add up to the budget (the start measurement first)."""
+    seen = {}
+    ph = pp.Phantom.load("2tumors")
+    pp.run_search(ph, "aas", mode="continuous", budget=11, seed=3, planner={"replan_every": 2},
+               callback=lambda st: seen.setdefault("state", st))
+    plans = seen["state"].plans
+    assert all(p.times.size <= 2 for p in plans)
+    assert 1 + sum(p.times.size for p in plans) == 11
+    assert len(plans) == 5
+
+
+def test_replan_every_rejects_bad_values():
+    with pytest.raises(ConfigError, match="replan_every"):
+        pp.run_search(pp.Phantom.load("2tumors"), "aas", mode="continuous", budget=5, seed=0,
+                   planner={"replan_every": 0})
