@@ -16,7 +16,7 @@ from pathlib import Path
 from .errors import PalpationError
 
 #: demo settings: the full loop on the simulated UR5 (about a minute here)
-DEMO = {"robot": "ur5", "algorithm": "aas", "mode": "continuous", "budget": 40}
+DEMO = {"robot": "ur5", "algorithm": "aas", "mode": "continuous", "budget": 60}
 
 
 def _print_result(res, wall: float) -> None:
