@@ -81,16 +81,17 @@ class ActiveAreaSearch(Acquisition):
         return self.reported
 
     def _gain(self, a: np.ndarray, beta2: np.ndarray, nu2: np.ndarray,
-              scale: np.ndarray | None = None) -> np.ndarray:
-        """Phi((a - beta' c) / (nu scale)) with beta'^2 = max(beta2 - nu2, 0), in float32;
-        a (G, 1) or (G, N), beta2 (G, 1), nu2 (G, N) is overwritten, scale (N,)."""
-        nu = np.sqrt(nu2, out=nu2)
-        bp = np.square(nu)
-        np.subtract(beta2, bp, out=bp)
+              scale: np.ndarray | None = None, shift: np.ndarray | None = None) -> np.ndarray:
+        """Phi((a + shift - beta' c) / (nu scale)) with beta'^2 = max(beta2 - nu2, 0), in
+        float32; a, beta2 (G, 1), nu2 (G, N) (overwritten), shift (G, N), scale (N,)."""
+        bp = np.subtract(beta2, nu2)
         np.maximum(bp, 0.0, out=bp)
         np.sqrt(bp, out=bp)
         bp *= np.float32(-self._c)
         bp += a
+        if shift is not None:
+            bp += shift
+        nu = np.sqrt(nu2, out=nu2)
         if scale is not None:
             nu *= scale
         np.maximum(nu, np.float32(1e-30), out=nu)
@@ -118,9 +119,8 @@ class ActiveAreaSearch(Acquisition):
         # y* ~ N(m_p, V_p): mu_g' = mu_g + C/V (y* - m*) has mean shifted by C/V (m_p - m*)
         # and sd |C|/V sqrt(V_p) = nu sqrt(V_p / V).
         p = self.predictive
-        shift = ((p.mean - b.post.mean) / V).astype(np.float32)
-        a = a + np.float32(self.sign) * C * shift
-        return self._gain(a, beta2, nu2, np.sqrt(np.maximum(p.var / V, 1.0)).astype(np.float32))
+        shift = np.multiply(C, (self.sign * (p.mean - b.post.mean) / V).astype(np.float32), out=C)
+        return self._gain(a, beta2, nu2, np.sqrt(np.maximum(p.var / V, 1.0)).astype(np.float32), shift)
 
     def scores(self) -> np.ndarray:
         return self.region_gain().sum(axis=0)
