@@ -10,6 +10,7 @@ setpoint (`servo_jp`), read the joints and the calibrated wrench.
 from __future__ import annotations
 
 import gc
+import sys
 import json
 from dataclasses import dataclass, field
 from typing import Any, Optional
@@ -102,11 +103,9 @@ def dry_run(adapter: Adapter, trajectory: Any, *, approach: bool = True,
         q = resample(t, q, T)
     q_now, _ = adapter.setpoint_js()
     gap = float(np.max(np.abs(q_now - q[0])))
-    if gap > adapter.safety.config.rest_deadband:
-        if not approach:
-            raise CommandError(f"dry_run: the arm's setpoint is {gap:.3g} from the "
-                               "trajectory start; move there first or pass approach=True")
-        adapter.move_jp(q[0]).wait()
+    if gap > adapter.safety.config.rest_deadband and not approach:
+        raise CommandError(f"dry_run: the arm's setpoint is {gap:.3g} from the "
+                           "trajectory start; move there first or pass approach=True")
     m = len(q)
     ticks = np.full(m, np.nan)
     q_meas = np.full((m, n), np.nan)
@@ -114,9 +113,19 @@ def dry_run(adapter: Adapter, trajectory: Any, *, approach: bool = True,
     stop: Optional[SafetyStop] = None
     clock = adapter.clock
     k_done = 0
+    # Real-time hygiene for the whole streamed part (approach included): no garbage
+    # collector pauses, and a short GIL switch interval so the log writer thread never
+    # holds the servo loop for more than ~0.1 ms.
+    gc.collect()
     gc_was = gc.isenabled()
     gc.disable()
+    switch = sys.getswitchinterval()
+    sys.setswitchinterval(min(switch, 1e-4))
+    approached = False
     try:
+        if gap > adapter.safety.config.rest_deadband:
+            adapter.move_jp(q[0]).wait()      # a stop here propagates, as before streaming
+        approached = True
         t0 = clock.now() + T
         for k in range(m):
             clock.sleep_until(t0 + k * T)
@@ -126,8 +135,11 @@ def dry_run(adapter: Adapter, trajectory: Any, *, approach: bool = True,
             wrench[k], _ = adapter.measured_cf()
             k_done = k + 1
     except SafetyStop as exc:
+        if not approached:
+            raise
         stop = exc
     finally:
+        sys.setswitchinterval(switch)
         if gc_was:
             gc.enable()
         try:

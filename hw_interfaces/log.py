@@ -2,11 +2,11 @@
 
 Writing: JSON messages on JSON-schema'd channels (schema encoding "jsonschema", message
 encoding "json"), which Foxglove Studio opens directly (poses use the
-`foxglove.PoseInFrame` schema, so the 3-D panel shows the tip). Messages are grouped in
-chunks; a chunk is finished and the file flushed every `flush_messages` messages (64:
-~0.15 ms per flush, small enough for a 1 kHz loop) or `flush_interval` seconds of wall
-time (whichever first), on every safety stop and on
-close, so a crash (even SIGKILL) loses at most the chunk in progress.
+`foxglove.PoseInFrame` schema, so the 3-D panel shows the tip). Messages are queued by
+the caller and written by a background thread, grouped in chunks; a chunk is finished and
+the file flushed every `flush_messages` messages (64) or `flush_interval` seconds of wall
+time (whichever first), on every safety stop and on close, so a crash (even SIGKILL)
+loses at most the chunk in progress and what was queued behind it (~0.1 s).
 
 Topics (arm = "UR5", "PSM1", "IREP"): /arm/measured_js, /arm/measured_cp,
 /arm/measured_cf, /arm/servo_jp (commands), /arm/safety (stops), /arm/operating_state.
@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import io
 import json
+import queue
 import threading
 import time
 from pathlib import Path
@@ -70,8 +71,10 @@ _COMPRESSION = {"none": CompressionType.NONE, "lz4": CompressionType.LZ4,
 class McapLog:
     """An MCAP file written incrementally (see the module docstring).
 
-    `compression`: "none" (default: cheapest per chunk, no jitter in a 1 kHz loop),
-    "lz4" or "zstd".
+    `write` only queues the message: a writer thread encodes it, adds it to the chunk
+    and flushes, so logging costs the servo loop a queue put (~1 us), not a JSON
+    encoding. `flush` and `close` wait for the queue to drain. `compression`: "none"
+    (default: cheapest per chunk), "lz4" or "zstd".
     """
 
     def __init__(self, path: Union[str, Path], *, flush_messages: int = 64,
@@ -95,7 +98,10 @@ class McapLog:
         self.n_messages = 0
         self.n_flushed = 0
         self.closed = False
-        self._lock = threading.Lock()
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._thread = threading.Thread(target=self._run, name=f"mcap-writer {self.path.name}",
+                                        daemon=True)
+        self._thread.start()
 
     def _channel(self, topic: str, schema: str) -> int:
         cid = self._channels.get(topic)
@@ -112,44 +118,68 @@ class McapLog:
         return cid
 
     def write(self, topic: str, schema: str, t: float, payload: dict[str, Any]) -> None:
-        """Log one message: `payload` plus `t` (clock time, s) and a wall `timestamp`."""
+        """Log one message: `payload` plus `t` (clock time, s) and a wall `timestamp`.
+        The payload must not be modified afterwards (it is encoded later)."""
         if self.closed:
             return
-        ns = self._epoch_ns + int(round(t * 1e9))
-        payload["t"] = t
-        payload["timestamp"] = {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
-        data = json.dumps(payload, separators=(",", ":"), check_circular=False).encode()
-        with self._lock:
-            cid = self._channel(topic, schema)
-            self._writer.add_message(channel_id=cid, log_time=ns, publish_time=ns, data=data)
-            self.n_messages += 1
-            self._pending += 1
-            if (self._pending >= self.flush_messages
-                    or time.perf_counter() - self._last_flush > self.flush_interval):
-                self._flush_locked()
+        self._queue.put((topic, schema, t, payload))
+        self.n_messages += 1
 
-    def _flush_locked(self) -> None:
+    def _run(self) -> None:
+        """The writer thread: encode, add, flush by count or age; a threading.Event in
+        the queue is a flush request, None the end."""
+        while True:
+            try:
+                item = self._queue.get(timeout=self.flush_interval)
+            except queue.Empty:
+                item = _TICK
+            if item is None:
+                return
+            if isinstance(item, threading.Event):
+                self._flush_now()
+                item.set()
+                continue
+            if item is not _TICK:
+                topic, schema, t, payload = item
+                ns = self._epoch_ns + int(round(t * 1e9))
+                payload["t"] = t
+                payload["timestamp"] = {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+                data = json.dumps(payload, separators=(",", ":"), check_circular=False).encode()
+                self._writer.add_message(channel_id=self._channel(topic, schema), log_time=ns,
+                                         publish_time=ns, data=data)
+                self._pending += 1
+            if self._pending and (self._pending >= self.flush_messages
+                                  or time.perf_counter() - self._last_flush > self.flush_interval):
+                self._flush_now()
+
+    def _flush_now(self) -> None:
         self._writer.flush()  # finishes the chunk and flushes the stream
         self._file.flush()
+        self.n_flushed += self._pending
         self._pending = 0
-        self.n_flushed = self.n_messages
         self._last_flush = time.perf_counter()
 
-    def flush(self) -> None:
-        """Finish the chunk in progress and push it to the operating system."""
-        with self._lock:
-            if not self.closed:
-                self._flush_locked()
+    def flush(self, timeout: float = 10.0) -> None:
+        """Write every queued message, finish the chunk, push it to the operating system."""
+        if self.closed or not self._thread.is_alive():
+            return
+        done = threading.Event()
+        self._queue.put(done)
+        done.wait(timeout)
 
     def close(self) -> None:
-        """Write the summary and footer and close the file (idempotent)."""
-        with self._lock:
-            if self.closed:
-                return
-            self._writer.finish()
-            self._file.close()
-            self.n_flushed = self.n_messages
-            self.closed = True
+        """Write what is queued, the summary and the footer; close the file (idempotent)."""
+        if self.closed:
+            return
+        self.closed = True
+        self._queue.put(None)
+        self._thread.join()
+        self._writer.finish()
+        self._file.close()
+        self.n_flushed = self.n_messages
+
+
+_TICK = object()   # the writer thread's "no message, check the flush age" marker
 
 
 class Log(dict):
