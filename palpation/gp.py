@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import solve_triangular
+from scipy.linalg import cho_solve, cholesky, solve_triangular
 from scipy.optimize import minimize
 
 from .errors import ConfigError
@@ -126,15 +126,28 @@ class GaussianProcess:
         if self.n < 3:
             raise ConfigError("fit needs at least 3 observations; add data or keep fixed hyper-parameters")
         X, y, s = self.X.copy(), self.y.copy(), self.position_sd.copy()
-
-        def build(theta: np.ndarray) -> GaussianProcess:
-            e = np.exp(theta)
-            gp = GaussianProcess(e[:2], e[2], e[3], capacity=len(y))
-            for xi, yi, si in zip(X, y, s):
-                gp.add(xi, yi, si)
-            return gp
-
         theta0 = np.log(np.r_[self.kernel.lengthscale, self.kernel.signal_sd, max(self.noise_sd, 1e-4)])
-        res = minimize(lambda th: -build(th).log_marginal_likelihood(), theta0, method="L-BFGS-B",
-                       bounds=bounds and [tuple(np.log(b)) for b in bounds])
-        return build(res.x)
+        res = minimize(lambda th: negative_log_likelihood(X, y, s, np.exp(th[:2]), np.exp(th[2]),
+                                                          np.exp(th[3])),
+                       theta0, method="L-BFGS-B", bounds=bounds and [tuple(np.log(b)) for b in bounds])
+        e = np.exp(res.x)
+        gp = GaussianProcess(e[:2], e[2], e[3], capacity=len(y))
+        for xi, yi, si in zip(X, y, s):
+            gp.add(xi, yi, si)
+        return gp
+
+
+def negative_log_likelihood(X: np.ndarray, y: np.ndarray, s: np.ndarray,
+                            lengthscale: float | np.ndarray, signal_sd: float,
+                            noise_sd: float) -> float:
+    """-log p(y | X) up to the constant n/2 log(2 pi), for a zero-mean SE GP with inputs X
+    (n, 2) m taken with position sd s (n,) m; 1e10 when the kernel matrix is not positive
+    definite (keeps an optimiser away)."""
+    sf, sn = float(signal_sd), float(noise_sd)
+    K = SEKernel(lengthscale, sf)(X, X, s, s)
+    K[np.diag_indices(len(y))] = sf * sf + sn * sn
+    try:
+        c = cholesky(K, lower=True, check_finite=False)
+    except np.linalg.LinAlgError:
+        return 1e10
+    return float(0.5 * y @ cho_solve((c, True), y, check_finite=False) + np.log(np.diag(c)).sum())

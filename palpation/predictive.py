@@ -12,12 +12,10 @@ hyper-parameters stay fixed (they are well determined by then, and a refit is O(
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import cho_solve, cholesky
 from scipy.optimize import minimize
 
-from .gp import GaussianProcess
+from .gp import GaussianProcess, negative_log_likelihood
 from .grid import Grid
-from .kernel import SEKernel
 from .posterior import GridPosterior
 
 
@@ -26,20 +24,8 @@ def fit_se_hyperparameters(X: np.ndarray, y: np.ndarray, s: np.ndarray, noise_sd
                            ) -> tuple[float, float]:
     """(lengthscale m, signal sd) maximising log p(y | X) of a zero-mean SE GP with
     position sd s (m) and fixed noise sd; L-BFGS-B over log-parameters within bounds."""
-    n = len(y)
-
-    def nll(theta: np.ndarray) -> float:
-        l, sf = np.exp(theta)
-        K = SEKernel(l, sf)(X, X, s, s)
-        K[np.diag_indices(n)] = sf * sf + noise_sd ** 2
-        try:
-            c = cholesky(K, lower=True, check_finite=False)
-        except np.linalg.LinAlgError:
-            return 1e10
-        alpha = cho_solve((c, True), y, check_finite=False)
-        return float(0.5 * y @ alpha + np.log(np.diag(c)).sum())
-
-    res = minimize(nll, np.log(init), method="L-BFGS-B", bounds=[tuple(np.log(b)) for b in bounds])
+    res = minimize(lambda th: negative_log_likelihood(X, y, s, *np.exp(th), noise_sd),
+                   np.log(init), method="L-BFGS-B", bounds=[tuple(np.log(b)) for b in bounds])
     l, sf = np.exp(res.x)
     return float(l), float(sf)
 
