@@ -21,8 +21,9 @@ DEMO = {"robot": "ur5", "algorithm": "aas", "mode": "continuous", "budget": 60}
 
 def _print_result(res, wall: float) -> None:
     s = res.summary
-    print(f"recall {s['recall']:.2f}, precision {s['precision']:.2f} ({s['found_regions']} of "
-          f"{s['true_regions']} true regions found), path {s['path_length_m'] * 1e3:.0f} mm on the organ, "
+    hits = round(s["recall"] * s["true_regions"])
+    print(f"recall {s['recall']:.2f}, precision {s['precision']:.2f} ({hits} of {s['true_regions']} true "
+          f"regions found, {s['found_regions'] - hits} false alarm(s)), path {s['path_length_m'] * 1e3:.0f} mm on the organ, "
           f"{s['duration_s']:.0f} s robot time ({wall:.0f} s here)")
     print(f"max force {s['max_force_N']:.2f} N (cap {s['force_cap_N']:.0f} N), safety events: "
           f"{s['n_safety_events']}, joint-limit violations: {s['joint_limit_violations']}, "

@@ -65,7 +65,7 @@ __all__ = ["SessionError", "SessionResult", "ScaledTissue", "run_session", "load
 #: Planner defaults of a robot session (phantom chart): faster primitives and one
 #: measurement every 2 s of plan, i.e. samples up to 16 mm apart, which reached recall
 #: >= 0.9 at 60 measurements on the bundled phantom (1 Hz at 5 mm/s: about 0.5).
-SESSION_PLANNER: dict[str, float] = {"v_min": 1e-3, "v_max": 0.008, "w_max": 1.0, "measure_rate": 0.5}
+SESSION_PLANNER: dict[str, float] = {"v_min": 1e-3, "v_max": 0.012, "w_max": 1.5, "measure_rate": 0.5}
 #: Search defaults of a robot session: GP noise sd (relative units) for measured values.
 SESSION_SEARCH: dict[str, Any] = {"noise_sd": 0.03, "position_sd": 1e-4}
 #: Tip speed (m/s) along the organ when executing a continuous plan, per robot.
