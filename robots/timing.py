@@ -35,7 +35,6 @@ from .errors import JointLimitError, PathError
 
 __all__ = ["TimedPath", "time_waypoints"]
 
-_DEBUG = False
 _OK = (ruckig.Result.Working, ruckig.Result.Finished)
 
 
@@ -111,8 +110,6 @@ def time_waypoints(Q: np.ndarray, v_max: np.ndarray, a_max: np.ndarray, j_max: n
             err = float(np.max(np.abs(q[:M] - rq)))
             if err <= tol:
                 break
-        if _DEBUG:
-            print(f"timing attempt {attempt}: speed scale {scale}, tracking error {err:.3g}")
         if err <= tol or attempt == max_retries:
             break
         scale *= 0.6
