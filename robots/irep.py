@@ -217,18 +217,52 @@ class IrepRobot(Robot):
         return q
 
     # ------------------------------------------------------------------ exact model
-    def _base(self, q: np.ndarray) -> np.ndarray:
-        """Pose of segment 1's base disk in the port frame: Tz(insertion) Rz(roll)."""
-        c, s = math.cos(q[1]), math.sin(q[1])
-        return np.array([[c, -s, 0.0, 0.0], [s, c, 0.0, 0.0], [0.0, 0.0, 1.0, q[0]],
-                         [0.0, 0.0, 0.0, 1.0]])
-
     def fk(self, q: np.ndarray) -> np.ndarray:
-        """4x4 pose of the tip (sphere centre) in the port frame, exact model."""
-        q = self._q(q)
-        T = self._base(q) @ self.chain._poses(q[2:].tolist())[-1]
-        T[:3, 3] += self.params.stub_length * T[:3, 2]
-        return T
+        """4x4 pose of the tip (sphere centre) in the port frame, exact model.
+
+        The closed form Tz(insertion) Rz(roll) T1 T2 Tz(stub) evaluated on Python floats
+        (each segment: R = I + c0 K + c1 K^2, p = L (c1 a, -c1 b, c0), see
+        `robots.continuum`), one array built at the end: a few microseconds, where
+        chaining 4x4 numpy products costs several times more (the servo loop calls this
+        about three times per control tick).
+        """
+        ins, roll, a1, b1, a2, b2 = self._q(q).tolist()
+        (L1, L2), stub = self.params.segment_lengths, self.params.stub_length
+        # segment 1: rotation rows (x.., y.., z..) and end-disk position
+        s = a1 * a1 + b1 * b1
+        c0, c1 = _coeffs(s)[:2]
+        xx, xy, xz = 1.0 - c1 * a1 * a1, c1 * a1 * b1, c0 * a1
+        yx, yy, yz = xy, 1.0 - c1 * b1 * b1, -c0 * b1
+        zx, zy, zz = -xz, -yz, 1.0 - c1 * s
+        px, py, pz = L1 * c1 * a1, -L1 * c1 * b1, L1 * c0
+        # segment 2 in segment 1's end-disk frame
+        s = a2 * a2 + b2 * b2
+        c0, c1 = _coeffs(s)[:2]
+        uxx, uxy, uxz = 1.0 - c1 * a2 * a2, c1 * a2 * b2, c0 * a2
+        uyy, uyz = 1.0 - c1 * b2 * b2, -c0 * b2
+        uzx, uzy, uzz = -uxz, -uyz, 1.0 - c1 * s
+        ux, uy, uz = L2 * c1 * a2, -L2 * c1 * b2, L2 * c0
+        # R = R1 R2 (R2 is symmetric off the z row/column: R2[1,0] = R2[0,1])
+        rxx = xx * uxx + xy * uxy + xz * uzx
+        rxy = xx * uxy + xy * uyy + xz * uzy
+        rxz = xx * uxz + xy * uyz + xz * uzz
+        ryx = yx * uxx + yy * uxy + yz * uzx
+        ryy = yx * uxy + yy * uyy + yz * uzy
+        ryz = yx * uxz + yy * uyz + yz * uzz
+        rzx = zx * uxx + zy * uxy + zz * uzx
+        rzy = zx * uxy + zy * uyy + zz * uzy
+        rzz = zx * uxz + zy * uyz + zz * uzz
+        # tip = p1 + R1 p2 + stub R[:, 2]
+        tx = px + xx * ux + xy * uy + xz * uz + stub * rxz
+        ty = py + yx * ux + yy * uy + yz * uz + stub * ryz
+        tz = pz + zx * ux + zy * uy + zz * uz + stub * rzz
+        # base: Tz(insertion) Rz(roll)
+        c, sn = math.cos(roll), math.sin(roll)
+        return np.array([
+            [c * rxx - sn * ryx, c * rxy - sn * ryy, c * rxz - sn * ryz, c * tx - sn * ty],
+            [sn * rxx + c * ryx, sn * rxy + c * ryy, sn * rxz + c * ryz, sn * tx + c * ty],
+            [rzx, rzy, rzz, tz + ins],
+            [0.0, 0.0, 0.0, 1.0]])
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """(6, 6) exact tip Jacobian [linear; angular] in port axes at the tip (LOCAL_WORLD_ALIGNED)."""
