@@ -40,8 +40,8 @@ class JointTrajectory:
     t (M,) s; q, qd, qdd (M, nq) joint position / velocity / acceleration; tip (M, 3)
     planned tip-centre positions (m); uv (M, 2) planned chart point (the path point
     the tip is over); phase (M,) int index into ``phases``; waypoints (K, nq) the IK
-    joint waypoints; tracking_error: max joint deviation from the spline through the
-    waypoints.
+    joint waypoints (the samples lie on the cubic spline through them, see
+    ``robots.timing``).
     """
 
     t: np.ndarray
@@ -55,7 +55,6 @@ class JointTrajectory:
     dt: float
     depth: float
     waypoints: np.ndarray
-    tracking_error: float
     phases: tuple[str, ...] = field(default=PHASES)
 
     @property
@@ -212,7 +211,7 @@ def lift_path(robot: Robot, scene, path_uv: np.ndarray, depth: float = 0.003,
                              f"increase `clearance` or move the path away from the obstacle")
     return JointTrajectory(t=tp.t, q=tp.q, qd=tp.qd, qdd=tp.qdd, tip=tip, uv=uv_t, phase=phase,
                            robot_name=robot.name, dt=1.0 / robot.servo_rate, depth=float(depth),
-                           waypoints=Q, tracking_error=tp.tracking_error)
+                           waypoints=Q)
 
 
 def _min_distance(dm: DistanceModel, Q: np.ndarray) -> tuple[float, int, int]:

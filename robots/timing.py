@@ -10,18 +10,25 @@ The community ruckig (0.19) has no offline intermediate waypoints (REFERENCE sec
    path, by the joint limits (``|q'| s_dot <= k v_max``, ``|q''| s_dot^2 <= k a_max``,
    ``|q'''| s_dot^3 <= k j_max``, k = ``limit_fraction``); a backward pass makes each
    slow-down reachable, and a 1-DOF ruckig online generator follows that envelope
-   with jerk-limited ``s``. This gives a reference ``q_ref = q(s(t))`` with
-   ``qd_ref = q' s_dot`` and ``qdd_ref = q'' s_dot^2 + q' s_ddot``.
-3. ruckig as the online generator over all joints at the servo rate: every tick its
-   target is the reference state one tick ahead (minimum duration = one tick). When
-   the reference is feasible ruckig reaches it exactly (tracking error ~1e-12);
-   where it is not, ruckig lags within the limits. Every output sample is a ruckig
-   state, so no sample exceeds v_max, a_max or j_max (jerk between samples is
-   ruckig's piecewise-constant jerk). If the tracking error exceeds ``tol`` the
-   path speed is lowered and the timing repeated.
+   with jerk-limited ``s`` at the servo rate. The joint samples are ``q = q(s(t))``,
+   ``qd = q' s_dot`` and ``qdd = q'' s_dot^2 + q' s_ddot``.
+3. Every sample is checked against the limits (vectorised): ``|qd| <= v_max`` and
+   ``|qdd| <= a_max`` at each sample, ``|qdd[k+1] - qdd[k]| <= j_max dt`` over each
+   tick (the mean jerk a servo-rate controller executes). If any sample is beyond
+   them, the path speed and ``limit_fraction`` are lowered and the timing repeated;
+   JointLimitError after ``max_retries`` slow-downs.
 
-Stated tolerance: the executed joint path stays within ``tol`` (rad or m, default
-1e-5) of the spline through the waypoints; the spline passes through every waypoint.
+Stated tolerance: the samples lie on the cubic spline through the waypoints (to
+rounding); the spline passes through every waypoint.
+
+Why not ruckig over all joints: the timing used to run ruckig as the online generator
+over all joints at the servo rate, each tick targeting the state of stage 2 one tick
+ahead. With ``limit_fraction`` 0.5 that state is within the limits, so ruckig reached
+it (to ~1e-10) and only reproduced it, at ~50 us a tick from Python: 3.3 s for the
+70,000 ticks of a 70 s IREP trajectory. Where the state was beyond the limits the
+generator fell behind and did not rejoin (0.04 rad behind for a 0.1 % jerk excess),
+so the timing slowed down and retried, as it does now. Checking the samples gives the
+same guarantee at every sample in ~10 ms.
 """
 from __future__ import annotations
 
@@ -41,8 +48,8 @@ _OK = (ruckig.Result.Working, ruckig.Result.Finished)
 @dataclass
 class TimedPath:
     """Joint samples at the servo rate: t (M,) s, q/qd/qdd (M, nq), s (M,) path parameter,
-    section (M,) index of the rest-to-rest section, tracking_error (max |q - q_ref|),
-    speed_scale (1 unless the timing had to slow the path down)."""
+    section (M,) index of the rest-to-rest section, speed_scale (1 unless the timing had
+    to slow the path down to keep the samples within the limits)."""
 
     t: np.ndarray
     q: np.ndarray
@@ -50,13 +57,12 @@ class TimedPath:
     qdd: np.ndarray
     s: np.ndarray
     section: np.ndarray
-    tracking_error: float
     speed_scale: float
 
 
 def time_waypoints(Q: np.ndarray, v_max: np.ndarray, a_max: np.ndarray, j_max: np.ndarray,
                    rate: float, s: np.ndarray | None = None, speed=None,
-                   stops: tuple[int, ...] = (), tol: float = 1e-5, limit_fraction: float = 0.5,
+                   stops: tuple[int, ...] = (), limit_fraction: float = 0.5,
                    max_retries: int = 5) -> TimedPath:
     """Time the joint path through ``Q (N, nq)`` at ``rate`` Hz, rest at both ends and at ``stops``.
 
@@ -91,7 +97,7 @@ def time_waypoints(Q: np.ndarray, v_max: np.ndarray, a_max: np.ndarray, j_max: n
         raise PathError(f"speed must be positive, got {speed}")
     scale = 1.0
     dt = 1.0 / float(rate)
-    for attempt in range(max_retries + 1):
+    for _ in range(max_retries + 1):
         ref_q, ref_qd, ref_qdd, ref_s, ref_sec = [], [], [], [], []
         for k, (i0, i1) in enumerate(sections):
             q, qd, qdd, ss = _section_reference(Q[i0:i1 + 1], s[i0:i1 + 1], v_max, a_max, j_max, dt,
@@ -103,30 +109,21 @@ def time_waypoints(Q: np.ndarray, v_max: np.ndarray, a_max: np.ndarray, j_max: n
             ref_qdd.append(qdd)
             ref_s.append(ss + s[i0])
             ref_sec.append(np.full(len(ss), k))
-        rq, rqd, rqdd = np.vstack(ref_q), np.vstack(ref_qd), np.vstack(ref_qdd)
-        M = len(rq)
-        for lookahead in (1, 3):
-            q, qd, qdd = _track(rq, rqd, rqdd, v_max, a_max, j_max, dt, lookahead)
-            err = float(np.max(np.abs(q[:M] - rq)))
-            if err <= tol:
-                break
-        if err <= tol or attempt == max_retries:
+        q, qd, qdd = np.vstack(ref_q), np.vstack(ref_qd), np.vstack(ref_qdd)
+        bad = _beyond_limits(qd, qdd, v_max, a_max, j_max, dt)
+        if not bad.any():
             break
         scale *= 0.6
         caps = np.minimum(caps, [_max_speed(x, dt) for x in ref_s])
         limit_fraction *= 0.7
-    if err > tol:
-        raise JointLimitError(f"timing could not keep the path within {tol:g} of the waypoints "
-                              f"(tracking error {err:.3g} after {max_retries} slow-downs): the waypoints "
-                              f"are too far apart or too irregular for the jerk limits; sample them densely")
+    else:
+        k = int(np.flatnonzero(bad)[0])
+        raise JointLimitError(f"timing could not keep the samples within the velocity, acceleration and "
+                              f"jerk limits ({int(bad.sum())} beyond them, the first at t={k * dt:.3f} s) "
+                              f"after {max_retries} slow-downs: the waypoints are too far apart or too "
+                              f"irregular for the limits; sample them densely")
     t = np.arange(len(q)) * dt
-    s_t = np.concatenate(ref_s)
-    sec = np.concatenate(ref_sec)
-    pad = len(q) - len(s_t)          # settling ticks at the final rest state
-    if pad > 0:
-        s_t = np.concatenate([s_t, np.full(pad, s_t[-1])])
-        sec = np.concatenate([sec, np.full(pad, sec[-1])])
-    return TimedPath(t, q, qd, qdd, s_t, sec, err, scale)
+    return TimedPath(t, q, qd, qdd, np.concatenate(ref_s), np.concatenate(ref_sec), scale)
 
 
 def _max_speed(s: np.ndarray, dt: float) -> float:
@@ -206,54 +203,10 @@ def _section_reference(Q, s, v_max, a_max, j_max, dt, cap, kappa):
     return q, qd, qdd, ss + 0.0
 
 
-def _track(rq, rqd, rqdd, v_max, a_max, j_max, dt, lookahead: int = 1):
-    """ruckig online over all joints; each tick targets the reference ``lookahead`` ticks
-    ahead, to be reached in exactly that time (minimum duration)."""
-    M, n = rq.shape
-    otg = ruckig.Ruckig(n, dt)
-    inp = ruckig.InputParameter(n)
-    out = ruckig.OutputParameter(n)
-    inp.max_velocity = v_max.tolist()
-    inp.max_acceleration = a_max.tolist()
-    inp.max_jerk = j_max.tolist()
-    inp.minimum_duration = dt * lookahead
-    vt = np.clip(rqd, -0.999 * v_max, 0.999 * v_max)
-    at = np.clip(rqdd, -0.999 * a_max, 0.999 * a_max)
-    # Snap numerically-zero rates: ruckig's exact-duration profile for a joint that
-    # barely moves can fail (then all joints are synchronised to a longer profile).
-    vt[np.abs(vt) < 1e-9] = 0.0
-    at[np.abs(at) < 1e-9] = 0.0
-    L = lookahead - 1
-    pt = rq.tolist()
-    vt = vt.tolist()
-    at = at.tolist()
-    inp.current_position = pt[0]
-    inp.current_velocity = vt[0]
-    inp.current_acceleration = at[0]
-    q = [pt[0]]
-    qd = [vt[0]]
-    qdd = [at[0]]
-    for k in range(1, M):
-        kk = k + L if k + L < M else M - 1
-        inp.target_position = pt[kk]
-        inp.target_velocity = vt[kk]
-        inp.target_acceleration = at[kk]
-        res = otg.update(inp, out)
-        if res not in _OK:
-            raise JointLimitError(f"ruckig could not follow the reference at sample {k} ({res}): "
-                                  f"the reference state is beyond the limits")
-        q.append(out.new_position)
-        qd.append(out.new_velocity)
-        qdd.append(out.new_acceleration)
-        out.pass_to_input(inp)
-    # Settle exactly on the final (rest) state.
-    for _ in range(int(2.0 / dt)):
-        if np.max(np.abs(np.array(q[-1]) - rq[-1])) < 1e-12 and max(map(abs, qd[-1])) < 1e-12 \
-                and max(map(abs, qdd[-1])) < 1e-12:
-            break
-        res = otg.update(inp, out)
-        q.append(out.new_position)
-        qd.append(out.new_velocity)
-        qdd.append(out.new_acceleration)
-        out.pass_to_input(inp)
-    return np.array(q), np.array(qd), np.array(qdd)
+def _beyond_limits(qd: np.ndarray, qdd: np.ndarray, v_max: np.ndarray, a_max: np.ndarray,
+                   j_max: np.ndarray, dt: float) -> np.ndarray:
+    """(M,) True where sample k has |qd| > v_max or |qdd| > a_max, or the tick into it
+    (from sample k - 1, ``dt`` s) changes qdd by more than j_max dt."""
+    bad = np.any(np.abs(qd) > v_max, axis=1) | np.any(np.abs(qdd) > a_max, axis=1)
+    bad[1:] |= np.any(np.abs(np.diff(qdd, axis=0)) > j_max * dt, axis=1)
+    return bad

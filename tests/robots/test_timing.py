@@ -1,10 +1,11 @@
 """Timing: every sample within v/a/j limits, finite-difference consistency of q/qd/qdd,
-the executed path through the waypoints (spline) within the stated tolerance, rest at stops."""
+the executed path on the spline through the waypoints, rest at stops, slow-down when the
+first profile would break a limit."""
 import numpy as np
 import pytest
 from scipy.interpolate import CubicSpline
 
-from robots.errors import PathError
+from robots.errors import JointLimitError, PathError
 from robots.timing import time_waypoints
 
 N_J = 6
@@ -13,6 +14,13 @@ A = np.full(N_J, 3.0)
 JK = np.full(N_J, 30.0)
 RATE = 500.0
 DT = 1 / RATE
+
+
+def _assert_within_limits(tp):
+    assert np.all(np.abs(tp.qd) <= V * (1 + 1e-9))
+    assert np.all(np.abs(tp.qdd) <= A * (1 + 1e-9))
+    jerk = np.diff(tp.qdd, axis=0) / DT            # mean jerk over each tick
+    assert np.all(np.abs(jerk) <= JK * (1 + 1e-6))
 
 
 def _path(n=120, seed=0):
@@ -27,10 +35,7 @@ def _path(n=120, seed=0):
 def test_samples_within_limits_and_consistent(speed):
     s, Q = _path()
     tp = time_waypoints(Q, V, A, JK, RATE, s=s, speed=speed, stops=(60,))
-    assert np.all(np.abs(tp.qd) <= V * (1 + 1e-9))
-    assert np.all(np.abs(tp.qdd) <= A * (1 + 1e-9))
-    jerk = np.diff(tp.qdd, axis=0) / DT            # mean jerk over each tick
-    assert np.all(np.abs(jerk) <= JK * (1 + 1e-6))
+    _assert_within_limits(tp)
     # q, qd, qdd are one consistent jerk-limited motion (trapezoid rule errors O(j dt^2)).
     np.testing.assert_allclose(np.diff(tp.q, axis=0) / DT, 0.5 * (tp.qd[1:] + tp.qd[:-1]),
                                atol=JK.max() * DT ** 2)
@@ -39,16 +44,28 @@ def test_samples_within_limits_and_consistent(speed):
     np.testing.assert_allclose(tp.t, np.arange(len(tp.t)) * DT)
 
 
-def test_path_follows_the_waypoint_spline_within_tolerance():
+def test_path_follows_the_waypoint_spline():
     s, Q = _path()
-    tol = 1e-5
-    tp = time_waypoints(Q, V, A, JK, RATE, s=s, speed=0.05, tol=tol)
-    ref = CubicSpline(s, Q)(tp.s)        # independent evaluation at the sampled path parameter
-    assert np.max(np.abs(tp.q - ref)) <= tol
-    # every waypoint is passed: the nearest sample to each is within the tolerance + one tick of motion
+    tp = time_waypoints(Q, V, A, JK, RATE, s=s, speed=0.05)
+    spline = CubicSpline(s, Q)      # independent evaluation at the sampled path parameter
+    np.testing.assert_allclose(tp.q, spline(tp.s), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(tp.qd, spline(tp.s, 1) * np.gradient(tp.s, DT)[:, None], rtol=0,
+                               atol=JK.max() * DT ** 2)
+    # every waypoint is passed: the nearest sample to each is within one tick of motion
     for k in range(0, len(Q), 10):
         d = np.min(np.max(np.abs(tp.q - Q[k]), axis=1))
-        assert d <= tol + np.max(V) * DT
+        assert d <= np.max(V) * DT
+
+
+def test_slows_down_when_the_first_profile_breaks_a_limit():
+    # limit_fraction 1 lets the path-speed envelope reach the limits, where the cross
+    # terms of the jerk (3 q'' s_dot s_ddot + q' s_dddot) push the samples beyond them.
+    s, Q = _path()
+    tp = time_waypoints(Q, V, A, JK, RATE, s=s, speed=0.01, limit_fraction=1.0)
+    assert tp.speed_scale < 1
+    _assert_within_limits(tp)
+    with pytest.raises(JointLimitError, match="within the velocity, acceleration and jerk limits"):
+        time_waypoints(Q, V, A, JK, RATE, s=s, speed=0.01, limit_fraction=1.0, max_retries=0)
 
 
 def test_rest_at_ends_and_stops_and_speed_cap():
