@@ -93,7 +93,7 @@ def lift_path(robot: Robot, scene, path_uv: np.ndarray, depth: float = 0.003,
               approach_height: float = 0.01, speed: float = 0.01, approach_speed: float | None = None,
               q0: np.ndarray | None = None, spacing: float = 0.001, tol_pos: float = 2e-5,
               tol_ang: float = float(np.deg2rad(0.5)), clearance: float = 0.0005,
-              check_every: int = 10) -> JointTrajectory:
+              check_spacing: float = 2e-4) -> JointTrajectory:
     """Timed joint trajectory that presses the tip ``depth`` (m) into the surface along ``path_uv``.
 
     path_uv (N, 2) chart points (m, the scene surface's chart), visited in order at
@@ -101,7 +101,10 @@ def lift_path(robot: Robot, scene, path_uv: np.ndarray, depth: float = 0.003,
     ``approach_height`` (m, sphere above the surface) at ``approach_speed``
     (default ``speed``). ``q0``: IK seed for the first point (default robot.q_home).
     The IK keeps pairs ``scene.margin + clearance`` apart so that the samples between
-    waypoints stay above the margin; every ``check_every``-th sample is verified.
+    waypoints stay above the margin. The samples lie on the joint spline through the
+    waypoints, a function of the tip's path length s, so they are verified (collision
+    margin, configuration limits) wherever s has advanced by ``check_spacing`` (m), and
+    at the first and last sample; the box joint limits are checked at every sample.
     """
     uv = np.asarray(path_uv, dtype=float)
     if uv.ndim == 1 and uv.shape == (2,):
@@ -197,12 +200,13 @@ def lift_path(robot: Robot, scene, path_uv: np.ndarray, depth: float = 0.003,
     if out.size:
         raise JointLimitError(f"trajectory sample {out[0]} (t={tp.t[out[0]]:.3f} s) leaves the joint limits: "
                               f"q={tp.q[out[0]]}")
+    cell = np.floor(tp.s / check_spacing)
+    idx = np.unique(np.concatenate([[0], np.flatnonzero(np.diff(cell)) + 1, [len(tp.q) - 1]]))
     if type(robot).within_limits is not Robot.within_limits:
-        for k in range(0, len(tp.q), check_every):
+        for k in idx:
             if not robot.within_limits(tp.q[k], tol=1e-6):
                 raise JointLimitError(f"trajectory sample {k} (t={tp.t[k]:.3f} s) violates "
                                       f"{robot.name}'s configuration limits")
-    idx = np.unique(np.concatenate([np.arange(0, len(tp.q), max(1, check_every)), [len(tp.q) - 1]]))
     d_min = _min_distance(dm, tp.q[idx])
     if d_min[0] < margin:
         k = int(idx[d_min[1]])
