@@ -174,24 +174,35 @@ def _section_reference(Q, s, v_max, a_max, j_max, dt, cap, kappa):
     inp.target_acceleration = [0.0]
     inp.max_acceleration = [acc]
     inp.max_jerk = [jerk]
+    # Speed cap at grid cell i: the envelope at both ends of the cell (i >= 1), as floats
+    # for the per-tick loop below (~3 us a tick from Python, one tick per servo period).
+    cap_at = np.maximum(np.minimum(env, np.concatenate([env[:1], env[:-1]])), vfloor).tolist()
+    last = n_grid - 1
+    lead = acc / jerk          # seconds to build up full deceleration at the jerk limit
+    inv_dsg = 1.0 / dsg
+    working = ruckig.Result.Working
+    update, pass_to_input = otg.update, out.pass_to_input
     ss, sd, sdd = [0.0], [0.0], [0.0]
-    pos = 0.0
+    pos = vel = 0.0
+    cap = None
     max_ticks = int(50 * S / max(float(np.median(env)), vfloor) / dt) + 100000
     for _ in range(max_ticks):
         # Envelope at the braking point ahead (a little look-ahead for the jerk-limited brake).
-        look = pos + sd[-1] * (acc / jerk)
-        i = min(int(look / dsg) + 1, n_grid - 1)
-        inp.max_velocity = [max(min(env[i], env[i - 1]), vfloor)]
-        res = otg.update(inp, out)
-        if res not in _OK:
-            raise PathError(f"path-speed profile failed (ruckig {res}); check the waypoints")
-        pos = out.new_position[0]
+        i = int((pos + vel * lead) * inv_dsg) + 1
+        c = cap_at[i if i < last else last]
+        if c != cap:
+            inp.max_velocity = [c]
+            cap = c
+        res = update(inp, out)
+        (pos,), (vel,), (a,) = out.new_position, out.new_velocity, out.new_acceleration
         ss.append(pos)
-        sd.append(out.new_velocity[0])
-        sdd.append(out.new_acceleration[0])
-        if res == ruckig.Result.Finished:
+        sd.append(vel)
+        sdd.append(a)
+        if res != working:
+            if res not in _OK:
+                raise PathError(f"path-speed profile failed (ruckig {res}); check the waypoints")
             break
-        out.pass_to_input(inp)
+        pass_to_input(inp)
     ss = np.clip(np.array(ss), 0.0, S)
     sd = np.array(sd)
     sdd = np.array(sdd)
