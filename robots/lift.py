@@ -155,8 +155,12 @@ def lift_path(robot: Robot, scene, path_uv: np.ndarray, depth: float = 0.003,
     margin = scene.margin
     dm = DistanceModel.from_scene(robot, scene)
     seed_ik = DiffIK(robot, scene, dt=0.2, margin=margin + clearance, distance_model=dm)
+    # Along the path the seed is the previous waypoint, so the posture term only has to
+    # keep the redundancy in hand: at the default 1e-6 its pull moved the IREP's fixed
+    # point ~25 um off the target (beyond tol_pos), and every waypoint stalled for 10
+    # steps before solve_ik's posture-free polish; 1e-8 biases it by < 1 um.
     track_ik = DiffIK(robot, scene, dt=0.05, margin=margin + clearance, distance_model=dm,
-                      limit_margin=1e-4)
+                      limit_margin=1e-4, posture_weight=1e-8)
     Q = np.empty((len(tips), robot.nq))
     q = np.array(robot.q_home if q0 is None else q0, dtype=float)
     for i in range(len(tips)):
