@@ -68,8 +68,10 @@ def time_waypoints(Q: np.ndarray, v_max: np.ndarray, a_max: np.ndarray, j_max: n
 
     ``s`` (N,) strictly increasing path parameter (default: cumulative joint distance
     scaled by 1/v_max); ``speed`` cap on ds/dt (units of s per second; a number, or one
-    per section between stops; default: no cap beyond the joint limits).
-    Raises PathError for NaN or a non-increasing ``s``.
+    per section between stops; default: no cap beyond the joint limits);
+    ``limit_fraction`` share of each joint limit the path-speed envelope may use.
+    Raises PathError for NaN or a non-increasing ``s``, JointLimitError when samples
+    are still beyond the limits after ``max_retries`` slow-downs.
     """
     Q = np.asarray(Q, dtype=float)
     if Q.ndim != 2 or Q.shape[0] < 2:
@@ -131,7 +133,7 @@ def _max_speed(s: np.ndarray, dt: float) -> float:
 
 
 def _section_reference(Q, s, v_max, a_max, j_max, dt, cap, kappa):
-    """Reference q, qd, qdd (M, nq) and s (M,) of one rest-to-rest section at dt."""
+    """Samples q, qd, qdd (M, nq) and s (M,) of one rest-to-rest section every dt s."""
     s = s - s[0]
     S = s[-1]
     if len(s) == 2:
