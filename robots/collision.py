@@ -79,17 +79,52 @@ class DistanceModel:
         self.pair_names: tuple[tuple[str, str], ...] = tuple(
             (robot_geoms[i].name, bodies[j].name) for i, j in pairs)
         m, model = len(pairs), robot.model
-        # mask[k, c] = -1 when velocity column c moves pair k's robot geometry (sign: d = n.(p_body - p_robot)).
-        self._neg_mask = np.zeros((m, model.nv))
+        # mask[k, c] = 1 when velocity column c moves pair k's robot geometry.
+        self._mask = np.zeros((m, model.nv))
         for k, (i, _) in enumerate(pairs):
             j = robot_geoms[i].parentJoint
             while j > 0:
                 jm = model.joints[j]
-                self._neg_mask[k, jm.idx_v:jm.idx_v + jm.nv] = -1.0
+                self._mask[k, jm.idx_v:jm.idx_v + jm.nv] = 1.0
                 j = model.parents[j]
         self._rigid = type(robot).pin_q_jacobian is Robot.pin_q_jacobian and model.nv == robot.nq
+        self.speed_bounds = self._speed_bounds(robot, [robot_geoms[i] for i, _ in pairs])
         # Live references to the C++ results (iterating the bound vector copies them).
         self._results = [self.geom_data.distanceResults[k] for k in range(m)]
+        self._witness = np.zeros((m, 6))      # per pair -[n, p x n] (see jacobian)
+
+    def _speed_bounds(self, robot: Robot, geoms: list) -> np.ndarray:
+        """(m, nq) bounds on |dp/dq_j| over all configurations, p any point of pair k's robot geometry.
+
+        m/rad for a revolute joint j (the distance from its axis is at most the distance
+        from its origin: the link lengths to the geometry's joint plus the geometry's
+        bounding sphere), 1 for a prismatic one, 0 for joints not moving the geometry;
+        +inf where no such bound holds (coupled/continuum robots, other joint types).
+        """
+        model = robot.model
+        S = np.zeros((len(geoms), robot.nq))
+        if not (self._rigid and model.nq == robot.nq):
+            S[:] = np.inf
+            return S
+        # Longest reach of each joint's origin from its parent's (a prismatic joint adds its travel).
+        hop = np.zeros(model.njoints)
+        for j in range(1, model.njoints):
+            hop[j] = np.linalg.norm(model.jointPlacements[j].translation)
+            if _joint_kind(model.joints[j]) == "prismatic":
+                i = model.joints[j].idx_q
+                hop[j] += max(abs(robot.q_min[i]), abs(robot.q_max[i]))
+        for k, go in enumerate(geoms):
+            g = go.geometry
+            g.computeLocalAABB()
+            reach = np.linalg.norm(go.placement.act(g.aabb_center)) + g.aabb_radius
+            j = go.parentJoint
+            while j > 0:
+                jm = model.joints[j]
+                kind = _joint_kind(jm)
+                S[k, jm.idx_v] = 1.0 if kind == "prismatic" else reach if kind == "revolute" else np.inf
+                reach += hop[j]
+                j = model.parents[j]
+        return S
 
     @classmethod
     def from_scene(cls, robot: Robot, scene, **kw) -> "DistanceModel":
@@ -117,28 +152,43 @@ class DistanceModel:
         pin.computeDistances(self.geom_model, self.geom_data)
         return [r.min_distance for r in self._results]
 
-    def jacobian_rows(self, q: np.ndarray, rows: Sequence[int]) -> np.ndarray:
-        """dd/dq (len(rows), nq) of the given pairs for the last ``raw_distances`` call."""
+    def jacobian(self, q: np.ndarray, rows: Sequence[int], out: np.ndarray | None = None) -> np.ndarray:
+        """dd/dq (m, nq) of the pairs in ``rows`` for the last ``raw_distances`` call; other rows 0.
+
+        Written into ``out`` when given.
+        """
         res = self._results
-        A = np.empty((len(rows), 6))
-        # Row of A: [n, p x n] so that A @ J_world = n . v(p) for the robot witness point p
-        # (world-frame Jacobian = spatial velocity at the world origin: v(p) = v + w x p).
-        for i, k in enumerate(rows):
+        W = self._witness
+        W.fill(0.0)
+        # coal: p2 - p1 = d n (n from robot to body), so dd/dq = -n . v(p1) for the robot
+        # witness point p1; with the world-frame Jacobian (spatial velocity at the world
+        # origin, v(p) = v + w x p): -n . v(p) = -[n, p x n] @ J_world.
+        for k in rows:
             r = res[k]
             nx, ny, nz = r.normal.tolist()      # tolist: 3x cheaper than unpacking
             px, py, pz = r.getNearestPoint1().tolist()
-            A[i] = (nx, ny, nz, py * nz - pz * ny, pz * nx - px * nz, px * ny - py * nx)
-        # coal: p2 - p1 = d n (n from robot to body), so dd/dq = -n . v(p1).
-        J = (A @ self.data.J) * self._neg_mask[rows]
-        if not self._rigid:
-            J = J @ self.robot.pin_q_jacobian(q)
-        return J
+            W[k] = (-nx, -ny, -nz, pz * ny - py * nz, px * nz - pz * nx, py * nx - px * ny)
+        if self._rigid:
+            J = np.dot(W, self.data.J) if out is None else np.dot(W, self.data.J, out=out)
+            J *= self._mask
+            return J
+        return np.matmul((W @ self.data.J) * self._mask, self.robot.pin_q_jacobian(q), out=out)
 
     def compute(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Signed distances d (m,) and their Jacobian dd/dq (m, nq) at q."""
         self.kinematics(q)
         d = np.array(self.raw_distances())
-        return d, self.jacobian_rows(q, list(range(self.n_pairs)))
+        return d, self.jacobian(q, range(self.n_pairs))
+
+
+def _joint_kind(joint) -> str:
+    """"revolute", "prismatic" or "other" for a Pinocchio joint model (one velocity, axis-type joints)."""
+    name = joint.shortname()      # JointModelRZ, JointModelRUBX, JointModelRevoluteUnaligned, JointModelPY, ...
+    if name.startswith("JointModelR") and joint.nv == 1:
+        return "revolute"
+    if name.startswith("JointModelP") and not name.startswith("JointModelPlanar"):
+        return "prismatic"
+    return "other"
 
 
 class CollisionBarrier:
@@ -146,12 +196,18 @@ class CollisionBarrier:
 
     Parameters: ``margin`` d_s (m), ``influence`` d_i (m, pairs farther away give no
     row: their h is +inf), ``gain`` in (0, 1] (fraction of the slack d - d_s the
-    distance may lose per step). Shapes are fixed (one row per pair) so a solver can
+    distance may lose per step), ``max_step`` (nq,) the largest |dq_j| a step may take
+    (v_max dt in the IK), or None. Shapes are fixed (one row per pair) so a solver can
     keep its sparsity pattern.
+
+    With ``max_step``, pair k gets a row only below its activation distance
+    ``min(d_i, d_s + reach_k / gain)``, ``reach_k = speed_bounds[k] @ max_step`` the
+    most its distance can change in one step: farther away, every step within
+    ``max_step`` satisfies the row, so leaving it out does not change the QP.
     """
 
     def __init__(self, distance_model: DistanceModel, margin: float = 0.005,
-                 influence: float = 0.05, gain: float = 0.5) -> None:
+                 influence: float = 0.05, gain: float = 0.5, max_step: np.ndarray | None = None) -> None:
         if not (0.0 <= margin < influence):
             raise ValueError(f"need 0 <= margin < influence, got margin={margin}, influence={influence}")
         if not (0.0 < gain <= 1.0):
@@ -160,7 +216,14 @@ class CollisionBarrier:
         self.margin = float(margin)
         self.influence = float(influence)
         self.gain = float(gain)
-        self.last_distances = np.full(distance_model.n_pairs, np.inf)
+        act = np.full(distance_model.n_pairs, self.influence)
+        if max_step is not None:
+            step = np.abs(np.asarray(max_step, dtype=float))
+            # Joints that cannot move (max_step 0) add nothing, also where the bound is inf.
+            reach = np.where(step > 0, distance_model.speed_bounds, 0.0) @ step
+            act = np.minimum(act, self.margin + reach / self.gain)
+        self.activation: list[float] = act.tolist()
+        self._d: list[float] = [np.inf] * distance_model.n_pairs
 
     @property
     def n_rows(self) -> int:
@@ -184,15 +247,21 @@ class CollisionBarrier:
         dm = self.distance_model
         if kinematics:
             dm.kinematics(q)
-        d = dm.raw_distances()
-        infl = self.influence
-        act = [k for k in range(len(d)) if d[k] < infl]
-        self.last_distances = darr = np.array(d)
-        G[:] = 0.0
-        h[:] = inf
-        if act:
-            G[act] = -dm.jacobian_rows(q, act)
-            h[act] = self.gain * (darr[act] - self.margin)
+        self._d = d = dm.raw_distances()
+        act = self.activation
+        rows = [k for k, (dk, ak) in enumerate(zip(d, act)) if dk < ak]
+        g, d_s = self.gain, self.margin
+        h[:] = [g * (dk - d_s) if dk < ak else inf for dk, ak in zip(d, act)]
+        if rows:
+            dm.jacobian(q, rows, out=G)
+            np.negative(G, out=G)
+        else:
+            G.fill(0.0)
+
+    @property
+    def last_distances(self) -> np.ndarray:
+        """Pair distances (m) at the q of the last ``fill`` / ``rows`` (+inf before the first)."""
+        return np.array(self._d)
 
     def check(self, q: np.ndarray, where: str = "") -> float:
         """Minimum distance at q; raises CollisionError if below the margin."""

@@ -63,21 +63,31 @@ def as_target(target) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
 
 
 class DaqpSolver:
-    """DAQP workspace kept alive: ``setup`` once, then ``update`` + ``solve`` per step."""
+    """DAQP workspace kept alive: ``setup`` once, then ``update`` + ``solve`` per step.
+
+    DAQP's Model keeps pointers to the C-contiguous float64 arrays given to ``setup``
+    (no copies). A caller that refills the same arrays in place (the IK does) therefore
+    only tells DAQP that H and the rows changed: ``update(H=H, A=G)`` refactorises H and
+    rebuilds DAQP's transformed problem from all five arrays, f and the bounds included
+    (half the Python overhead of passing every array). New arrays or shapes go through
+    ``setup`` again.
+    """
 
     def __init__(self) -> None:
         import daqp
         self._model = daqp.Model()
-        self._ready = False
-        self._shape = None
+        self._bound: tuple[np.ndarray, ...] = ()   # the arrays DAQP points to
 
     def solve(self, H: np.ndarray, f: np.ndarray, G: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray | None:
         """min 0.5 x'Hx + f'x s.t. lo <= [x; G x] <= hi; None when infeasible."""
-        if not self._ready or self._shape != G.shape:
-            self._model.setup(H, f, G, hi, lo)
-            self._ready, self._shape = True, G.shape
+        b = self._bound
+        if b and H is b[0] and f is b[1] and G is b[2] and lo is b[3] and hi is b[4]:
+            self._model.update(H=H, A=G)
         else:
-            self._model.update(H=H, f=f, A=G, bupper=hi, blower=lo)
+            self._model.setup(H, f, G, hi, lo)
+            arrays = (H, f, G, lo, hi)
+            in_place = all(a.dtype == np.float64 and a.flags.c_contiguous for a in arrays)
+            self._bound = arrays if in_place else ()
         x, _, flag, _ = self._model.solve()
         return x if flag >= 1 else None
 
@@ -133,6 +143,11 @@ class DiffIK:
     margin : collision safety distance d_s (m), default ``scene.margin``.
     influence : distance d_i (m) below which a pair gets a damper row.
     collision_gain : damper gain in (0, 1].
+
+    The QP arrays are allocated once and filled in place every step: the cost as the
+    stacked least-squares rows ``A dq ~ b`` (tip position, tool axis, posture), so
+    ``H = A^T A`` and ``f = -A^T b``; the bounds as one (2, n + m) array whose rows are
+    the lower and upper bounds of [dq; G dq].
     """
 
     def __init__(self, robot: Robot, scene=None, *, dt: float | None = None, solver: str = "daqp",
@@ -155,7 +170,8 @@ class DiffIK:
         if scene is not None or distance_model is not None:
             dm = distance_model if distance_model is not None else DistanceModel.from_scene(robot, scene)
             d_s = (scene.margin if scene is not None else 0.005) if margin is None else float(margin)
-            self.barrier = CollisionBarrier(dm, margin=d_s, influence=influence, gain=collision_gain)
+            self.barrier = CollisionBarrier(dm, margin=d_s, influence=influence, gain=collision_gain,
+                                            max_step=robot.v_max * self.dt)
         if solver == "daqp":
             self.solver = DaqpSolver()
         elif solver == "osqp":
@@ -163,23 +179,30 @@ class DiffIK:
         else:
             raise ValueError(f"unknown QP solver {solver!r}: use 'daqp' or 'osqp'")
         self.solver_name = solver
-        m = self.config_limit.n_rows + (self.barrier.n_rows if self.barrier is not None else 0)
-        self._G = np.zeros((max(m, 1), n))    # DAQP needs >= 1 general row: a zero row, no bounds
-        m = max(m, 1)
-        self._lo = np.full(n + m, -_INF)
-        self._hi = np.full(n + m, _INF)
-        self._n = n
-        self.set_posture_weight(posture_weight)
-        self._W = np.zeros((6, 6))
-        self._W[:3, :3] = position_weight * np.eye(3)
-        self._wa_eye = axis_weight * np.eye(3)
-        self._e = np.zeros(6)
-        self._z_target = (0.0, 0.0, -1.0)
-        self._lim_lo = robot.q_min + limit_margin
-        self._lim_hi = robot.q_max - limit_margin
-        self._v_hi = robot.v_max * self.dt
-        self._v_lo = -self._v_hi
         self.extra_tasks: list = []
+        self._n = n
+        # Cost rows: [position (3); tool axis (3); posture (n)] and -b, filled in place.
+        self._A = np.zeros((6 + n, n))
+        self._A_pos, self._A_axis, self._A_post = self._A[:3], self._A[3:6], self._A[6:]
+        self._minus_b = np.zeros(6 + n)
+        self._minus_b_post = self._minus_b[6:]
+        self._P_axis = np.zeros((3, 3))           # sqrt(w_a) (I - z z^T)
+        self._H = np.zeros((n, n))
+        self._f = np.zeros(n)
+        # Constraints: config rows, then one damper row per collision pair.
+        r = self.config_limit.n_rows
+        m = r + (self.barrier.n_rows if self.barrier is not None else 0)
+        self._G = np.zeros((max(m, 1), n))    # DAQP needs >= 1 general row: a zero row, no bounds
+        self._bounds = np.empty((2, n + len(self._G)))
+        self._bounds[0], self._bounds[1] = -_INF, _INF
+        self._lo, self._hi = self._bounds[0], self._bounds[1]
+        self._box = self._bounds[:, :n]
+        self._G_barrier, self._h_barrier = self._G[r:], self._hi[n + r:]
+        # Box: position limits (rows lo, hi) within the velocity limits.
+        self._lim = np.vstack([self.position_limit.lo, self.position_limit.hi])
+        self._v_lo, self._v_hi = self.velocity_limit.bounds(robot.q_home)
+        self.set_posture_weight(posture_weight)
+        self._z_target = (0.0, 0.0, -1.0)
         # Rigid robots (q = Pinocchio q): one kinematics pass serves the tip and the dampers.
         self._fast = (type(robot).fk is Robot.fk and type(robot).jacobian is Robot.jacobian
                       and type(robot).pin_q is Robot.pin_q and robot.model.nq == robot.nq)
@@ -190,8 +213,10 @@ class DiffIK:
     def set_posture_weight(self, weight: float) -> None:
         """Posture-task weight (rad^-2); 0 removes its bias on the task solution."""
         self.posture.weight = float(weight)
-        self._reg = (self.posture.weight + self.damping) * np.eye(self._n)
-        self._wpost_gain = self.posture.weight * self.posture.gain
+        # Rows s I dq ~ (w g / s)(q_ref - q) with s^2 = w + damping: w |dq - g (q_ref - q)|^2 + damping |dq|^2.
+        s = math.sqrt(self.posture.weight + self.damping)
+        self._A_post[:] = s * np.eye(self._n)
+        self._post_k = self.posture.weight * self.posture.gain / s if s > 0 else 0.0
 
     # ------------------------------------------------------------------ targets
     def set_target(self, target) -> None:
@@ -223,45 +248,39 @@ class DiffIK:
             self.barrier.distance_model.kinematics(q)
         return rob.fk(q).copy(), rob.jacobian(q)
 
-    def step(self, q: np.ndarray) -> np.ndarray:
-        """Joint step dq (nq,) from q towards the target within all limits (q + dq is the next q).
-
-        Raises CollisionError when the collision dampers and limits admit no step
-        (the robot is already inside the margin and cannot back out within v_max dt).
-        """
-        q = np.asarray(q, dtype=float)
-        T, J = self._pose_jacobian(q)
-        self.T = T
-        n = self._n
-        # Position + axis tasks fused into one weighted 6-row least squares:
-        # W = diag(w_p I, w_a (I - z z^T)), e = [gain (p* - p); gain angle unit(z x z*)].
-        z0, z1, z2 = T[0, 2], T[1, 2], T[2, 2]
+    def _fill_cost(self, q: np.ndarray, T: np.ndarray, J: np.ndarray) -> None:
+        """H = A^T A and f = -A^T b of the tasks at q (tip pose T, Jacobian J), in place."""
+        (_, _, z0, p0), (_, _, z1, p1), (_, _, z2, p2), _ = T.tolist()
+        # Tool axis: rotate z towards z* by the angle between them, about unit(z x z*).
         t0, t1, t2 = self._z_target
         c0, c1, c2 = z1 * t2 - z2 * t1, z2 * t0 - z0 * t2, z0 * t1 - z1 * t0
         sn = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
         cs = z0 * t0 + z1 * t1 + z2 * t2
-        g = self.position.gain
+        ga = self.axis.gain
         if sn > 1e-12:
-            k = g * math.atan2(sn, cs) / sn
-            ea = (k * c0, k * c1, k * c2)
+            k = ga * math.atan2(sn, cs) / sn
+            e3, e4, e5 = k * c0, k * c1, k * c2
         elif cs > 0:
-            ea = (0.0, 0.0, 0.0)
+            e3 = e4 = e5 = 0.0
         else:                            # opposite: any axis orthogonal to z
-            hx = (0.0, -z2, z1) if abs(z0) < 0.9 else (z2, 0.0, -z0)
-            hn = g * math.pi / math.sqrt(hx[0] ** 2 + hx[1] ** 2 + hx[2] ** 2)
-            ea = (hx[0] * hn, hx[1] * hn, hx[2] * hn)
-        p = self.position.target
-        e = self._e
-        e[:3] = p - T[:3, 3]
-        e[:3] *= g
-        e[3:] = ea
-        W = self._W
-        wa = self.axis.weight
-        z = T[:3, 2]
-        W[3:, 3:] = self._wa_eye - wa * np.outer(z, z)
-        WJ = W @ J
-        H = J.T @ WJ
-        f = -(e @ WJ)
+            h0, h1, h2 = (0.0, -z2, z1) if abs(z0) < 0.9 else (z2, 0.0, -z0)
+            k = ga * math.pi / math.sqrt(h0 * h0 + h1 * h1 + h2 * h2)
+            e3, e4, e5 = k * h0, k * h1, k * h2
+        sp, sa = math.sqrt(self.position.weight), math.sqrt(self.axis.weight)
+        np.multiply(J[:3], sp, out=self._A_pos)
+        # Axis rows sqrt(w_a) (I - z z^T) J_ang: the angular velocity orthogonal to z.
+        self._P_axis[:] = ((sa - sa * z0 * z0, -sa * z0 * z1, -sa * z0 * z2),
+                           (-sa * z1 * z0, sa - sa * z1 * z1, -sa * z1 * z2),
+                           (-sa * z2 * z0, -sa * z2 * z1, sa - sa * z2 * z2))
+        np.dot(self._P_axis, J[3:], out=self._A_axis)
+        x0, x1, x2 = self.position.target.tolist()
+        kp = -sp * self.position.gain
+        self._minus_b[:6] = (kp * (x0 - p0), kp * (x1 - p1), kp * (x2 - p2), -sa * e3, -sa * e4, -sa * e5)
+        np.subtract(q, self.posture.target, out=self._minus_b_post)
+        self._minus_b_post *= self._post_k
+        H, f = self._H, self._f
+        np.dot(self._A.T, self._A, out=H)          # np.dot: less call overhead than matmul at this size
+        np.dot(self._minus_b, self._A, out=f)
         if self._use_roll:
             A, b = self.roll.rows(q, T, J)
             w = self.roll.weight
@@ -271,28 +290,33 @@ class DiffIK:
             A, b = task.rows(q, T, J)
             H += task.weight * (A.T @ A)
             f -= task.weight * (b @ A)
-        H += self._reg
-        f -= self._wpost_gain * (self.posture.target - q)
-        # Box: position limits within the velocity limit (never an empty interval).
-        lo, hi = self._lo, self._hi
-        lq, hq = self._lim_lo - q, self._lim_hi - q
-        np.maximum(lq, self._v_lo, out=lo[:n])
-        np.minimum(hq, self._v_hi, out=hi[:n])
-        np.minimum(lo[:n], self._v_hi, out=lo[:n])
-        np.maximum(hi[:n], self._v_lo, out=hi[:n])
-        r = self.config_limit.n_rows
-        G = self._G
+
+    def step(self, q: np.ndarray) -> np.ndarray:
+        """Joint step dq (nq,) from q towards the target within all limits (q + dq is the next q).
+
+        Raises CollisionError when the collision dampers and limits admit no step
+        (the robot is already inside the margin and cannot back out within v_max dt).
+        """
+        q = np.asarray(q, dtype=float)
+        T, J = self._pose_jacobian(q)
+        self.T = T
+        self._fill_cost(q, T, J)
+        # Box: position limits clamped into the velocity limits (never an empty interval).
+        box = self._box
+        np.subtract(self._lim, q, out=box)
+        np.maximum(box, self._v_lo, out=box)
+        np.minimum(box, self._v_hi, out=box)
+        n, r = self._n, self.config_limit.n_rows
+        G, lo, hi = self._G, self._lo, self._hi
         if r:
-            Gc, hc = self.config_limit.rows(q)
-            G[:r] = Gc
-            hi[n:n + r] = hc
+            G[:r], hi[n:n + r] = self.config_limit.rows(q)
         if self.barrier is not None:
-            self.barrier.fill(q, G[r:], hi[n + r:], kinematics=False, inf=_INF)
-        dq = self.solver.solve(H, f, G, lo, hi)
+            self.barrier.fill(q, self._G_barrier, self._h_barrier, kinematics=False, inf=_INF)
+        dq = self.solver.solve(self._H, self._f, G, lo, hi)
         if dq is None and self.barrier is not None:
             # Inside the margin and cannot recover at once: only forbid getting closer.
-            np.maximum(hi[n + r:], 0.0, out=hi[n + r:])
-            dq = self.solver.solve(H, f, G, lo, hi)
+            np.maximum(self._h_barrier, 0.0, out=self._h_barrier)
+            dq = self.solver.solve(self._H, self._f, G, lo, hi)
             if dq is None:
                 k = int(np.argmin(self.barrier.last_distances))
                 a, bname = self.barrier.distance_model.pair_names[k]

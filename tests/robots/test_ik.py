@@ -142,3 +142,61 @@ def test_unreachable_target_raises_typed_error():
 def test_bad_target_is_a_value_error(bad):
     with pytest.raises(ValueError):
         as_target(bad)
+
+
+def test_daqp_solver_follows_arrays_refilled_in_place():
+    """The kept-alive DAQP reads f, rows and bounds refilled in place, a zero row included."""
+    from robots.ik import DaqpSolver
+    H = np.diag([1.0, 2.0])
+    f = np.array([-1.0, -2.0])                  # unconstrained optimum (1, 1)
+    G = np.array([[0.0, 0.0], [0.0, 1.0]])      # row 0 inactive (zero), row 1: x2 <= 0.8
+    lo = np.array([-10.0, -10.0, -1e30, -1e30])
+    hi = np.array([0.9, 10.0, 1e30, 0.8])
+    s = DaqpSolver()
+    np.testing.assert_allclose(s.solve(H, f, G, lo, hi), [0.9, 0.8], atol=1e-12)
+    G[0] = [1.0, 0.0]
+    hi[2] = 0.5                                 # the zero row becomes x1 <= 0.5
+    np.testing.assert_allclose(s.solve(H, f, G, lo, hi), [0.5, 0.8], atol=1e-12)
+    f[:] = [1.0, -2.0]                          # optimum moves to x1 = -1
+    hi[3] = 0.3
+    np.testing.assert_allclose(s.solve(H, f, G, lo, hi), [-1.0, 0.3], atol=1e-12)
+    G[0] = 0.0
+    hi[2] = 1e30
+    lo[0] = -0.2
+    np.testing.assert_allclose(s.solve(H, f, G, lo, hi), [-0.2, 0.3], atol=1e-12)
+
+
+def test_speed_bounds_bound_the_distance_jacobian(setup):
+    robot, scene = setup
+    dm = DistanceModel.from_scene(robot, scene)
+    S = dm.speed_bounds
+    rng = np.random.default_rng(2)
+    for _ in range(5):
+        q = rng.uniform(robot.q_min, robot.q_max)
+        _, J = dm.compute(q)
+        assert np.all(np.abs(J) <= S + 1e-9)
+    if robot.name == "ur5":     # rigid: finite, and zero for joints that do not move a link
+        assert np.all(np.isfinite(S)) and S[0, 1:].max() == 0.0
+
+
+def test_pairs_beyond_their_activation_distance_do_not_change_the_step():
+    """A step within v_max dt cannot bring those pairs to the margin: same step without them."""
+    robot = load_robot("ur5")
+    scene = Scene.default(robot)
+    uv = scene.surface.centre_uv
+    pruned = DiffIK(robot, scene)
+    full = DiffIK(robot, scene)
+    full.barrier = CollisionBarrier(full.barrier.distance_model, margin=scene.margin, influence=0.05,
+                                    gain=0.5)           # no max_step: every pair within 5 cm
+    target = (scene.surface.point(uv) + 0.001 * scene.surface.normal(uv), -scene.surface.normal(uv))
+    pruned.set_target(target)
+    full.set_target(target)
+    q = solve_ik(robot, scene, (target[0] + 0.01 * scene.surface.normal(uv), target[1]))
+    left_out = 0
+    for _ in range(50):
+        dq = pruned.step(q)
+        np.testing.assert_allclose(dq, full.step(q), atol=1e-12)
+        d = pruned.last_distances
+        left_out += int(np.sum((d < 0.05) & (d >= np.array(pruned.barrier.activation))))
+        q = q + dq
+    assert left_out > 0 and min(pruned.barrier.activation) < 0.05
