@@ -16,12 +16,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 
-def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross product of two 3-vectors (np.cross costs ~20x more for one pair)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
-                     a[0] * b[1] - a[1] * b[0]])
-
-
 def rot_z(angle: float) -> np.ndarray:
     """3x3 rotation about z by `angle` (rad)."""
     c, s = np.cos(angle), np.sin(angle)
@@ -41,12 +35,31 @@ class SensorMount:
         R_bt = T_base_tip[:3, :3]
         return R_bt @ self.R, T_base_tip[:3, 3] + R_bt @ self.p
 
+    def sensor_in_base(self, T_base_tip: np.ndarray) -> tuple[list[list[float]], list[float]]:
+        """`sensor_pose` on Python floats, for the servo loop (3x3 products on floats cost
+        a fraction of numpy's per-call overhead): (rows of R_base_sensor, the sensor
+        origin relative to the tip centre, base axes, m)."""
+        (a, b, c, _), (d, e, f, _), (g, h, i, _), _ = T_base_tip.tolist()
+        (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = self.R.tolist()
+        px, py, pz = self.p.tolist()
+        R = [[a * m00 + b * m10 + c * m20, a * m01 + b * m11 + c * m21, a * m02 + b * m12 + c * m22],
+             [d * m00 + e * m10 + f * m20, d * m01 + e * m11 + f * m21, d * m02 + e * m12 + f * m22],
+             [g * m00 + h * m10 + i * m20, g * m01 + h * m11 + i * m21, g * m02 + h * m12 + i * m22]]
+        return R, [a * px + b * py + c * pz, d * px + e * py + f * pz, g * px + h * py + i * pz]
+
     def raw_from_contact(self, T_base_tip: np.ndarray, force: np.ndarray,
                          point: np.ndarray) -> np.ndarray:
         """Sensor-frame wrench (6,) of a force (N, base axes) applied at `point` (base)."""
-        R_bs, p_bs = self.sensor_pose(T_base_tip)
-        torque = cross3(point - p_bs, force)
-        return np.concatenate([R_bs.T @ force, R_bs.T @ torque])
+        ((r00, r01, r02), (r10, r11, r12), (r20, r21, r22)), (ox, oy, oz) = \
+            self.sensor_in_base(T_base_tip)
+        fx, fy, fz = np.asarray(force, dtype=float).tolist()
+        # lever arm from the sensor origin (tip centre + offset) to the contact point
+        lx, ly, lz = (np.asarray(point, dtype=float) - T_base_tip[:3, 3]).tolist()
+        lx, ly, lz = lx - ox, ly - oy, lz - oz
+        tx, ty, tz = ly * fz - lz * fy, lz * fx - lx * fz, lx * fy - ly * fx
+        return np.array([r00 * fx + r10 * fy + r20 * fz, r01 * fx + r11 * fy + r21 * fz,
+                         r02 * fx + r12 * fy + r22 * fz, r00 * tx + r10 * ty + r20 * tz,
+                         r01 * tx + r11 * ty + r21 * tz, r02 * tx + r12 * ty + r22 * tz])
 
 
 @dataclass
@@ -61,9 +74,13 @@ class ToolCalibration:
 
     def tip_wrench(self, raw: np.ndarray, T_base_tip: np.ndarray) -> np.ndarray:
         """Calibrated wrench (6,): bias removed, base axes, torque about the tip centre."""
-        w = np.asarray(raw, dtype=float) - self.bias
-        R_bs, p_bs = self.mount.sensor_pose(T_base_tip)
-        f = R_bs @ w[:3]
-        tau_s = R_bs @ w[3:]
-        tau_tip = tau_s - cross3(T_base_tip[:3, 3] - p_bs, f)
-        return np.concatenate([f, tau_tip])
+        wx, wy, wz, ux, uy, uz = (np.asarray(raw, dtype=float) - self.bias).tolist()
+        ((r00, r01, r02), (r10, r11, r12), (r20, r21, r22)), (ox, oy, oz) = \
+            self.mount.sensor_in_base(T_base_tip)
+        fx, fy, fz = r00 * wx + r01 * wy + r02 * wz, r10 * wx + r11 * wy + r12 * wz, \
+            r20 * wx + r21 * wy + r22 * wz
+        tx, ty, tz = r00 * ux + r01 * uy + r02 * uz, r10 * ux + r11 * uy + r12 * uz, \
+            r20 * ux + r21 * uy + r22 * uz
+        # about the tip centre: tau_tip = tau_sensor + (p_sensor - p_tip) x f
+        return np.array([fx, fy, fz, tx + oy * fz - oz * fy, ty + oz * fx - ox * fz,
+                         tz + ox * fy - oy * fx])

@@ -8,6 +8,13 @@ the file flushed every `flush_messages` messages (64) or `flush_interval` second
 time (whichever first), on every safety stop and on close, so a crash (even SIGKILL)
 loses at most the chunk in progress and what was queued behind it (~0.1 s).
 
+The servo loop logs four messages per control tick. They are queued as plain values
+(`McapLog.write_values`) and encoded by the writer thread with fixed templates, and the
+chunks are assembled by `_ChunkWriter` (one `struct.pack` per message, the other record
+types from `mcap.records`), so the log costs the writer thread a few microseconds per
+message where json.dumps plus mcap's general-purpose Writer cost tens: the writer
+shares the interpreter lock with the servo loop.
+
 Topics (arm = "UR5", "PSM1", "IREP"): /arm/measured_js, /arm/measured_cp,
 /arm/measured_cf, /arm/servo_jp (commands), /arm/safety (stops), /arm/operating_state.
 Every message carries `t` (the backend clock, s) and `timestamp` {sec, nsec} (wall).
@@ -21,17 +28,22 @@ from __future__ import annotations
 
 import io
 import json
+import math
 import queue
+import struct
 import threading
 import time
+import zlib
+from collections import defaultdict
 from pathlib import Path
-from typing import Any, Union
+from typing import Any, BinaryIO, Callable, Sequence, Union
 
 import numpy as np
+from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
-from mcap.records import Channel, Message, Schema
+from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Message,
+                          Schema, Statistics, SummaryOffset)
 from mcap.stream_reader import StreamReader
-from mcap.writer import CompressionType, Writer
 
 from .errors import LogFormatError
 
@@ -64,30 +76,240 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "is_homed": {"type": "boolean"}, "is_busy": {"type": "boolean"}}},
 }
 
-_COMPRESSION = {"none": CompressionType.NONE, "lz4": CompressionType.LZ4,
-                "zstd": CompressionType.ZSTD}
+COMPRESSIONS = ("none", "lz4", "zstd")
+
+
+def quat_xyzw(R: Union[np.ndarray, Sequence[Sequence[float]]]) -> tuple[float, float, float, float]:
+    """Unit quaternion (x, y, z, w) of the rotation block of a 3x3 or 4x4 matrix (an array
+    or nested rows)."""
+    rows = R.tolist() if isinstance(R, np.ndarray) else R
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = (row[:3] for row in rows[:3])
+    w = math.sqrt(max(0.0, 1.0 + r00 + r11 + r22)) / 2.0
+    x = math.copysign(math.sqrt(max(0.0, 1.0 + r00 - r11 - r22)) / 2.0, r21 - r12)
+    y = math.copysign(math.sqrt(max(0.0, 1.0 - r00 + r11 - r22)) / 2.0, r02 - r20)
+    z = math.copysign(math.sqrt(max(0.0, 1.0 - r00 - r11 + r22)) / 2.0, r10 - r01)
+    return x, y, z, w
+
+
+# ---- JSON templates of the per-tick messages (the writer thread's hot path) -----------
+_FORMATS: dict[int, str] = {}
+
+
+def _numbers(xs: Sequence[float]) -> str:
+    """Comma-separated JSON numbers of a float sequence: 17 significant digits (reads back
+    to the same double) with a decimal point (reads back as a float, not an int).
+    `%#.17g` costs about a third of the shortest repr that json.dumps writes, and floats
+    are most of a servo-loop message. Non-finite values (and sums that overflow) go
+    through json, which spells them NaN / Infinity."""
+    if not math.isfinite(sum(xs)):
+        return json.dumps(list(xs), separators=(",", ":"))[1:-1]
+    n = len(xs)
+    fmt = _FORMATS.get(n)
+    if fmt is None:
+        fmt = _FORMATS[n] = ",".join(["%#.17g"] * n)
+    return fmt % tuple(xs)
+
+
+_NAMES: dict[tuple[str, ...], str] = {}
+
+
+def _joint_state(names: Sequence[str], position: Sequence[float],
+                 velocity: Sequence[float]) -> str:
+    key = tuple(names)
+    text = _NAMES.get(key)
+    if text is None:
+        text = _NAMES[key] = json.dumps(list(key), separators=(",", ":"))
+    return f'"name":{text},"position":[{_numbers(position)}],"velocity":[{_numbers(velocity)}]'
+
+
+def _pose_in_frame(frame_id: str, T: Sequence[Sequence[float]]) -> str:
+    """T: the 4x4 pose as nested rows (ndarray.tolist())."""
+    x, y, z, qx, qy, qz, qw = _numbers([T[0][3], T[1][3], T[2][3], *quat_xyzw(T)]).split(",")
+    return (f'"frame_id":{json.dumps(frame_id)},"pose":{{"position":{{"x":{x},"y":{y},"z":{z}}},'
+            f'"orientation":{{"x":{qx},"y":{qy},"z":{qz},"w":{qw}}}}}')
+
+
+def _wrench(frame_id: str, wrench: Sequence[float], raw: Sequence[float]) -> str:
+    fx, fy, fz, tx, ty, tz = _numbers(wrench).split(",")
+    return (f'"frame_id":{json.dumps(frame_id)},"force":{{"x":{fx},"y":{fy},"z":{fz}}},'
+            f'"torque":{{"x":{tx},"y":{ty},"z":{tz}}},"raw":[{_numbers(raw)}]')
+
+
+def _joint_command(position: Sequence[float], source: str) -> str:
+    return f'"position":[{_numbers(position)}],"source":{json.dumps(source)}'
+
+
+_TEMPLATES: dict[str, Callable[..., str]] = {
+    "palpate.JointState": _joint_state, "foxglove.PoseInFrame": _pose_in_frame,
+    "palpate.Wrench": _wrench, "palpate.JointCommand": _joint_command}
+
+
+# ---- the file -----------------------------------------------------------------------
+_MESSAGE = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log/publish time
+
+
+class _ChunkWriter:
+    """A chunked, indexed MCAP file written incrementally (what mcap's Writer writes with
+    chunking, message and chunk indexes, statistics and summary offsets; no attachments
+    or metadata). Schemas and channels are written into the chunk in progress, as mcap's
+    Writer does, so every finished chunk is readable on its own."""
+
+    def __init__(self, stream: BinaryIO, compression: str, library: str) -> None:
+        self._stream = stream
+        self._compression = compression
+        self._schemas: list[Schema] = []
+        self._channels: list[Channel] = []
+        self._chunk_indexes: list[ChunkIndex] = []
+        self._counts: dict[int, int] = defaultdict(int)
+        self._n_messages = 0
+        self._t_first: int = 0
+        self._t_last: int = 0
+        self._records = bytearray()  # the chunk in progress
+        self._index: dict[int, list[int]] = {}  # channel -> [log_time, offset, ...] in the chunk
+        self._chunk_messages = 0
+        self._chunk_t0 = self._chunk_t1 = 0
+        stream.write(MCAP_MAGIC)
+        self._write_records(Header(profile="", library=library))
+
+    def _write_records(self, *records: Any) -> None:
+        b = RecordBuilder()
+        for r in records:
+            r.write(b)
+        self._stream.write(b.end())
+
+    def _add_to_chunk(self, record: Any) -> None:
+        b = RecordBuilder()
+        record.write(b)
+        self._records += b.end()
+
+    def add_schema(self, name: str, encoding: str, data: bytes) -> int:
+        schema = Schema(id=len(self._schemas) + 1, name=name, encoding=encoding, data=data)
+        self._schemas.append(schema)
+        self._add_to_chunk(schema)
+        return schema.id
+
+    def add_channel(self, topic: str, message_encoding: str, schema_id: int) -> int:
+        channel = Channel(id=len(self._channels) + 1, topic=topic,
+                          message_encoding=message_encoding, schema_id=schema_id, metadata={})
+        self._channels.append(channel)
+        self._add_to_chunk(channel)
+        return channel.id
+
+    def add_message(self, channel_id: int, log_time: int, data: bytes) -> None:
+        """One Message record (sequence 0, publish time = log time, ns) into the chunk."""
+        if self._chunk_messages == 0:
+            self._chunk_t0 = self._chunk_t1 = log_time
+        else:
+            self._chunk_t0 = min(self._chunk_t0, log_time)
+            self._chunk_t1 = max(self._chunk_t1, log_time)
+        index = self._index.get(channel_id)
+        if index is None:
+            index = self._index[channel_id] = []
+        index += (log_time, len(self._records))
+        self._records += _MESSAGE.pack(Opcode.MESSAGE, 22 + len(data), channel_id, 0,
+                                       log_time, log_time)
+        self._records += data
+        self._chunk_messages += 1
+        self._counts[channel_id] += 1
+
+    def finish_chunk(self) -> None:
+        """Write the chunk in progress (if it holds a message) and its message indexes."""
+        if self._chunk_messages == 0:
+            return
+        data = bytes(self._records)
+        if self._compression == "lz4":
+            import lz4.frame
+            packed = lz4.frame.compress(data)
+        elif self._compression == "zstd":
+            import zstandard
+            packed = zstandard.compress(data)
+        else:
+            packed = data
+        name = "" if self._compression == "none" else self._compression
+        chunk = Chunk(compression=name, data=packed, message_start_time=self._chunk_t0,
+                      message_end_time=self._chunk_t1, uncompressed_crc=zlib.crc32(data),
+                      uncompressed_size=len(data))
+        b = RecordBuilder()
+        chunk.write(b)
+        chunk_record = b.end()
+        chunk_start = self._stream.tell()
+        index_start = chunk_start + len(chunk_record)
+        offsets: dict[int, int] = {}
+        indexes = bytearray()
+        for cid, entries in self._index.items():
+            offsets[cid] = index_start + len(indexes)
+            indexes += struct.pack(f"<BQHI{len(entries)}Q", Opcode.MESSAGE_INDEX,
+                                   6 + 8 * len(entries), cid, 8 * len(entries), *entries)
+        self._stream.write(chunk_record)
+        self._stream.write(indexes)
+        self._chunk_indexes.append(ChunkIndex(
+            message_start_time=self._chunk_t0, message_end_time=self._chunk_t1,
+            chunk_start_offset=chunk_start, chunk_length=len(chunk_record),
+            message_index_offsets=offsets, message_index_length=len(indexes),
+            compression=name, compressed_size=len(packed), uncompressed_size=len(data)))
+        if self._n_messages == 0:
+            self._t_first, self._t_last = self._chunk_t0, self._chunk_t1
+        else:
+            self._t_first = min(self._t_first, self._chunk_t0)
+            self._t_last = max(self._t_last, self._chunk_t1)
+        self._n_messages += self._chunk_messages
+        self._records.clear()
+        self._index.clear()
+        self._chunk_messages = 0
+
+    def finish(self) -> None:
+        """The last chunk, the data end, the summary (schemas, channels, statistics, chunk
+        indexes, summary offsets) and the footer, as mcap's Writer lays them out."""
+        self.finish_chunk()
+        self._write_records(DataEnd(data_section_crc=0))
+        summary_start = self._stream.tell()
+        groups = [(Opcode.SCHEMA, self._schemas), (Opcode.CHANNEL, self._channels),
+                  (Opcode.STATISTICS, [Statistics(
+                      message_count=self._n_messages, schema_count=len(self._schemas),
+                      channel_count=len(self._channels), attachment_count=0,
+                      metadata_count=0, chunk_count=len(self._chunk_indexes),
+                      message_start_time=self._t_first, message_end_time=self._t_last,
+                      channel_message_counts=dict(self._counts))]),
+                  (Opcode.CHUNK_INDEX, self._chunk_indexes),
+                  (Opcode.ATTACHMENT_INDEX, []), (Opcode.METADATA_INDEX, [])]
+        b = RecordBuilder()
+        offsets = []
+        for opcode, records in groups:
+            start = b.count
+            for r in records:
+                r.write(b)
+            offsets.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + start,
+                                         group_length=b.count - start))
+        offsets_start = summary_start + b.count
+        for o in offsets:
+            o.write(b)
+        summary = b.end()
+        crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, offsets_start),
+                         zlib.crc32(summary))
+        self._stream.write(summary)
+        self._write_records(Footer(summary_start=summary_start,
+                                   summary_offset_start=offsets_start, summary_crc=crc))
+        self._stream.write(MCAP_MAGIC)
 
 
 class McapLog:
     """An MCAP file written incrementally (see the module docstring).
 
-    `write` only queues the message: a writer thread encodes it, adds it to the chunk
-    and flushes, so logging costs the servo loop a queue put (~1 us), not a JSON
-    encoding. `flush` and `close` wait for the queue to drain. `compression`: "none"
-    (default: cheapest per chunk), "lz4" or "zstd".
+    `write` and `write_values` only queue the message: a writer thread encodes it, adds
+    it to the chunk and flushes, so logging costs the servo loop a queue put (~1 us).
+    `flush` and `close` wait for the queue to drain. `compression`: "none" (default:
+    cheapest per chunk), "lz4" or "zstd".
     """
 
     def __init__(self, path: Union[str, Path], *, flush_messages: int = 64,
                  flush_interval: float = 0.1, compression: str = "none") -> None:
-        if compression not in _COMPRESSION:
+        if compression not in COMPRESSIONS:
             raise LogFormatError(f"unknown compression {compression!r}; use one of "
-                                 f"{sorted(_COMPRESSION)}")
+                                 f"{sorted(COMPRESSIONS)}")
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.path, "wb")
-        self._writer = Writer(self._file, chunk_size=1 << 30,
-                              compression=_COMPRESSION[compression])
-        self._writer.start(profile="", library="palpate-hw_interfaces")
+        self._writer = _ChunkWriter(self._file, compression, "palpate-hw_interfaces")
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._epoch_ns = time.time_ns()
@@ -108,12 +330,10 @@ class McapLog:
         if cid is None:
             sid = self._schemas.get(schema)
             if sid is None:
-                sid = self._writer.register_schema(
-                    name=schema, encoding="jsonschema",
-                    data=json.dumps(SCHEMAS[schema]).encode())
+                sid = self._writer.add_schema(schema, "jsonschema",
+                                              json.dumps(SCHEMAS[schema]).encode())
                 self._schemas[schema] = sid
-            cid = self._writer.register_channel(topic=topic, message_encoding="json",
-                                                schema_id=sid)
+            cid = self._writer.add_channel(topic, "json", sid)
             self._channels[topic] = cid
         return cid
 
@@ -124,6 +344,34 @@ class McapLog:
             return
         self._queue.put((topic, schema, t, payload))
         self.n_messages += 1
+
+    def write_values(self, topic: str, schema: str, t: float, *values: Any) -> None:
+        """Log one message of a servo-loop schema from its values, in this order:
+
+        - "palpate.JointState": names, position, velocity;
+        - "foxglove.PoseInFrame": frame_id, the 4x4 pose as nested rows (`T.tolist()`);
+        - "palpate.Wrench": frame_id, [f; tau] (6 floats), raw (6 floats);
+        - "palpate.JointCommand": position, source.
+
+        Numbers as Python floats (`ndarray.tolist()`), not modified afterwards. The same
+        JSON as `write` with the equivalent payload dict, at a fraction of the cost.
+        """
+        if self.closed:
+            return
+        self._queue.put((topic, schema, t, values))
+        self.n_messages += 1
+
+    def _encode(self, schema: str, t: float, fields: Union[dict[str, Any], tuple]) -> tuple[int, bytes]:
+        """(log time ns, JSON bytes) of one queued message."""
+        ns = self._epoch_ns + int(round(t * 1e9))
+        sec, nsec = divmod(ns, 1_000_000_000)
+        if isinstance(fields, tuple):
+            body = _TEMPLATES[schema](*fields)
+            return ns, (f'{{{body},"t":{_numbers((t,))},'
+                        f'"timestamp":{{"sec":{sec},"nsec":{nsec}}}}}').encode()
+        fields["t"] = t
+        fields["timestamp"] = {"sec": sec, "nsec": nsec}
+        return ns, json.dumps(fields, separators=(",", ":"), check_circular=False).encode()
 
     def _run(self) -> None:
         """The writer thread: encode, add, flush by count or age; a threading.Event in
@@ -140,20 +388,16 @@ class McapLog:
                 item.set()
                 continue
             if item is not _TICK:
-                topic, schema, t, payload = item
-                ns = self._epoch_ns + int(round(t * 1e9))
-                payload["t"] = t
-                payload["timestamp"] = {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
-                data = json.dumps(payload, separators=(",", ":"), check_circular=False).encode()
-                self._writer.add_message(channel_id=self._channel(topic, schema), log_time=ns,
-                                         publish_time=ns, data=data)
+                topic, schema, t, fields = item
+                ns, data = self._encode(schema, t, fields)
+                self._writer.add_message(self._channel(topic, schema), ns, data)
                 self._pending += 1
             if self._pending and (self._pending >= self.flush_messages
                                   or time.perf_counter() - self._last_flush > self.flush_interval):
                 self._flush_now()
 
     def _flush_now(self) -> None:
-        self._writer.flush()  # finishes the chunk and flushes the stream
+        self._writer.finish_chunk()
         self._file.flush()
         self.n_flushed += self._pending
         self._pending = 0

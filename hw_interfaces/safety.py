@@ -24,6 +24,7 @@ the next command. Commands in FAULT raise StateError until `reset()` (the adapte
 """
 from __future__ import annotations
 
+import math
 import threading
 from dataclasses import dataclass
 from typing import Optional
@@ -63,16 +64,11 @@ class SafetyConfig:
     rest_deadband: float = 1e-5
 
 
-def quat_xyzw(R: np.ndarray) -> tuple[float, float, float, float]:
-    """Unit quaternion (x, y, z, w) of a rotation matrix."""
-    w = np.sqrt(max(0.0, 1.0 + R[0, 0] + R[1, 1] + R[2, 2])) / 2.0
-    x = np.sqrt(max(0.0, 1.0 + R[0, 0] - R[1, 1] - R[2, 2])) / 2.0
-    y = np.sqrt(max(0.0, 1.0 - R[0, 0] + R[1, 1] - R[2, 2])) / 2.0
-    z = np.sqrt(max(0.0, 1.0 - R[0, 0] - R[1, 1] + R[2, 2])) / 2.0
-    x = np.copysign(x, R[2, 1] - R[1, 2])
-    y = np.copysign(y, R[0, 2] - R[2, 0])
-    z = np.copysign(z, R[1, 0] - R[0, 1])
-    return float(x), float(y), float(z), float(w)
+def all_finite(x: np.ndarray) -> bool:
+    """True when every element of a small vector is finite. For a handful of elements this
+    costs a fraction of `np.isfinite(x).all()` (numpy's reductions have a large fixed
+    cost), and the servo loop asks it several times a tick."""
+    return all(map(math.isfinite, x.tolist()))
 
 
 class SafetyLayer:
@@ -108,6 +104,15 @@ class SafetyLayer:
         self._fk_cache: dict[bytes, np.ndarray] = {}
         self._lo = np.asarray(config.workspace[0], dtype=float)
         self._hi = np.asarray(config.workspace[1], dtype=float)
+        self._lo_xyz, self._hi_xyz = self._lo.tolist(), self._hi.tolist()
+        # per-joint limits of the command checks, from the robot's limits at construction
+        self._q_lo = robot.q_min - 1e-9                      # rad or m
+        self._q_hi = robot.q_max + 1e-9
+        self._v_lim = robot.v_max * config.velocity_margin   # /s
+        self._a_lim = robot.a_max * config.acceleration_margin + robot.j_max * self.period  # /s^2
+        self._topics = {k: f"/{arm_name}/{k}" for k in
+                        ("measured_js", "measured_cp", "measured_cf", "servo_jp", "safety")}
+        self._frame_id = f"{arm_name}_base"
         backend.set_tick_callback(self._on_tick)
 
     @property
@@ -148,7 +153,7 @@ class SafetyLayer:
             except HardwareError:
                 pass  # a dead backend cannot be held; the stop is still recorded
             if self.log is not None:
-                self.log.write(f"/{self.arm}/safety", "palpate.SafetyEvent", exc.t,
+                self.log.write(self._topics["safety"], "palpate.SafetyEvent", exc.t,
                                {"cause": exc.cause, "message": exc.message, "state": "FAULT"})
                 self.log.flush()
             return exc
@@ -213,24 +218,25 @@ class SafetyLayer:
         """Raise (after tripping) if `q` is not finite, outside the joint limits or puts the
         tip outside the workspace box."""
         r = self.robot
-        if not np.isfinite(q).all():
+        if not all_finite(q):
             raise self._trip(NonFiniteCommandStop(
                 f"command contains NaN/Inf at joints {np.flatnonzero(~np.isfinite(q)).tolist()}; "
                 "refused and held: check the planner output", t), pending=False)
-        lo, hi = r.q_min - 1e-9, r.q_max + 1e-9
-        bad = np.flatnonzero((q < lo) | (q > hi))
-        if bad.size:
-            j = int(bad[0])
+        out = (q < self._q_lo) | (q > self._q_hi)
+        if np.count_nonzero(out):
+            j = int(np.flatnonzero(out)[0])
             raise self._trip(JointLimitStop(
                 f"joint {r.joint_names[j]} command {q[j]:.5f} outside [{r.q_min[j]:.5f}, "
                 f"{r.q_max[j]:.5f}]; refused and held: plan within the robot's limits",
                 t, joint=j, value=float(q[j])), pending=False)
-        p = r.fk(q)[:3, 3]
-        if (p < self._lo).any() or (p > self._hi).any():
+        with self._lock:  # the kinematics' data is shared with a transport's receive thread
+            x, y, z = r.fk(q)[:3, 3].tolist()
+        (lx, ly, lz), (hx, hy, hz) = self._lo_xyz, self._hi_xyz
+        if not (lx <= x <= hx and ly <= y <= hy and lz <= z <= hz):
             raise self._trip(WorkspaceStop(
-                f"command puts the tip at {np.round(p, 4).tolist()} m, outside the workspace box "
-                f"{np.round(self._lo, 3).tolist()}..{np.round(self._hi, 3).tolist()}; refused "
-                "and held", t, tip=p.tolist()), pending=False)
+                f"command puts the tip at {[round(x, 4), round(y, 4), round(z, 4)]} m, outside "
+                f"the workspace box {np.round(self._lo, 3).tolist()}..{np.round(self._hi, 3).tolist()}; "
+                "refused and held", t, tip=[x, y, z]), pending=False)
 
     def check_command(self, q: np.ndarray, t: float) -> None:
         """Raise (after tripping) if `q` may not be sent now (static checks, then velocity,
@@ -239,32 +245,32 @@ class SafetyLayer:
         self.check_static(q, t)
         q_ref = self._reference()
         T = self.period
-        v = (q - q_ref) / T
-        vbad = np.flatnonzero(np.abs(v) > r.v_max * self.config.velocity_margin)
-        if vbad.size:
-            j = int(vbad[0])
+        dq = q - q_ref
+        v = dq / T
+        fast = np.abs(v) > self._v_lim
+        if np.count_nonzero(fast):
+            j = int(np.flatnonzero(fast)[0])
             raise self._trip(VelocityLimitStop(
-                f"joint {r.joint_names[j]} step {q[j] - q_ref[j]:+.5f} needs {abs(v[j]):.3f}/s "
+                f"joint {r.joint_names[j]} step {dq[j]:+.5f} needs {abs(v[j]):.3f}/s "
                 f"> v_max {r.v_max[j]:.3f}/s within one {T * 1e3:.2f} ms period; refused and "
                 "held: stream a timed trajectory or use move_jp", t, joint=j), pending=False)
         if not self._streaming:  # from rest: the reference may be a noisy measurement
-            dq = q - q_ref
             v = np.sign(dq) * np.maximum(np.abs(dq) - self.config.rest_deadband, 0.0) / T
             a = v / T
         else:
             a = (v - self._v_cmd) / T
-        abad = np.flatnonzero(np.abs(a) > r.a_max * self.config.acceleration_margin + r.j_max * T)
-        if abad.size:
-            j = int(abad[0])
+        jerky = np.abs(a) > self._a_lim
+        if np.count_nonzero(jerky):
+            j = int(np.flatnonzero(jerky)[0])
             raise self._trip(AccelerationLimitStop(
                 f"joint {r.joint_names[j]} acceleration {abs(a[j]):.2f}/s^2 > a_max "
                 f"{r.a_max[j]:.2f}/s^2; refused and held: time the trajectory with the "
                 "robot's limits", t, joint=j), pending=False)
         G, h = r.config_constraints(q_ref)
-        if G.size and (G @ (q - q_ref) > h + 1e-9).any():
+        if G.size and np.count_nonzero(G @ dq > h + 1e-9):
             raise self._trip(ConfigLimitStop(
                 f"command violates {r.name}'s configuration constraints (G dq <= h) by "
-                f"{float(np.max(G @ (q - q_ref) - h)):.3g}; refused and held", t), pending=False)
+                f"{float(np.max(G @ dq - h)):.3g}; refused and held", t), pending=False)
         self._v_cmd = v
 
     def send_joint_command(self, q: object, source: str = "user") -> np.ndarray:
@@ -295,8 +301,8 @@ class SafetyLayer:
 
     def _log_command(self, t: float, q: np.ndarray, source: str) -> None:
         if self.log is not None:
-            self.log.write(f"/{self.arm}/servo_jp", "palpate.JointCommand", t,
-                           {"position": q.tolist(), "source": source})
+            self.log.write_values(self._topics["servo_jp"], "palpate.JointCommand", t,
+                                  q.tolist(), source)
 
     def hold(self) -> None:
         """Stop where the arm is; the watchdog is disarmed until the next command."""
@@ -348,7 +354,7 @@ class SafetyLayer:
     def read_state(self, timeout: float = 0.1) -> JointReading:
         """Latest joint sample; SensorFaultStop for NaN/Inf, StaleDataStop when old."""
         r = self._backend.read_state(timeout)
-        if not np.isfinite(r.q).all():
+        if not all_finite(r.q):
             raise self._trip(SensorFaultStop(f"non-finite joint reading at t={r.t:.4f} s; held",
                                              r.t), pending=False)
         self._check_fresh(r.t, "joint state")
@@ -357,7 +363,7 @@ class SafetyLayer:
     def read_wrench(self, timeout: float = 0.1) -> WrenchReading:
         """Latest raw F/T sample; SensorFaultStop for NaN/Inf, StaleDataStop when old."""
         r = self._backend.read_wrench(timeout)
-        if not np.isfinite(r.wrench).all():
+        if not all_finite(r.wrench):
             raise self._trip(SensorFaultStop(f"non-finite force reading at t={r.t:.4f} s; held",
                                              r.t), pending=False)
         self._check_fresh(r.t, "force reading")
@@ -370,10 +376,10 @@ class SafetyLayer:
     def _on_tick(self, tick: Tick) -> None:
         with self._lock:
             cfg = self.config
-            if not (np.isfinite(tick.q).all() and np.isfinite(tick.wrench).all()):
+            if not (all_finite(tick.q) and all_finite(tick.wrench)):
                 if self.fault is None:
                     self._trip(SensorFaultStop(
-                        f"non-finite {'joint' if not np.isfinite(tick.q).all() else 'force'} "
+                        f"non-finite {'joint' if not all_finite(tick.q) else 'force'} "
                         f"reading at t={tick.t:.4f} s; held at the last setpoint", tick.t),
                         pending=True)
                 return
@@ -387,7 +393,8 @@ class SafetyLayer:
             self._last_tick = tick
             T_tip = self.fk(tick.q)
             w = self.calibration.tip_wrench(tick.wrench, T_tip)
-            fn = float(np.linalg.norm(w[:3]))
+            fx, fy, fz = w[:3].tolist()
+            fn = math.sqrt(fx * fx + fy * fy + fz * fz)
             self.max_force = max(self.max_force, fn)
             if self.log is not None:
                 self._log_tick(tick, T_tip, w)
@@ -434,15 +441,11 @@ class SafetyLayer:
         return self._retract is not None
 
     def _log_tick(self, tick: Tick, T_tip: np.ndarray, w: np.ndarray) -> None:
-        a, t = self.arm, tick.t
-        self.log.write(f"/{a}/measured_js", "palpate.JointState", t, {
-            "name": list(self.robot.joint_names), "position": tick.q.tolist(),
-            "velocity": tick.qd.tolist()})
-        x, y, z = T_tip[:3, 3].tolist()
-        qx, qy, qz, qw = quat_xyzw(T_tip[:3, :3])
-        self.log.write(f"/{a}/measured_cp", "foxglove.PoseInFrame", t, {
-            "frame_id": f"{a}_base", "pose": {"position": {"x": x, "y": y, "z": z},
-                                              "orientation": {"x": qx, "y": qy, "z": qz, "w": qw}}})
-        self.log.write(f"/{a}/measured_cf", "palpate.Wrench", t, {
-            "frame_id": f"{a}_base", "force": dict(zip("xyz", w[:3].tolist())),
-            "torque": dict(zip("xyz", w[3:].tolist())), "raw": tick.wrench.tolist()})
+        """The tick's joints, tip pose and calibrated wrench, queued as plain values (the
+        log's writer thread encodes them)."""
+        log, topics, t, frame = self.log, self._topics, tick.t, self._frame_id
+        log.write_values(topics["measured_js"], "palpate.JointState", t, self.robot.joint_names,
+                         tick.q.tolist(), tick.qd.tolist())
+        log.write_values(topics["measured_cp"], "foxglove.PoseInFrame", t, frame, T_tip.tolist())
+        log.write_values(topics["measured_cf"], "palpate.Wrench", t, frame, w.tolist(),
+                         tick.wrench.tolist())

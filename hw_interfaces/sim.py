@@ -20,6 +20,7 @@ deterministic for a seed, and with a `WallClock` it keeps real time.
 """
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass
 from typing import Any, Optional
@@ -73,6 +74,7 @@ class SimBackend:
         self._rng = np.random.default_rng(seed)
         self._bias = np.concatenate([self._rng.normal(0.0, params.ft_bias_sd, 3),
                                      self._rng.normal(0.0, params.ft_bias_sd * 0.02, 3)])
+        self._ft_sd = np.repeat([params.ft_noise_sd, params.ft_torque_noise_sd], 3)
         q0 = robot.q_home if q0 is None else q0
         self._q = np.array(q0, dtype=float)
         if self._q.shape != (self.n_joints,):
@@ -80,14 +82,15 @@ class SimBackend:
         self._qd = np.zeros(self.n_joints)
         self._sp = self._q.copy()
         self._queue: deque[tuple[int, np.ndarray]] = deque()
-        self._k = int(np.floor(clock.now() / self.period + 1e-9))
+        self._k = math.floor(clock.now() / self.period + 1e-9)
         self._alpha = 1.0 - np.exp(-self.period / params.tau) if params.tau > 0 else 1.0
         self._enabled = False
         self._open = False
         self._cb: Optional[TickCallback] = None
         self._advancing = False
-        self._contact = np.zeros(3), np.zeros(3), 0.0  # force, point, indentation
         self._last = self._make_tick(self._k * self.period)
+        self._reading = JointReading(self._last.t, self._last.q, self._last.qd)
+        self._wrench = WrenchReading(self._last.t, self._last.wrench)
 
     # ---- physics -------------------------------------------------------------
     def contact(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
@@ -108,13 +111,16 @@ class SimBackend:
         return k * delta * n, p - r * n, delta, T
 
     def _make_tick(self, t: float) -> Tick:
-        force, point, _, T = self.contact(self._q)
-        raw = self.mount.raw_from_contact(T, force, point) + self._bias
-        noise = self._rng.normal(0.0, 1.0, 6)
-        noise[:3] *= self.params.ft_noise_sd
-        noise[3:] *= self.params.ft_torque_noise_sd
-        q_meas = self._q + self._rng.normal(0.0, self.params.encoder_sd, self.n_joints)
-        return Tick(t, q_meas, self._qd.copy(), raw + noise)
+        force, point, delta, T = self.contact(self._q)
+        if delta > 0.0:
+            raw = self.mount.raw_from_contact(T, force, point) + self._bias
+        else:  # out of contact the sensor reads its bias (and noise)
+            raw = self._bias
+        # one draw for the F/T noise (6) and the encoder noise (n): the same stream as
+        # drawing them one after the other
+        z = self._rng.standard_normal(6 + self.n_joints)
+        q_meas = self._q + self.params.encoder_sd * z[6:]
+        return Tick(t, q_meas, self._qd, raw + self._ft_sd * z[:6])
 
     def _step(self) -> None:
         self._k += 1
@@ -123,21 +129,24 @@ class SimBackend:
             self._sp = self._queue.popleft()[1]
         if self._enabled:
             q_new = self._q + self._alpha * (self._sp - self._q)
-            np.clip(q_new, self.robot.q_min, self.robot.q_max, out=q_new)
+            np.maximum(q_new, self.robot.q_min, out=q_new)  # hard stops
+            np.minimum(q_new, self.robot.q_max, out=q_new)
         else:
             q_new = self._q
-        self._qd = (q_new - self._q) / self.period
+        self._qd = (q_new - self._q) / self.period  # a new array every tick: Ticks share it
         self._q = q_new
-        self._last = self._make_tick(k * self.period)
+        tick = self._last = self._make_tick(k * self.period)
+        self._reading = JointReading(tick.t, tick.q, tick.qd)
+        self._wrench = WrenchReading(tick.t, tick.wrench)
         if self._cb is not None:
-            self._cb(self._last)
+            self._cb(tick)
 
     def _advance(self) -> None:
         if self._advancing:
             return
         self._advancing = True
         try:
-            k_now = int(np.floor(self.clock.now() / self.period + 1e-9))
+            k_now = math.floor(self.clock.now() / self.period + 1e-9)
             while self._k < k_now:
                 self._step()
         finally:
@@ -170,11 +179,11 @@ class SimBackend:
 
     def read_state(self, timeout: float = 0.1) -> JointReading:
         self._advance()
-        return JointReading(self._last.t, self._last.q, self._last.qd)
+        return self._reading
 
     def read_wrench(self, timeout: float = 0.1) -> WrenchReading:
         self._advance()
-        return WrenchReading(self._last.t, self._last.wrench)
+        return self._wrench
 
     def set_tick_callback(self, cb: Optional[TickCallback]) -> None:
         self._cb = cb

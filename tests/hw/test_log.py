@@ -139,3 +139,90 @@ def test_sigkill_mid_run_leaves_a_readable_log(tmp_path):
     js = log["/PSM1/measured_js"]
     assert js["position"].shape[1] == 6 and np.all(np.diff(js["t"]) > 0)
     assert len(log["/PSM1/servo_jp"]["t"]) > 100
+
+
+@pytest.mark.parametrize("compression", ["none", "lz4", "zstd"])
+def test_chunk_writer_writes_what_the_mcap_writer_writes(compression):
+    """The log's own chunk writer lays a file out byte for byte as mcap's Writer does
+    (chunks with schemas and channels inside, message indexes, summary, footer)."""
+    import io
+
+    from mcap.writer import CompressionType, Writer
+
+    from hw_interfaces.log import _ChunkWriter
+    rng = np.random.default_rng(0)
+    ref_out, our_out = io.BytesIO(), io.BytesIO()
+    ref = Writer(ref_out, chunk_size=1 << 30, compression={
+        "none": CompressionType.NONE, "lz4": CompressionType.LZ4,
+        "zstd": CompressionType.ZSTD}[compression])
+    ref.start(profile="", library="test")
+    ours = _ChunkWriter(our_out, compression, "test")
+    channels = {}
+    for i in range(500):
+        topic = ("/A/x", "/A/y", "/B/z")[rng.integers(3)]
+        if topic not in channels:
+            sid = ref.register_schema(name=topic, encoding="jsonschema", data=b"{}")
+            assert ours.add_schema(topic, "jsonschema", b"{}") == sid
+            cid = ref.register_channel(topic=topic, message_encoding="json", schema_id=sid)
+            assert ours.add_channel(topic, "json", sid) == cid
+            channels[topic] = cid
+        ns = int(1e9 + i * 1e6 + rng.integers(-3e6, 3e6))  # log times not monotonic
+        data = b'{"i":%d}' % i
+        ref.add_message(channel_id=channels[topic], log_time=ns, publish_time=ns, data=data)
+        ours.add_message(channels[topic], ns, data)
+        if i % 64 == 63:
+            ref.flush()
+            ours.finish_chunk()
+    ref.finish()
+    ours.finish()
+    assert our_out.getvalue() == ref_out.getvalue()
+
+
+def test_write_values_encodes_what_write_encodes(tmp_path):
+    """The servo loop's template-encoded messages read back to the same values (and
+    types) as the same messages written as payload dicts."""
+    rng = np.random.default_rng(1)
+    q, qd, w, raw = (rng.normal(size=6).tolist() for _ in range(4))
+    qd = [0.0] * 6  # integral values still read back as floats
+    raw[4] = float("nan")  # non-finite values are spelled the JSON way
+    T = np.eye(4)
+    T[:3, :3] = np.linalg.qr(rng.normal(size=(3, 3)))[0] * [1, 1, -1]
+    T[:3, :3] *= np.sign(np.linalg.det(T[:3, :3]))
+    T[:3, 3] = rng.normal(size=3)
+    from hw_interfaces.log import quat_xyzw
+    qx, qy, qz, qw = quat_xyzw(T)
+    names = ["j1", "j2", "j3", "j4", "j5", "j6"]
+    paths = {"dict": tmp_path / "dict.mcap", "values": tmp_path / "values.mcap"}
+    for kind, path in paths.items():
+        log = McapLog(path)
+        for k in range(3):
+            t = 0.001 * k + 1 / 3
+            if kind == "dict":
+                log.write("/A/measured_js", "palpate.JointState", t,
+                          {"name": names, "position": q, "velocity": qd})
+                log.write("/A/measured_cp", "foxglove.PoseInFrame", t, {
+                    "frame_id": "A_base", "pose": {
+                        "position": dict(zip("xyz", T[:3, 3].tolist())),
+                        "orientation": {"x": qx, "y": qy, "z": qz, "w": qw}}})
+                log.write("/A/measured_cf", "palpate.Wrench", t, {
+                    "frame_id": "A_base", "force": dict(zip("xyz", w[:3])),
+                    "torque": dict(zip("xyz", w[3:])), "raw": raw})
+                log.write("/A/servo_jp", "palpate.JointCommand", t,
+                          {"position": q, "source": "user"})
+            else:
+                log.write_values("/A/measured_js", "palpate.JointState", t, tuple(names), q, qd)
+                log.write_values("/A/measured_cp", "foxglove.PoseInFrame", t, "A_base", T.tolist())
+                log.write_values("/A/measured_cf", "palpate.Wrench", t, "A_base", w, raw)
+                log.write_values("/A/servo_jp", "palpate.JointCommand", t, q, "user")
+        log.close()
+    a, b = read_log(paths["dict"]), read_log(paths["values"])
+    assert a.keys() == b.keys() and b.schemas == a.schemas
+    for topic in a:
+        assert a[topic].keys() == b[topic].keys()
+        for field, col in a[topic].items():
+            if field == "log_time" or field.startswith("timestamp"):
+                continue  # wall-clock epochs of two logs
+            assert b[topic][field].dtype == col.dtype, (topic, field)
+            np.testing.assert_array_equal(b[topic][field], col)
+    with open(paths["values"], "rb") as f:  # a valid, indexed file for mcap's own reader
+        assert sum(1 for _ in make_reader(f).iter_messages(topics=["/A/measured_cf"])) == 3

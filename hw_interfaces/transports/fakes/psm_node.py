@@ -35,7 +35,7 @@ def main(argv=None) -> None:
 
     from hw_interfaces.clock import WallClock
     from hw_interfaces.platforms import PsmArm
-    from hw_interfaces.safety import quat_xyzw
+    from hw_interfaces.log import quat_xyzw
     from hw_interfaces.sim import SimBackend
     from hw_interfaces.transports.irep_server import UniformStiffness
 
