@@ -18,6 +18,7 @@ approaches ``d_s`` exponentially and never crosses it (to first order).
 """
 from __future__ import annotations
 
+import math
 from typing import Sequence
 
 import numpy as np
@@ -88,7 +89,9 @@ class DistanceModel:
                 self._mask[k, jm.idx_v:jm.idx_v + jm.nv] = 1.0
                 j = model.parents[j]
         self._rigid = type(robot).pin_q_jacobian is Robot.pin_q_jacobian and model.nv == robot.nq
-        self.speed_bounds = self._speed_bounds(robot, [robot_geoms[i] for i, _ in pairs])
+        geoms = [robot_geoms[i] for i, _ in pairs]
+        self.speed_bounds = self._speed_bounds(robot, geoms)
+        self.tip_reach = self._tip_reach(robot, geoms)
         # Live references to the C++ results (iterating the bound vector copies them).
         self._results = [self.geom_data.distanceResults[k] for k in range(m)]
         self._witness = np.zeros((m, 6))      # per pair -[n, p x n] (see jacobian)
@@ -114,9 +117,8 @@ class DistanceModel:
                 i = model.joints[j].idx_q
                 hop[j] += max(abs(robot.q_min[i]), abs(robot.q_max[i]))
         for k, go in enumerate(geoms):
-            g = go.geometry
-            g.computeLocalAABB()
-            reach = np.linalg.norm(go.placement.act(g.aabb_center)) + g.aabb_radius
+            centre, radius = _bounding_sphere(go)
+            reach = np.linalg.norm(centre) + radius
             j = go.parentJoint
             while j > 0:
                 jm = model.joints[j]
@@ -125,6 +127,18 @@ class DistanceModel:
                 reach += hop[j]
                 j = model.parents[j]
         return S
+
+    def _tip_reach(self, robot: Robot, geoms: list) -> np.ndarray:
+        """(m,) largest distance (m) from the tip point of pair k's robot geometry when that
+        geometry is fixed to the tip frame's joint, else +inf (rigid robots only)."""
+        R = np.full(len(geoms), np.inf)
+        if self._rigid and robot.model.nq == robot.nq:
+            tip = robot.model.frames[robot.tip_id]
+            for k, go in enumerate(geoms):
+                if go.parentJoint == tip.parentJoint:
+                    centre, radius = _bounding_sphere(go)
+                    R[k] = np.linalg.norm(centre - tip.placement.translation) + radius
+        return R
 
     @classmethod
     def from_scene(cls, robot: Robot, scene, **kw) -> "DistanceModel":
@@ -146,11 +160,14 @@ class DistanceModel:
         """Forward kinematics and world joint Jacobians of ``robot.pin_q(q)`` into ``self.data``."""
         pin.computeJointJacobians(self.robot.model, self.data, self.robot.pin_q(q))
 
-    def raw_distances(self) -> list[float]:
-        """Pair distances (m) for the kinematics last computed by ``kinematics``."""
+    def raw_distances(self, pairs: Sequence[int] | None = None) -> list[float]:
+        """Distances (m) of every pair, or of ``pairs`` only (in that order), for the kinematics
+        last computed by ``kinematics``."""
         pin.updateGeometryPlacements(self.robot.model, self.data, self.geom_model, self.geom_data)
-        pin.computeDistances(self.geom_model, self.geom_data)
-        return [r.min_distance for r in self._results]
+        if pairs is None:
+            pin.computeDistances(self.geom_model, self.geom_data)
+            return [r.min_distance for r in self._results]
+        return [pin.computeDistance(self.geom_model, self.geom_data, k).min_distance for k in pairs]
 
     def jacobian(self, q: np.ndarray, rows: Sequence[int], out: np.ndarray | None = None) -> np.ndarray:
         """dd/dq (m, nq) of the pairs in ``rows`` for the last ``raw_distances`` call; other rows 0.
@@ -181,6 +198,13 @@ class DistanceModel:
         return d, self.jacobian(q, range(self.n_pairs))
 
 
+def _bounding_sphere(geometry_object) -> tuple[np.ndarray, float]:
+    """(centre (3,) in the parent joint's frame, radius) bounding a geometry object (m)."""
+    g = geometry_object.geometry
+    g.computeLocalAABB()
+    return geometry_object.placement.act(g.aabb_center), float(g.aabb_radius)
+
+
 def _joint_kind(joint) -> str:
     """"revolute", "prismatic" or "other" for a Pinocchio joint model (one velocity, axis-type joints)."""
     name = joint.shortname()      # JointModelRZ, JointModelRUBX, JointModelRevoluteUnaligned, JointModelPY, ...
@@ -200,10 +224,17 @@ class CollisionBarrier:
     (v_max dt in the IK), or None. Shapes are fixed (one row per pair) so a solver can
     keep its sparsity pattern.
 
-    With ``max_step``, pair k gets a row only below its activation distance
-    ``min(d_i, d_s + reach_k / gain)``, ``reach_k = speed_bounds[k] @ max_step`` the
-    most its distance can change in one step: farther away, every step within
-    ``max_step`` satisfies the row, so leaving it out does not change the QP.
+    Rows that no admissible step can violate are left out (the QP and its solution do
+    not change). With ``max_step``, a pair's distance changes by at most
+    ``reach_k = speed_bounds[k] @ max_step`` in one step, so pair k gets a row only below
+    its activation distance ``min(d_i, d_s + reach_k / gain)``. For pairs fixed to the
+    tip's body, ``fill`` given the tip Jacobian tightens reach_k to
+    ``sum_j max_step_j (|J_lin[:, j]| + tip_reach_k)`` at the current q.
+
+    Broad phase (rigid robots): no pair's distance changes faster than
+    ``sum_j w_j |dq_j|`` (w the column maxima of ``speed_bounds``), so coal evaluates a
+    pair again only once the joint travel since its last evaluation could have brought
+    it within its activation distance; the other pairs give no row.
     """
 
     def __init__(self, distance_model: DistanceModel, margin: float = 0.005,
@@ -216,14 +247,31 @@ class CollisionBarrier:
         self.margin = float(margin)
         self.influence = float(influence)
         self.gain = float(gain)
-        act = np.full(distance_model.n_pairs, self.influence)
+        m = distance_model.n_pairs
+        act = np.full(m, self.influence)
+        self._step: list[float] = []
+        self._tip_pairs: list[tuple[int, float]] = []     # (pair, activation without the tip's motion)
         if max_step is not None:
             step = np.abs(np.asarray(max_step, dtype=float))
             # Joints that cannot move (max_step 0) add nothing, also where the bound is inf.
             reach = np.where(step > 0, distance_model.speed_bounds, 0.0) @ step
             act = np.minimum(act, self.margin + reach / self.gain)
+            self._step = step.tolist()
+            # Tip-body pairs: activation d_s + (tip motion + tip_reach * sum(max_step)) / gain.
+            self._tip_pairs = [(k, self.margin + float(r * step.sum()) / self.gain)
+                               for k, r in enumerate(distance_model.tip_reach) if np.isfinite(r)]
         self.activation: list[float] = act.tolist()
-        self._d: list[float] = [np.inf] * distance_model.n_pairs
+        self._act = list(self.activation)    # this step's activation distances (m)
+        w = distance_model.speed_bounds.max(axis=0) if m else np.zeros(0)
+        self._w: list[float] | None = w.tolist() if np.all(np.isfinite(w)) else None
+        self._q_last: list[float] | None = None
+        self._travel = 0.0                   # sum of w . |dq| over the q given to fill (m)
+        self._d: list[float] = [np.inf] * m  # distance at each pair's last evaluation (m)
+        self._t_eval = [0.0] * m             # travel at that evaluation
+        self._t_next = [0.0] * m             # travel that may bring it within self.activation
+        self._cleared: tuple[np.ndarray, ...] = ()    # (G, h) the last fill left without rows
+        tips = {k for k, _ in self._tip_pairs}
+        self._others = [k for k in range(m) if k not in tips]
 
     @property
     def n_rows(self) -> int:
@@ -238,30 +286,78 @@ class CollisionBarrier:
         return G, h
 
     def fill(self, q: np.ndarray, G: np.ndarray, h: np.ndarray, kinematics: bool = True,
-             inf: float = np.inf) -> None:
+             inf: float = np.inf, tip_jacobian: np.ndarray | None = None) -> None:
         """Write the rows into G (m, nq) and h (m,) in place (h = ``inf`` for inactive pairs).
 
         ``kinematics=False`` reuses the kinematics already computed into
-        ``distance_model.data`` for this q (the IK shares one pass with the tip task).
+        ``distance_model.data`` for this q (the IK shares one pass with the tip task);
+        ``tip_jacobian`` (6, nq) [linear; angular] at q tightens the activation distances
+        of the pairs on the tip's body. G and h left without rows by the previous call are
+        not rewritten when passed again without rows (the caller must not change them).
         """
         dm = self.distance_model
         if kinematics:
             dm.kinematics(q)
-        self._d = d = dm.raw_distances()
-        act = self.activation
-        rows = [k for k, (dk, ak) in enumerate(zip(d, act)) if dk < ak]
-        g, d_s = self.gain, self.margin
-        h[:] = [g * (dk - d_s) if dk < ak else inf for dk, ak in zip(d, act)]
+        act = self._activation_now(tip_jacobian)
+        need = self._pairs_to_evaluate(q.tolist(), act)
+        m, d, t = self.n_rows, self._d, self._travel
+        if len(need) > m // 2:              # coal once for all pairs, else pair by pair
+            need = range(m)
+        for k, dk in zip(need, dm.raw_distances(None if len(need) == m else need)):
+            d[k] = dk
+            self._t_eval[k] = t
+            self._t_next[k] = t + dk - self.activation[k]
+        rows = [k for k in need if d[k] < act[k]]
         if rows:
+            g, d_s = self.gain, self.margin
+            h.fill(inf)
+            for k in rows:
+                h[k] = g * (d[k] - d_s)
             dm.jacobian(q, rows, out=G)
             np.negative(G, out=G)
-        else:
+            self._cleared = ()
+        elif not (self._cleared and self._cleared[0] is G and self._cleared[1] is h):
             G.fill(0.0)
+            h.fill(inf)
+            self._cleared = (G, h)
+
+    def _activation_now(self, tip_jacobian: np.ndarray | None) -> list[float]:
+        """Activation distances (m) for this step: tip-body pairs tightened by the tip's motion."""
+        act, static = self._act, self.activation
+        if tip_jacobian is None or not self._tip_pairs:
+            for k, _ in self._tip_pairs:
+                act[k] = static[k]
+            return act
+        # The tip point moves at most sum_j max_step_j |J_lin[:, j]| in this step.
+        jx, jy, jz = tip_jacobian[:3].tolist()
+        tip = sum([s * math.sqrt(x * x + y * y + z * z) for s, x, y, z in zip(self._step, jx, jy, jz)])
+        tip /= self.gain
+        for k, base in self._tip_pairs:
+            a = base + tip
+            act[k] = a if a < static[k] else static[k]
+        return act
+
+    def _pairs_to_evaluate(self, ql: list[float], act: list[float]) -> list[int]:
+        """Broad phase: the pairs whose distance may now be below ``act`` (all on the first call)."""
+        w, q_last = self._w, self._q_last
+        self._q_last = ql
+        if w is None or q_last is None:
+            return list(range(self.n_rows))
+        self._travel = t = self._travel + sum([wj * abs(a - b) for wj, a, b in zip(w, ql, q_last)])
+        t_next, d, t_eval = self._t_next, self._d, self._t_eval
+        need = [k for k in self._others if t >= t_next[k]]
+        # Tip-body pairs against this step's activation distance.
+        return need + [k for k, _ in self._tip_pairs if d[k] - (t - t_eval[k]) < act[k]]
 
     @property
     def last_distances(self) -> np.ndarray:
-        """Pair distances (m) at the q of the last ``fill`` / ``rows`` (+inf before the first)."""
-        return np.array(self._d)
+        """Pair distances (m) at the q of the last ``fill`` / ``rows`` (+inf before the first).
+
+        Exact for the pairs evaluated there (every pair within its activation distance);
+        for the others the broad phase's lower bound (at least the activation distance).
+        """
+        t = self._travel
+        return np.array([dk - (t - tk) for dk, tk in zip(self._d, self._t_eval)])
 
     def check(self, q: np.ndarray, where: str = "") -> float:
         """Minimum distance at q; raises CollisionError if below the margin."""

@@ -50,14 +50,17 @@ def as_target(target) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         return T[:3, 3].copy(), z, T[:3, 0].copy()
     try:
         p, z = target
-        p = np.asarray(p, dtype=float).reshape(3)
-        z = np.asarray(z, dtype=float).reshape(3)
+        p = np.asarray(p, dtype=float)
+        z = np.asarray(z, dtype=float)
+        if p.shape != (3,) or z.shape != (3,):
+            p, z = p.reshape(3), z.reshape(3)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"IK target must be a 4x4 pose or a (position (3,), z_axis (3,)) pair, "
                          f"got {type(target).__name__}") from exc
     z0, z1, z2 = z.tolist()
+    p0, p1, p2 = p.tolist()
     nz = math.sqrt(z0 * z0 + z1 * z1 + z2 * z2)
-    if not (nz > 1e-12 and math.isfinite(nz) and math.isfinite(sum(p.tolist()))):
+    if not (nz > 1e-12 and math.isfinite(nz) and math.isfinite(p0 + p1 + p2)):
         raise ValueError(f"IK target must be finite with a non-zero z axis, got p={p}, z={z}")
     return p, z / nz, None
 
@@ -183,10 +186,12 @@ class DiffIK:
         self._n = n
         # Cost rows: [position (3); tool axis (3); posture (n)] and -b, filled in place.
         self._A = np.zeros((6 + n, n))
-        self._A_pos, self._A_axis, self._A_post = self._A[:3], self._A[3:6], self._A[6:]
+        self._A_task, self._A_post = self._A[:6], self._A[6:]
         self._minus_b = np.zeros(6 + n)
-        self._minus_b_post = self._minus_b[6:]
-        self._P_axis = np.zeros((3, 3))           # sqrt(w_a) (I - z z^T)
+        self._W = np.zeros((6, 6))                # task weights: sqrt(w_p) I, sqrt(w_a) (I - z z^T)
+        self._sqrt_wp = math.sqrt(position_weight)
+        self._W[:3, :3] = self._sqrt_wp * np.eye(3)
+        self._W_axis = self._W[3:, 3:]
         self._H = np.zeros((n, n))
         self._f = np.zeros(n)
         # Constraints: config rows, then one damper row per collision pair.
@@ -201,6 +206,11 @@ class DiffIK:
         # Box: position limits (rows lo, hi) within the velocity limits.
         self._lim = np.vstack([self.position_limit.lo, self.position_limit.hi])
         self._v_lo, self._v_hi = self.velocity_limit.bounds(robot.q_home)
+        # Joint positions from which a full velocity step stays within the position limits:
+        # there the box is the velocity limits alone (kept from step to step, not rewritten).
+        self._free_lo = (self.position_limit.lo + self._v_hi).tolist()
+        self._free_hi = (self.position_limit.hi - self._v_hi).tolist()
+        self._box_is_velocity = False
         self.set_posture_weight(posture_weight)
         self._z_target = (0.0, 0.0, -1.0)
         # Rigid robots (q = Pinocchio q): one kinematics pass serves the tip and the dampers.
@@ -248,8 +258,9 @@ class DiffIK:
             self.barrier.distance_model.kinematics(q)
         return rob.fk(q).copy(), rob.jacobian(q)
 
-    def _fill_cost(self, q: np.ndarray, T: np.ndarray, J: np.ndarray) -> None:
-        """H = A^T A and f = -A^T b of the tasks at q (tip pose T, Jacobian J), in place."""
+    def _fill_cost(self, q: np.ndarray, ql: list[float], T: np.ndarray, J: np.ndarray) -> None:
+        """H = A^T A and f = -A^T b of the tasks at q (``ql`` = q as a list; tip pose T,
+        Jacobian J), in place."""
         (_, _, z0, p0), (_, _, z1, p1), (_, _, z2, p2), _ = T.tolist()
         # Tool axis: rotate z towards z* by the angle between them, about unit(z x z*).
         t0, t1, t2 = self._z_target
@@ -266,18 +277,17 @@ class DiffIK:
             h0, h1, h2 = (0.0, -z2, z1) if abs(z0) < 0.9 else (z2, 0.0, -z0)
             k = ga * math.pi / math.sqrt(h0 * h0 + h1 * h1 + h2 * h2)
             e3, e4, e5 = k * h0, k * h1, k * h2
-        sp, sa = math.sqrt(self.position.weight), math.sqrt(self.axis.weight)
-        np.multiply(J[:3], sp, out=self._A_pos)
-        # Axis rows sqrt(w_a) (I - z z^T) J_ang: the angular velocity orthogonal to z.
-        self._P_axis[:] = ((sa - sa * z0 * z0, -sa * z0 * z1, -sa * z0 * z2),
+        sp, sa = self._sqrt_wp, math.sqrt(self.axis.weight)
+        # Rows [sqrt(w_p) J_lin; sqrt(w_a) (I - z z^T) J_ang] = W J: the axis rows keep only the
+        # angular velocity orthogonal to z (roll free).
+        self._W_axis[:] = ((sa - sa * z0 * z0, -sa * z0 * z1, -sa * z0 * z2),
                            (-sa * z1 * z0, sa - sa * z1 * z1, -sa * z1 * z2),
                            (-sa * z2 * z0, -sa * z2 * z1, sa - sa * z2 * z2))
-        np.dot(self._P_axis, J[3:], out=self._A_axis)
+        np.dot(self._W, J, out=self._A_task)
         x0, x1, x2 = self.position.target.tolist()
-        kp = -sp * self.position.gain
-        self._minus_b[:6] = (kp * (x0 - p0), kp * (x1 - p1), kp * (x2 - p2), -sa * e3, -sa * e4, -sa * e5)
-        np.subtract(q, self.posture.target, out=self._minus_b_post)
-        self._minus_b_post *= self._post_k
+        kp, ka, kq = -sp * self.position.gain, -sa, self._post_k
+        self._minus_b[:] = (kp * (x0 - p0), kp * (x1 - p1), kp * (x2 - p2), ka * e3, ka * e4, ka * e5,
+                            *[kq * (a - b) for a, b in zip(ql, self.posture.target.tolist())])
         H, f = self._H, self._f
         np.dot(self._A.T, self._A, out=H)          # np.dot: less call overhead than matmul at this size
         np.dot(self._minus_b, self._A, out=f)
@@ -298,20 +308,28 @@ class DiffIK:
         (the robot is already inside the margin and cannot back out within v_max dt).
         """
         q = np.asarray(q, dtype=float)
+        ql = q.tolist()
         T, J = self._pose_jacobian(q)
         self.T = T
-        self._fill_cost(q, T, J)
+        self._fill_cost(q, ql, T, J)
         # Box: position limits clamped into the velocity limits (never an empty interval).
         box = self._box
-        np.subtract(self._lim, q, out=box)
-        np.maximum(box, self._v_lo, out=box)
-        np.minimum(box, self._v_hi, out=box)
+        if all([a <= x <= b for a, x, b in zip(self._free_lo, ql, self._free_hi)]):
+            if not self._box_is_velocity:
+                box[0], box[1] = self._v_lo, self._v_hi
+                self._box_is_velocity = True
+        else:
+            np.subtract(self._lim, q, out=box)
+            np.maximum(box, self._v_lo, out=box)
+            np.minimum(box, self._v_hi, out=box)
+            self._box_is_velocity = False
         n, r = self._n, self.config_limit.n_rows
         G, lo, hi = self._G, self._lo, self._hi
         if r:
             G[:r], hi[n:n + r] = self.config_limit.rows(q)
         if self.barrier is not None:
-            self.barrier.fill(q, self._G_barrier, self._h_barrier, kinematics=False, inf=_INF)
+            self.barrier.fill(q, self._G_barrier, self._h_barrier, kinematics=False, inf=_INF,
+                              tip_jacobian=J)
         dq = self.solver.solve(self._H, self._f, G, lo, hi)
         if dq is None and self.barrier is not None:
             # Inside the margin and cannot recover at once: only forbid getting closer.
