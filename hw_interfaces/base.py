@@ -264,7 +264,7 @@ class Adapter:
         bias removed, base axes, torque about the tip centre."""
         js = self.safety.read_state(self.timeout)
         w = self.safety.read_wrench(self.timeout)
-        return self.calibration.tip_wrench(w.wrench, self.safety.fk(js.q)), w.t
+        return self.safety.tip_wrench(js.q, w.wrench), w.t
 
     def setpoint_js(self) -> tuple[np.ndarray, float]:
         """(last joint setpoint sent, its time); the measured position if none yet."""

@@ -25,6 +25,7 @@ the next command. Commands in FAULT raise StateError until `reset()` (the adapte
 from __future__ import annotations
 
 import math
+import operator
 import threading
 from dataclasses import dataclass
 from typing import Optional
@@ -71,6 +72,14 @@ def all_finite(x: np.ndarray) -> bool:
     return all(map(math.isfinite, x.tolist()))
 
 
+def _first_over(values: list[float], limits: list[float]) -> Optional[int]:
+    """Index of the first |value| > limit, or None (per-joint checks on Python floats)."""
+    for j, (x, limit) in enumerate(zip(values, limits)):
+        if abs(x) > limit:
+            return j
+    return None
+
+
 class SafetyLayer:
     """Backend-shaped guard around `backend` (see the module docstring)."""
 
@@ -94,7 +103,7 @@ class SafetyLayer:
         self._pending: Optional[SafetyStop] = None
         self._lock = threading.RLock()
         self._q_cmd: Optional[np.ndarray] = None
-        self._v_cmd = np.zeros(self.n_joints)
+        self._v_cmd = [0.0] * self.n_joints
         self._t_cmd = -np.inf
         self._streaming = False
         self._retract: Optional[tuple[float, np.ndarray, np.ndarray, float]] = None
@@ -102,14 +111,17 @@ class SafetyLayer:
         self._last_tick: Optional[Tick] = None
         self.max_force = 0.0
         self._fk_cache: dict[bytes, np.ndarray] = {}
+        self._wrench_memo: Optional[tuple[bytes, object, np.ndarray]] = None
         self._lo = np.asarray(config.workspace[0], dtype=float)
         self._hi = np.asarray(config.workspace[1], dtype=float)
         self._lo_xyz, self._hi_xyz = self._lo.tolist(), self._hi.tolist()
-        # per-joint limits of the command checks, from the robot's limits at construction
-        self._q_lo = robot.q_min - 1e-9                      # rad or m
-        self._q_hi = robot.q_max + 1e-9
-        self._v_lim = robot.v_max * config.velocity_margin   # /s
-        self._a_lim = robot.a_max * config.acceleration_margin + robot.j_max * self.period  # /s^2
+        # per-joint limits of the command checks, from the robot's limits at construction,
+        # as Python floats (for a handful of joints cheaper than numpy's per-call cost)
+        self._q_lo = (robot.q_min - 1e-9).tolist()                      # rad or m
+        self._q_hi = (robot.q_max + 1e-9).tolist()
+        self._v_lim = (robot.v_max * config.velocity_margin).tolist()   # /s
+        self._a_lim = (robot.a_max * config.acceleration_margin
+                       + robot.j_max * self.period).tolist()            # /s^2
         self._topics = {k: f"/{arm_name}/{k}" for k in
                         ("measured_js", "measured_cp", "measured_cf", "servo_jp", "safety")}
         self._frame_id = f"{arm_name}_base"
@@ -134,6 +146,22 @@ class SafetyLayer:
                     cache.pop(next(iter(cache)))
                 cache[key] = T
             return T
+
+    def tip_wrench(self, q: np.ndarray, raw: np.ndarray) -> np.ndarray:
+        """Calibrated wrench (6,) [f N; tau N m] of the raw F/T sample `raw` with the arm
+        at `q` (base axes, about the tip centre). A copy."""
+        return self._tip_wrench(q, raw).copy()
+
+    def _tip_wrench(self, q: np.ndarray, raw: np.ndarray) -> np.ndarray:
+        """`tip_wrench`, remembering the last result (the monitor computes it on every
+        tick, then measured_cf asks for the same tick's readings). Do not modify it."""
+        cal = self.calibration
+        key = q.tobytes() + raw.tobytes() + np.asarray(cal.bias, dtype=float).tobytes()
+        with self._lock:
+            memo = self._wrench_memo
+            if memo is None or memo[0] != key or memo[1] is not cal.mount:
+                memo = self._wrench_memo = (key, cal.mount, cal.tip_wrench(raw, self.fk(q)))
+            return memo[2]
 
     # ---- stops -----------------------------------------------------------------
     def _trip(self, exc: SafetyStop, pending: bool) -> SafetyStop:
@@ -182,7 +210,7 @@ class SafetyLayer:
         """Clear a FAULT (the adapter's enable()); refuses while the force is over the cap."""
         with self._lock:
             if self.fault is not None and self._last_tick is not None:
-                f = self._force_of(self._last_tick)
+                f = self._tip_wrench(self._last_tick.q, self._last_tick.wrench)
                 if np.linalg.norm(f[:3]) > self.config.force_cap:
                     raise StateError(f"cannot re-arm: contact force {np.linalg.norm(f[:3]):.2f} N "
                                      f"is still above the cap {self.config.force_cap:.2f} N; "
@@ -192,7 +220,7 @@ class SafetyLayer:
             self._retract = None
             self._streaming = False
             self._q_cmd = None
-            self._v_cmd = np.zeros(self.n_joints)
+            self._v_cmd = [0.0] * self.n_joints
             self._last_tick_t = None
 
     # ---- commands ----------------------------------------------------------------
@@ -218,13 +246,14 @@ class SafetyLayer:
         """Raise (after tripping) if `q` is not finite, outside the joint limits or puts the
         tip outside the workspace box."""
         r = self.robot
-        if not all_finite(q):
+        qs = q.tolist()
+        if not all(map(math.isfinite, qs)):
             raise self._trip(NonFiniteCommandStop(
                 f"command contains NaN/Inf at joints {np.flatnonzero(~np.isfinite(q)).tolist()}; "
                 "refused and held: check the planner output", t), pending=False)
-        out = (q < self._q_lo) | (q > self._q_hi)
-        if np.count_nonzero(out):
-            j = int(np.flatnonzero(out)[0])
+        if not (all(map(operator.le, self._q_lo, qs)) and all(map(operator.le, qs, self._q_hi))):
+            j = next(j for j, (lo, x, hi) in enumerate(zip(self._q_lo, qs, self._q_hi))
+                     if not lo <= x <= hi)
             raise self._trip(JointLimitStop(
                 f"joint {r.joint_names[j]} command {q[j]:.5f} outside [{r.q_min[j]:.5f}, "
                 f"{r.q_max[j]:.5f}]; refused and held: plan within the robot's limits",
@@ -245,32 +274,33 @@ class SafetyLayer:
         self.check_static(q, t)
         q_ref = self._reference()
         T = self.period
-        dq = q - q_ref
-        v = dq / T
-        fast = np.abs(v) > self._v_lim
-        if np.count_nonzero(fast):
-            j = int(np.flatnonzero(fast)[0])
+        dq = [x - x0 for x, x0 in zip(q.tolist(), q_ref.tolist())]
+        v = [d / T for d in dq]
+        j = _first_over(v, self._v_lim)
+        if j is not None:
             raise self._trip(VelocityLimitStop(
                 f"joint {r.joint_names[j]} step {dq[j]:+.5f} needs {abs(v[j]):.3f}/s "
                 f"> v_max {r.v_max[j]:.3f}/s within one {T * 1e3:.2f} ms period; refused and "
                 "held: stream a timed trajectory or use move_jp", t, joint=j), pending=False)
         if not self._streaming:  # from rest: the reference may be a noisy measurement
-            v = np.sign(dq) * np.maximum(np.abs(dq) - self.config.rest_deadband, 0.0) / T
-            a = v / T
+            db = self.config.rest_deadband
+            v = [math.copysign(max(abs(d) - db, 0.0), d) / T for d in dq]
+            a = [x / T for x in v]
         else:
-            a = (v - self._v_cmd) / T
-        jerky = np.abs(a) > self._a_lim
-        if np.count_nonzero(jerky):
-            j = int(np.flatnonzero(jerky)[0])
+            a = [(x - x0) / T for x, x0 in zip(v, self._v_cmd)]
+        j = _first_over(a, self._a_lim)
+        if j is not None:
             raise self._trip(AccelerationLimitStop(
                 f"joint {r.joint_names[j]} acceleration {abs(a[j]):.2f}/s^2 > a_max "
                 f"{r.a_max[j]:.2f}/s^2; refused and held: time the trajectory with the "
                 "robot's limits", t, joint=j), pending=False)
         G, h = r.config_constraints(q_ref)
-        if G.size and np.count_nonzero(G @ dq > h + 1e-9):
-            raise self._trip(ConfigLimitStop(
-                f"command violates {r.name}'s configuration constraints (G dq <= h) by "
-                f"{float(np.max(G @ dq - h)):.3g}; refused and held", t), pending=False)
+        if G.size:
+            excess = G @ np.array(dq) - h
+            if np.count_nonzero(excess > 1e-9):
+                raise self._trip(ConfigLimitStop(
+                    f"command violates {r.name}'s configuration constraints (G dq <= h) by "
+                    f"{float(excess.max()):.3g}; refused and held", t), pending=False)
         self._v_cmd = v
 
     def send_joint_command(self, q: object, source: str = "user") -> np.ndarray:
@@ -309,7 +339,7 @@ class SafetyLayer:
         with self._lock:
             self._backend.hold()
             self._streaming = False
-            self._v_cmd = np.zeros(self.n_joints)
+            self._v_cmd = [0.0] * self.n_joints
             if self._retract is None:
                 self._q_cmd = None
 
@@ -318,7 +348,7 @@ class SafetyLayer:
         a move. The watchdog is disarmed until the next command."""
         with self._lock:
             self._streaming = False
-            self._v_cmd = np.zeros(self.n_joints)
+            self._v_cmd = [0.0] * self.n_joints
 
     def set_enabled(self, on: bool, timeout: float = 1.0) -> None:
         with self._lock:
@@ -370,8 +400,6 @@ class SafetyLayer:
         return r
 
     # ---- the per-tick monitor -----------------------------------------------------
-    def _force_of(self, tick: Tick) -> np.ndarray:
-        return self.calibration.tip_wrench(tick.wrench, self.fk(tick.q))
 
     def _on_tick(self, tick: Tick) -> None:
         with self._lock:
@@ -392,7 +420,7 @@ class SafetyLayer:
             self._last_tick_t = tick.t
             self._last_tick = tick
             T_tip = self.fk(tick.q)
-            w = self.calibration.tip_wrench(tick.wrench, T_tip)
+            w = self._tip_wrench(tick.q, tick.wrench)
             fx, fy, fz = w[:3].tolist()
             fn = math.sqrt(fx * fx + fy * fy + fz * fz)
             self.max_force = max(self.max_force, fn)

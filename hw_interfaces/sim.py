@@ -103,8 +103,8 @@ class SimBackend:
         r = self.robot.tip_radius
         delta = r - float(h[0])
         u_max, v_max = self.surface.extent
-        inside = 0.0 <= uv[0, 0] <= u_max and 0.0 <= uv[0, 1] <= v_max
-        if delta <= 0.0 or not inside:
+        u, v = uv[0].tolist()
+        if delta <= 0.0 or not (0.0 <= u <= u_max and 0.0 <= v <= v_max):
             return np.zeros(3), p.copy(), 0.0, T
         n = np.asarray(self.surface.normal(uv), dtype=float)[0]
         k = float(np.asarray(self.tissue.stiffness_at(uv), dtype=float).reshape(-1)[0])

@@ -84,10 +84,19 @@ def _coeffs(s: float) -> tuple[float, float, float, float, float]:
     return c0, c1, c2, d0, d1
 
 
+def _c0_c1(s: float) -> tuple[float, float]:
+    """(c0, c1) of `_coeffs` alone, the same floats: all a pose needs."""
+    if s < _S_SERIES:
+        return (1.0 - s / 6.0 + s * s / 120.0 - s ** 3 / 5040.0,
+                0.5 - s / 24.0 + s * s / 720.0 - s ** 3 / 40320.0)
+    phi = math.sqrt(s)
+    return math.sin(phi) / phi, (1.0 - math.cos(phi)) / s
+
+
 def _pose(a: float, b: float, length: float) -> np.ndarray:
     """Segment end-disk pose (4x4) from floats; R = I + c0 K + c1 K^2, K = hat(b, a, 0)."""
     s = a * a + b * b
-    c0, c1, _, _, _ = _coeffs(s)
+    c0, c1 = _c0_c1(s)
     ab = c1 * a * b
     return np.array([[1.0 - c1 * a * a, ab, c0 * a, length * c1 * a],
                      [ab, 1.0 - c1 * b * b, -c0 * b, -length * c1 * b],

@@ -49,7 +49,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from robots.continuum import ContinuumChain, ContinuumSegment, _coeffs
+from robots.continuum import ContinuumChain, ContinuumSegment, _c0_c1, _coeffs
 from robots.errors import JointLimitError, ModelError
 from robots.load import add_capsule, add_sphere, check_robot, copy_geometry
 from robots.robot import Robot
@@ -211,10 +211,18 @@ class IrepRobot(Robot):
     # ------------------------------------------------------------------ input
     def _q(self, q: np.ndarray) -> np.ndarray:
         q = np.asarray(q, dtype=float)
-        if q.shape != (6,) or not all(map(math.isfinite, q.tolist())):
+        self._values(q)
+        return q
+
+    @staticmethod
+    def _values(q: np.ndarray) -> list[float]:
+        """The joint vector as 6 Python floats; JointLimitError unless 6 finite numbers."""
+        arr = np.asarray(q, dtype=float)
+        values = arr.tolist() if arr.shape == (6,) else None
+        if values is None or not all(map(math.isfinite, values)):
             raise JointLimitError(f"IREP joint vector must be 6 finite numbers {JOINT_NAMES} "
                                   f"(m, rad, rad...); got {q!r}")
-        return q
+        return values
 
     # ------------------------------------------------------------------ exact model
     def fk(self, q: np.ndarray) -> np.ndarray:
@@ -226,18 +234,18 @@ class IrepRobot(Robot):
         chaining 4x4 numpy products costs several times more (the servo loop calls this
         about three times per control tick).
         """
-        ins, roll, a1, b1, a2, b2 = self._q(q).tolist()
+        ins, roll, a1, b1, a2, b2 = self._values(q)
         (L1, L2), stub = self.params.segment_lengths, self.params.stub_length
         # segment 1: rotation rows (x.., y.., z..) and end-disk position
         s = a1 * a1 + b1 * b1
-        c0, c1 = _coeffs(s)[:2]
+        c0, c1 = _c0_c1(s)
         xx, xy, xz = 1.0 - c1 * a1 * a1, c1 * a1 * b1, c0 * a1
         yx, yy, yz = xy, 1.0 - c1 * b1 * b1, -c0 * b1
         zx, zy, zz = -xz, -yz, 1.0 - c1 * s
         px, py, pz = L1 * c1 * a1, -L1 * c1 * b1, L1 * c0
         # segment 2 in segment 1's end-disk frame
         s = a2 * a2 + b2 * b2
-        c0, c1 = _coeffs(s)[:2]
+        c0, c1 = _c0_c1(s)
         uxx, uxy, uxz = 1.0 - c1 * a2 * a2, c1 * a2 * b2, c0 * a2
         uyy, uyz = 1.0 - c1 * b2 * b2, -c0 * b2
         uzx, uzy, uzz = -uxz, -uyz, 1.0 - c1 * s
@@ -320,7 +328,7 @@ class IrepRobot(Robot):
         Row j is the linearisation scaled by 1 / (2 phi_max): (a_j da_j + b_j db_j) / phi_max
         <= (phi_max^2 - a_j^2 - b_j^2) / (2 phi_max), a unit-norm row on the disc's rim.
         """
-        a1, b1, a2, b2 = self._q(q)[2:].tolist()
+        a1, b1, a2, b2 = self._values(q)[2:]
         pm = self.params.phi_max
         G = np.zeros((2, 6))
         G[0, 2], G[0, 3], G[1, 4], G[1, 5] = a1 / pm, b1 / pm, a2 / pm, b2 / pm
