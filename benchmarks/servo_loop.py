@@ -7,6 +7,12 @@ the MCAP log on, and reports the achieved rate and the period error |dt - T| (p5
 max). Anchor, same run: the same loop paced by time.sleep alone (no final spin).
 Target: the nominal rate held and p99 period error < 0.5 ms.
 
+Beside the jitter (which other load on the machine moves), the CPU cost of one tick is
+measured directly: the loop body of the dry run (servo_jp, measured_js, measured_cf, one
+simulated control tick with the safety monitor and the log) on a simulated clock, so
+nothing waits; the median over the ticks of the servo thread's CPU time, and the log
+writer thread's CPU time per tick (the two share the interpreter lock).
+
     .venv/bin/python benchmarks/servo_loop.py [--quick] [--runs N] [--seconds S]
 """
 import os
@@ -16,13 +22,15 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import argparse  # noqa: E402
+import gc  # noqa: E402
 import json  # noqa: E402
 import tempfile  # noqa: E402
+import time  # noqa: E402
 from types import SimpleNamespace  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from hw_interfaces import HardwareError, WallClock, connect, dry_run  # noqa: E402
+from hw_interfaces import HardwareError, SimClock, WallClock, connect, dry_run  # noqa: E402
 from hw_interfaces.clock import request_realtime_priority  # noqa: E402
 from hw_interfaces.dryrun import resample  # noqa: E402
 
@@ -35,9 +43,11 @@ class UniformTissue:
         return np.full(len(uv), self.k)
 
 
-def trajectory(arm, seconds: float):
-    """A lifted palpation line across the chart centre, else a smooth synthetic one."""
-    r = arm.robot
+def trajectory(platform: str, seconds: float):
+    """A lifted palpation line across the chart centre, else a smooth synthetic one, at
+    the platform's servo rate and at most `seconds` long. Returns (trajectory, source)."""
+    arm = connect(platform)
+    r, T = arm.robot, arm.period
     src = "lift_path"
     try:
         from robots.lift import lift_path
@@ -47,29 +57,68 @@ def trajectory(arm, seconds: float):
         t, q = tr.t, tr.q
     except Exception as exc:  # noqa: BLE001 - report and fall back
         src = f"synthetic ({type(exc).__name__})"
-        t = np.arange(int(seconds / arm.period) + 1) * arm.period
+        t = np.arange(int(seconds / T) + 1) * T
         amp = np.minimum(0.01 * (r.q_max - r.q_min), 0.2 * r.v_max / (np.pi * 0.5))
         q = r.q_home + amp * (1 - np.cos(2 * np.pi * 0.5 * t))[:, None] / 2
-    if abs(np.diff(t[:2])[0] - arm.period) > 1e-9:
-        q = resample(t, q, arm.period)
-        t = t[0] + arm.period * np.arange(len(q))
-    m = min(len(t), int(seconds / arm.period) + 1)
+    finally:
+        arm.close()
+    if abs(np.diff(t[:2])[0] - T) > 1e-9:
+        q = resample(t, q, T)
+        t = t[0] + T * np.arange(len(q))
+    m = min(len(t), int(seconds / T) + 1)
     return SimpleNamespace(t=t[:m], q=q[:m]), src
 
 
-def one_run(platform: str, seconds: float, spin_margin: float, log_dir: str):
+def one_run(platform: str, traj, spin_margin: float, log_dir: str):
+    """One wall-clock dry run of `traj` (the DryRunReport, or None if it failed before
+    streaming)."""
     clock = WallClock(spin_margin=spin_margin)
     arm = connect(platform, tissue=UniformTissue(400.0), clock=clock,
                   log=os.path.join(log_dir, f"{platform}_{spin_margin}.mcap"))
-    src = "?"
     try:
         with arm:
-            traj, src = trajectory(arm, seconds)
-            rep = dry_run(arm, traj)
+            return dry_run(arm, traj)
     except HardwareError as exc:  # e.g. homing or the approach move stopped by a stall
         print(f"  {platform}: run failed before streaming: {type(exc).__name__}: {exc}")
-        return None, src
-    return rep, src
+        return None
+
+
+def tick_cost(platform: str, traj, log_dir: str, n_max: int = 3000) -> tuple[float, float]:
+    """(median CPU s of the servo thread per tick, log writer CPU s per tick): the dry
+    run's loop body over (up to `n_max` samples of) `traj` on a simulated clock, with the
+    log on and the garbage collector off. The GIL switch interval is the default 5 ms (not
+    the dry run's 0.1 ms): a loop that never sleeps would otherwise hand the lock to the
+    writer thread several times a tick, and each handoff costs both threads CPU that a
+    paced loop, which sleeps most of the period while the writer works, does not pay."""
+    arm = connect(platform, tissue=UniformTissue(400.0), clock=SimClock(),
+                  log=os.path.join(log_dir, f"{platform}_cost.mcap"))
+    with arm:
+        q = traj.q[:n_max]
+        arm.move_jp(q[0]).wait()
+        clock, T = arm.clock, arm.period
+        cpu = np.empty(len(q))
+        gc.collect()
+        gc.disable()
+        switch = sys.getswitchinterval()
+        sys.setswitchinterval(5e-3)
+        try:
+            arm.log.flush()
+            w0 = arm.log.writer_cpu_time
+            t0 = clock.now() + T
+            for k in range(len(q)):
+                c0 = time.thread_time()
+                clock.sleep_until(t0 + k * T)
+                arm.servo_jp(q[k])
+                arm.measured_js()
+                arm.measured_cf()
+                cpu[k] = time.thread_time() - c0
+            arm.log.flush()
+            writer = (arm.log.writer_cpu_time - w0) / len(q)
+        finally:
+            sys.setswitchinterval(switch)
+            gc.enable()
+        arm.hold()
+    return float(np.median(cpu)), writer
 
 
 def main() -> None:
@@ -88,12 +137,12 @@ def main() -> None:
     ok_all = True
     with tempfile.TemporaryDirectory() as d:
         for platform in ("ur5", "dvrk_psm", "irep"):
+            traj, src = trajectory(platform, seconds)
             ours, anchor = [], []
-            n_failed = 0
             for _ in range(runs):
-                rep, src = one_run(platform, seconds, 3e-4, d)
-                ours.append(rep)
-                anchor.append(one_run(platform, seconds, 0.0, d)[0])
+                ours.append(one_run(platform, traj, 3e-4, d))
+                anchor.append(one_run(platform, traj, 0.0, d))
+            tick_cpu, log_cpu = tick_cost(platform, traj, d)
             n_failed = sum(x is None for x in ours)
             ours = [x for x in ours if x is not None]
             anchor = [x for x in anchor if x is not None]
@@ -113,6 +162,7 @@ def main() -> None:
             fig["nominal_rate"] = ours[0].nominal_rate
             fig["completed"] = all(x.ok for x in ours) and n_failed == 0
             fig["trajectory"] = src
+            fig["tick_cpu"], fig["log_cpu"] = tick_cpu, log_cpu
             fig["pass"] = bool(fig["completed"]
                                and abs(fig["achieved_rate"] / fig["nominal_rate"] - 1) < 0.01
                                and fig["period_error_p99"] < 5e-4)
@@ -123,6 +173,7 @@ def main() -> None:
                   f"{fig['period_error_p50'] * 1e6:6.1f} us, p99 {fig['period_error_p99'] * 1e6:6.1f} us, "
                   f"max {fig['period_error_max'] * 1e6:7.1f} us | anchor (sleep only) p99 "
                   f"{fig['anchor_period_error_p99'] * 1e6:6.1f} us, ratio {fig['ratio']:.1f} | "
+                  f"tick CPU {tick_cpu * 1e6:5.1f} us + log writer {log_cpu * 1e6:5.1f} us | "
                   f"tracking {fig['max_tracking_error']:.2e}, tip {fig['max_tip_error'] * 1e3:.3f} mm, "
                   f"force {fig['max_force']:.2f} N [{src}] {'PASS' if fig['pass'] else 'FAIL'}")
     worst = max(out.values(), key=lambda f: f["period_error_p99"])
@@ -134,7 +185,9 @@ def main() -> None:
         "pass": bool(ok_all), "sched_fifo": rt, "load_average": os.getloadavg()[0],
         "platforms": {p: {"rate_hz": f["achieved_rate"], "p50_s": f["period_error_p50"],
                           "p99_s": f["period_error_p99"], "max_s": f["period_error_max"],
-                          "anchor_p99_s": f["anchor_period_error_p99"], "pass": f["pass"]}
+                          "anchor_p99_s": f["anchor_period_error_p99"],
+                          "tick_cpu_s": f.get("tick_cpu"), "log_cpu_s": f.get("log_cpu"),
+                          "pass": f["pass"]}
                       for p, f in out.items()}}))
 
 

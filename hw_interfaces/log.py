@@ -325,6 +325,18 @@ class McapLog:
                                         daemon=True)
         self._thread.start()
 
+    @property
+    def writer_cpu_time(self) -> float:
+        """CPU time (s) the writer thread has used so far, while the log is open (Linux;
+        0.0 where there is no per-thread clock, or once closed): what logging costs
+        beside the servo loop's own thread."""
+        if not self._thread.is_alive():
+            return 0.0
+        try:
+            return time.clock_gettime(time.pthread_getcpuclockid(self._thread.ident))
+        except (AttributeError, OSError, TypeError):
+            return 0.0
+
     def _channel(self, topic: str, schema: str) -> int:
         cid = self._channels.get(topic)
         if cid is None:
