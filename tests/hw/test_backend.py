@@ -8,8 +8,9 @@ from hw_interfaces import (BACKENDS, Backend, ConfigError, CRTKArm, SensorMount,
                            SimClock, SimParams, ToolCalibration, connect, register_backend)
 from hw_interfaces.calibration import rot_z
 from robots.load import load_robot
+from robots.scene import Scene
 
-from hwkit import UniformTissue, press_config, quintic_trajectory
+from hwkit import UniformTissue, ik_position, press_config, quintic_trajectory
 
 
 def test_unknown_platform_and_backend_list_the_valid_names():
@@ -109,3 +110,30 @@ def test_calibration_recovers_the_contact_wrench():
         w = ToolCalibration(mount, bias).tip_wrench(raw, T)
         np.testing.assert_allclose(w[:3], f, atol=1e-12)
         np.testing.assert_allclose(w[3:], np.cross(c - T[:3, 3], f), atol=1e-12)
+
+
+@pytest.mark.parametrize("curved", [False, True])
+def test_contact_model_follows_the_surface(curved):
+    """The simulator's contact (the flat patch in closed form, other surfaces through the
+    Surface API) is k * max(0, r - h) along the normal at the projected point."""
+    robot = load_robot("dvrk_psm")
+    scene = Scene.default(robot, curved=curved)
+    surf, k, r = scene.surface, 700.0, robot.tip_radius
+    sim = SimBackend(robot, SimClock(), period=1e-3, scene=scene, tissue=UniformTissue(k))
+    e = np.array(surf.extent)
+    rng = np.random.default_rng(2)
+    n_contact = 0
+    for uv in rng.uniform(0.1, 0.9, (20, 2)) * e:
+        for height in (r - 0.002, r - 0.0005, r + 0.001):  # pressed in, grazing, clear
+            p = surf.point(uv) + height * surf.normal(uv)
+            q = ik_position(robot, robot.q_home, p)
+            force, point, delta, T = sim.contact(q)
+            uv_p, h = surf.project(T[:3, 3][None])
+            n = surf.normal(uv_p)[0]
+            d = max(0.0, r - h[0])
+            assert delta == pytest.approx(d, abs=1e-15)
+            np.testing.assert_allclose(force, k * d * n, atol=1e-12)
+            if d > 0:
+                n_contact += 1
+                np.testing.assert_allclose(point, T[:3, 3] - r * n, atol=1e-15)
+    assert n_contact >= 20
