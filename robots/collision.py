@@ -19,6 +19,7 @@ approaches ``d_s`` exponentially and never crosses it (to first order).
 from __future__ import annotations
 
 import math
+from operator import mul, sub
 from typing import Sequence
 
 import numpy as np
@@ -44,6 +45,8 @@ class DistanceModel:
     ``compute(q)`` returns ``(d (m,), J (m, nq))`` with ``J = dd/dq`` of the robot's
     joint vector (through ``robot.pin_q_jacobian`` for coupled/continuum robots).
     An independent implementation lives in ``robots.scene`` (used to cross-check).
+    ``speed_bounds`` (m, nq) and ``tip_reach`` (m,) bound how fast each distance can
+    change (see ``CollisionBarrier``).
     """
 
     def __init__(self, robot: Robot, bodies: Sequence = (),
@@ -231,10 +234,12 @@ class CollisionBarrier:
     tip's body, ``fill`` given the tip Jacobian tightens reach_k to
     ``sum_j max_step_j (|J_lin[:, j]| + tip_reach_k)`` at the current q.
 
-    Broad phase (rigid robots): no pair's distance changes faster than
-    ``sum_j w_j |dq_j|`` (w the column maxima of ``speed_bounds``), so coal evaluates a
-    pair again only once the joint travel since its last evaluation could have brought
-    it within its activation distance; the other pairs give no row.
+    Broad phase (rigid robots): coal evaluates a pair again only once its robot
+    geometry may have moved far enough since its last evaluation to come within the
+    activation distance (a distance changes no more than the geometry moves); the other
+    pairs give no row. The motion is bounded by the joint travel ``sum_j w_j |dq_j|``
+    (w the column maxima of ``speed_bounds``) and, for tip-body pairs given the tip
+    pose, by the tip's own displacement ``|dp| + tip_reach_k |dR|_F / sqrt(2)``.
     """
 
     def __init__(self, distance_model: DistanceModel, margin: float = 0.005,
@@ -250,28 +255,30 @@ class CollisionBarrier:
         m = distance_model.n_pairs
         act = np.full(m, self.influence)
         self._step: list[float] = []
-        self._tip_pairs: list[tuple[int, float]] = []     # (pair, activation without the tip's motion)
+        # Tip-body pairs: (pair, tip_reach, activation before the tip's motion is added).
+        self._tip = [(k, float(r), np.inf) for k, r in enumerate(distance_model.tip_reach) if np.isfinite(r)]
         if max_step is not None:
             step = np.abs(np.asarray(max_step, dtype=float))
             # Joints that cannot move (max_step 0) add nothing, also where the bound is inf.
             reach = np.where(step > 0, distance_model.speed_bounds, 0.0) @ step
             act = np.minimum(act, self.margin + reach / self.gain)
             self._step = step.tolist()
-            # Tip-body pairs: activation d_s + (tip motion + tip_reach * sum(max_step)) / gain.
-            self._tip_pairs = [(k, self.margin + float(r * step.sum()) / self.gain)
-                               for k, r in enumerate(distance_model.tip_reach) if np.isfinite(r)]
+            self._tip = [(k, r, self.margin + r * float(step.sum()) / self.gain) for k, r, _ in self._tip]
         self.activation: list[float] = act.tolist()
         self._act = list(self.activation)    # this step's activation distances (m)
+        tips = {k for k, _, _ in self._tip}
+        self._others = [k for k in range(m) if k not in tips]
+        # Broad-phase state: motion since the start (m), and at each pair's last evaluation.
         w = distance_model.speed_bounds.max(axis=0) if m else np.zeros(0)
         self._w: list[float] | None = w.tolist() if np.all(np.isfinite(w)) else None
         self._q_last: list[float] | None = None
-        self._travel = 0.0                   # sum of w . |dq| over the q given to fill (m)
+        self._travel = 0.0                   # sum of w . |dq| over the q given to fill
+        self._T_last: tuple[list[float], list[float]] | None = None   # tip (R row-major, p)
+        self._shift = self._turn = 0.0       # sums of |dp| and |dR|_F / sqrt(2) of the tip pose
         self._d: list[float] = [np.inf] * m  # distance at each pair's last evaluation (m)
-        self._t_eval = [0.0] * m             # travel at that evaluation
-        self._t_next = [0.0] * m             # travel that may bring it within self.activation
+        self._at = [(0.0, 0.0, 0.0)] * m     # (travel, shift, turn) then
+        self._t_next = [0.0] * m             # travel that may bring a pair within self.activation
         self._cleared: tuple[np.ndarray, ...] = ()    # (G, h) the last fill left without rows
-        tips = {k for k, _ in self._tip_pairs}
-        self._others = [k for k in range(m) if k not in tips]
 
     @property
     def n_rows(self) -> int:
@@ -286,27 +293,30 @@ class CollisionBarrier:
         return G, h
 
     def fill(self, q: np.ndarray, G: np.ndarray, h: np.ndarray, kinematics: bool = True,
-             inf: float = np.inf, tip_jacobian: np.ndarray | None = None) -> None:
+             inf: float = np.inf, tip_pose: np.ndarray | None = None,
+             tip_jacobian: np.ndarray | None = None) -> None:
         """Write the rows into G (m, nq) and h (m,) in place (h = ``inf`` for inactive pairs).
 
         ``kinematics=False`` reuses the kinematics already computed into
-        ``distance_model.data`` for this q (the IK shares one pass with the tip task);
-        ``tip_jacobian`` (6, nq) [linear; angular] at q tightens the activation distances
-        of the pairs on the tip's body. G and h left without rows by the previous call are
-        not rewritten when passed again without rows (the caller must not change them).
+        ``distance_model.data`` for this q (the IK shares one pass with the tip task).
+        ``tip_pose`` (4x4) and ``tip_jacobian`` (6, nq) [linear; angular] at q serve the
+        pairs on the tip's body (broad phase, activation distances). G and h left without
+        rows by the previous call are not rewritten when passed again without rows (the
+        caller must not change them in between).
         """
         dm = self.distance_model
         if kinematics:
             dm.kinematics(q)
         act = self._activation_now(tip_jacobian)
-        need = self._pairs_to_evaluate(q.tolist(), act)
-        m, d, t = self.n_rows, self._d, self._travel
+        need = self._pairs_to_evaluate(q.tolist(), tip_pose, act)
+        m, d = self.n_rows, self._d
         if len(need) > m // 2:              # coal once for all pairs, else pair by pair
             need = range(m)
-        for k, dk in zip(need, dm.raw_distances(None if len(need) == m else need)):
+        now = (self._travel, self._shift, self._turn)
+        for k, dk in zip(need, dm.raw_distances(None if len(need) == m else need) if need else ()):
             d[k] = dk
-            self._t_eval[k] = t
-            self._t_next[k] = t + dk - self.activation[k]
+            self._at[k] = now
+            self._t_next[k] = now[0] + dk - self.activation[k]
         rows = [k for k in need if d[k] < act[k]]
         if rows:
             g, d_s = self.gain, self.margin
@@ -324,30 +334,41 @@ class CollisionBarrier:
     def _activation_now(self, tip_jacobian: np.ndarray | None) -> list[float]:
         """Activation distances (m) for this step: tip-body pairs tightened by the tip's motion."""
         act, static = self._act, self.activation
-        if tip_jacobian is None or not self._tip_pairs:
-            for k, _ in self._tip_pairs:
+        if tip_jacobian is None or not self._step:
+            for k, _, _ in self._tip:
                 act[k] = static[k]
             return act
         # The tip point moves at most sum_j max_step_j |J_lin[:, j]| in this step.
-        jx, jy, jz = tip_jacobian[:3].tolist()
-        tip = sum([s * math.sqrt(x * x + y * y + z * z) for s, x, y, z in zip(self._step, jx, jy, jz)])
-        tip /= self.gain
-        for k, base in self._tip_pairs:
+        jx, jy, jz, *_ = tip_jacobian.tolist()
+        tip = sum(map(mul, self._step, map(math.hypot, jx, jy, jz))) / self.gain
+        for k, _, base in self._tip:
             a = base + tip
             act[k] = a if a < static[k] else static[k]
         return act
 
-    def _pairs_to_evaluate(self, ql: list[float], act: list[float]) -> list[int]:
+    def _pairs_to_evaluate(self, ql: list[float], tip_pose: np.ndarray | None, act: list[float]) -> list[int]:
         """Broad phase: the pairs whose distance may now be below ``act`` (all on the first call)."""
         w, q_last = self._w, self._q_last
         self._q_last = ql
         if w is None or q_last is None:
+            self._T_last = None
             return list(range(self.n_rows))
-        self._travel = t = self._travel + sum([wj * abs(a - b) for wj, a, b in zip(w, ql, q_last)])
-        t_next, d, t_eval = self._t_next, self._d, self._t_eval
-        need = [k for k in self._others if t >= t_next[k]]
-        # Tip-body pairs against this step's activation distance.
-        return need + [k for k, _ in self._tip_pairs if d[k] - (t - t_eval[k]) < act[k]]
+        self._travel = t = self._travel + sum(map(mul, w, map(abs, map(sub, ql, q_last))))
+        need = [k for k in self._others if t >= self._t_next[k]]
+        if not self._tip:
+            return need
+        if tip_pose is None:                # tip motion unknown: evaluate the tip-body pairs
+            self._T_last = None
+            return need + [k for k, _, _ in self._tip]
+        (r0, r1, r2, x), (r3, r4, r5, y), (r6, r7, r8, z), _ = tip_pose.tolist()
+        T_last, self._T_last = self._T_last, ([r0, r1, r2, r3, r4, r5, r6, r7, r8], [x, y, z])
+        if T_last is None:
+            return need + [k for k, _, _ in self._tip]
+        # |x' - x| <= |p' - p| + |(R' - R) c| <= |dp| + |dR|_F |c| / sqrt(2) for x = p + R c.
+        self._shift = s = self._shift + math.dist(self._T_last[1], T_last[1])
+        self._turn = u = self._turn + math.dist(self._T_last[0], T_last[0]) / math.sqrt(2.0)
+        d, at = self._d, self._at
+        return need + [k for k, r, _ in self._tip if d[k] - (s - at[k][1]) - (u - at[k][2]) * r < act[k]]
 
     @property
     def last_distances(self) -> np.ndarray:
@@ -356,8 +377,11 @@ class CollisionBarrier:
         Exact for the pairs evaluated there (every pair within its activation distance);
         for the others the broad phase's lower bound (at least the activation distance).
         """
-        t = self._travel
-        return np.array([dk - (t - tk) for dk, tk in zip(self._d, self._t_eval)])
+        t, s, u = self._travel, self._shift, self._turn
+        d = [dk - (t - at[0]) for dk, at in zip(self._d, self._at)]
+        for k, r, _ in self._tip:
+            d[k] = max(d[k], self._d[k] - (s - self._at[k][1]) - (u - self._at[k][2]) * r)
+        return np.array(d)
 
     def check(self, q: np.ndarray, where: str = "") -> float:
         """Minimum distance at q; raises CollisionError if below the margin."""

@@ -167,6 +167,7 @@ def test_daqp_solver_follows_arrays_refilled_in_place():
 
 
 def test_speed_bounds_bound_the_distance_jacobian(setup):
+    """|dd_k/dq_j| <= speed_bounds[k, j] everywhere, and <= |J_tip_lin[:, j]| + tip_reach[k] at q."""
     robot, scene = setup
     dm = DistanceModel.from_scene(robot, scene)
     S = dm.speed_bounds
@@ -175,6 +176,10 @@ def test_speed_bounds_bound_the_distance_jacobian(setup):
         q = rng.uniform(robot.q_min, robot.q_max)
         _, J = dm.compute(q)
         assert np.all(np.abs(J) <= S + 1e-9)
+        tip_speed = np.linalg.norm(robot.jacobian(q)[:3], axis=0)
+        assert np.all(np.abs(J) <= tip_speed + dm.tip_reach[:, None] + 1e-9)
+    if robot.name != "irep":            # rigid: the tool's links are fixed to the tip's body
+        assert np.isfinite(dm.tip_reach).sum() >= 2
     if robot.name == "ur5":     # rigid: finite, and zero for joints that do not move a link
         assert np.all(np.isfinite(S)) and S[0, 1:].max() == 0.0
 
@@ -200,3 +205,40 @@ def test_pairs_beyond_their_activation_distance_do_not_change_the_step():
         left_out += int(np.sum((d < 0.05) & (d >= np.array(pruned.barrier.activation))))
         q = q + dq
     assert left_out > 0 and min(pruned.barrier.activation) < 0.05
+
+
+def test_broad_phase_gives_the_rows_of_a_full_evaluation(setup):
+    """Along straight full-speed moves (and jumps) near the scene, the kept-alive barrier's rows
+    equal a fresh barrier's, which evaluates every pair; skipped pairs' distances are lower bounds."""
+    robot, scene = setup
+    dt = 1.0 / robot.servo_rate
+    kept = CollisionBarrier(DistanceModel.from_scene(robot, scene, gjk_tolerance=1e-10), margin=scene.margin,
+                            max_step=robot.v_max * dt)
+    dm = DistanceModel.from_scene(robot, scene, gjk_tolerance=1e-10)
+    uv = scene.surface.centre_uv
+    q = solve_ik(robot, scene, (scene.surface.point(uv) + robot.tip_radius * scene.surface.normal(uv),
+                                -scene.surface.normal(uv)))
+    rng = np.random.default_rng(3)
+    n, with_rows, skipped = len(kept.activation), 0, 0
+    box = robot.v_max * dt
+    for i in range(400):
+        if i % 40 == 0:      # full speed towards / away from the surface plus a random part, or a jump
+            toward = (-1.0) ** (i // 40) * scene.surface.normal(uv)
+            u = np.linalg.pinv(robot.jacobian(q)[:3]) @ toward + rng.uniform(-1, 1, robot.nq) * 0.5
+            u *= np.min(box / np.maximum(np.abs(u), 1e-12))
+            q = q + (20.0 if i % 120 == 100 else 0.0) * u
+        q = np.clip(q + u, robot.q_min, robot.q_max)
+        T, J = robot.fk(q).copy(), robot.jacobian(q)
+        G, h = np.zeros((n, robot.nq)), np.empty(n)
+        kept.fill(q, G, h, tip_pose=T, tip_jacobian=J)
+        fresh = CollisionBarrier(dm, margin=scene.margin, max_step=robot.v_max * dt)
+        G_ref, h_ref = np.zeros((n, robot.nq)), np.empty(n)
+        fresh.fill(q, G_ref, h_ref, tip_pose=T, tip_jacobian=J)
+        np.testing.assert_allclose(h, h_ref, atol=1e-9)
+        np.testing.assert_allclose(G, G_ref, atol=1e-9)
+        d = dm.distances(q)
+        assert np.all(kept.last_distances <= d + 1e-9)
+        with_rows += bool(np.isfinite(h).any())
+        skipped += int(np.sum(kept.last_distances < d - 1e-9))
+    if robot.name == "ur5":          # 18 pairs, most far away: some rows, and pairs left out
+        assert with_rows > 0 and skipped > 0
