@@ -373,6 +373,14 @@ class McapLog:
         self._queue.put((topic, schema, t, values))
         self.n_messages += 1
 
+    def write_many(self, messages: list[tuple[str, str, float, tuple]]) -> None:
+        """Several `write_values` messages, (topic, schema, t, values) each, in one queue
+        item (a servo tick's readings: one handoff to the writer thread, not three)."""
+        if self.closed:
+            return
+        self._queue.put(messages)
+        self.n_messages += len(messages)
+
     def _encode(self, schema: str, t: float, fields: Union[dict[str, Any], tuple]) -> tuple[int, bytes]:
         """(log time ns, JSON bytes) of one queued message."""
         ns = self._epoch_ns + int(round(t * 1e9))
@@ -386,8 +394,8 @@ class McapLog:
         return ns, json.dumps(fields, separators=(",", ":"), check_circular=False).encode()
 
     def _run(self) -> None:
-        """The writer thread: encode, add, flush by count or age; a threading.Event in
-        the queue is a flush request, None the end."""
+        """The writer thread: encode, add, flush by count or age. Queue items: a message
+        tuple, a list of them, a threading.Event (a flush request) or None (the end)."""
         while True:
             try:
                 item = self._queue.get(timeout=self.flush_interval)
@@ -399,13 +407,19 @@ class McapLog:
                 self._flush_now()
                 item.set()
                 continue
-            if item is not _TICK:
-                topic, schema, t, fields = item
+            if item is _TICK:
+                messages = ()
+            elif isinstance(item, list):
+                messages = item
+            else:
+                messages = (item,)
+            for topic, schema, t, fields in messages:
                 ns, data = self._encode(schema, t, fields)
                 self._writer.add_message(self._channel(topic, schema), ns, data)
                 self._pending += 1
-            if self._pending and (self._pending >= self.flush_messages
-                                  or time.perf_counter() - self._last_flush > self.flush_interval):
+                if self._pending >= self.flush_messages:
+                    self._flush_now()
+            if self._pending and time.perf_counter() - self._last_flush > self.flush_interval:
                 self._flush_now()
 
     def _flush_now(self) -> None:

@@ -296,11 +296,12 @@ class SafetyLayer:
                 "robot's limits", t, joint=j), pending=False)
         G, h = r.config_constraints(q_ref)
         if G.size:
-            excess = G @ np.array(dq) - h
-            if np.count_nonzero(excess > 1e-9):
+            excess = max(sum(map(operator.mul, row, dq)) - hi
+                         for row, hi in zip(G.tolist(), h.tolist()))
+            if excess > 1e-9:
                 raise self._trip(ConfigLimitStop(
                     f"command violates {r.name}'s configuration constraints (G dq <= h) by "
-                    f"{float(excess.max()):.3g}; refused and held", t), pending=False)
+                    f"{excess:.3g}; refused and held", t), pending=False)
         self._v_cmd = v
 
     def send_joint_command(self, q: object, source: str = "user") -> np.ndarray:
@@ -471,9 +472,9 @@ class SafetyLayer:
     def _log_tick(self, tick: Tick, T_tip: np.ndarray, w: np.ndarray) -> None:
         """The tick's joints, tip pose and calibrated wrench, queued as plain values (the
         log's writer thread encodes them)."""
-        log, topics, t, frame = self.log, self._topics, tick.t, self._frame_id
-        log.write_values(topics["measured_js"], "palpate.JointState", t, self.robot.joint_names,
-                         tick.q.tolist(), tick.qd.tolist())
-        log.write_values(topics["measured_cp"], "foxglove.PoseInFrame", t, frame, T_tip.tolist())
-        log.write_values(topics["measured_cf"], "palpate.Wrench", t, frame, w.tolist(),
-                         tick.wrench.tolist())
+        topics, t, frame = self._topics, tick.t, self._frame_id
+        self.log.write_many([
+            (topics["measured_js"], "palpate.JointState", t,
+             (self.robot.joint_names, tick.q.tolist(), tick.qd.tolist())),
+            (topics["measured_cp"], "foxglove.PoseInFrame", t, (frame, T_tip.tolist())),
+            (topics["measured_cf"], "palpate.Wrench", t, (frame, w.tolist(), tick.wrench.tolist()))])

@@ -4,7 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hw_interfaces import (AccelerationLimitStop, CommandError, EStopStop, ForceCapStop,
+from hw_interfaces import (AccelerationLimitStop, CommandError, ConfigLimitStop, EStopStop,
+                           ForceCapStop,
                            JointLimitStop, MotionTimeout, NonFiniteCommandStop,
                            OperatingState, SafetyStop, StateError, VelocityLimitStop,
                            WatchdogStop, WorkspaceStop, connect, dry_run, read_log)
@@ -179,6 +180,22 @@ def test_velocity_and_acceleration_stops(platform, tmp_path):
         with pytest.raises(AccelerationLimitStop, match="a_max"):
             arm.servo_jp(q + step)
         _assert_stopped_and_logged(arm, tmp_path / "log.mcap", AccelerationLimitStop)
+
+
+def test_irep_bending_beyond_its_disc_is_a_config_limit_stop(tmp_path):
+    room = (np.full(3, -1.0), np.full(3, 1.0))  # a workspace box that does not interfere
+    with _arm("irep", tmp_path, workspace=room) as arm:
+        r, pm = arm.robot, arm.robot.params.phi_max
+        q0, _ = arm.measured_js()
+        q1 = q0.copy()
+        q1[2] = q1[3] = 0.95 * pm  # inside the box limits, bending 1.34 phi_max
+        with pytest.raises(ConfigLimitStop, match="configuration constraints"):
+            for q in quintic_trajectory(q0, q1, r, arm.period, fraction=0.2).q:
+                arm.servo_jp(q)
+                arm.clock.sleep(arm.period)
+        q_sent, _ = arm.setpoint_js()
+        assert pm - 0.01 < np.hypot(q_sent[2], q_sent[3]) <= pm + 1e-6  # stopped at the rim
+        _assert_stopped_and_logged(arm, tmp_path / "log.mcap", ConfigLimitStop)
 
 
 def test_non_finite_command_stop(platform, tmp_path):
