@@ -31,7 +31,7 @@ import pinocchio as pin
 
 from .collision import CollisionBarrier, DistanceModel
 from .errors import CollisionError, UnreachableError
-from .limits import ConfigLimit, JointPositionLimit, JointVelocityLimit
+from .limits import ConfigLimit, JointPositionLimit, JointVelocityLimit, StepBox
 from .robot import Robot
 from .tasks import AxisTask, PositionTask, PostureTask, RollTask
 
@@ -168,6 +168,7 @@ class DiffIK:
         self.damping = float(damping)
         self.position_limit = JointPositionLimit(robot, margin=limit_margin)
         self.velocity_limit = JointVelocityLimit(robot, self.dt)
+        self.step_box = StepBox(self.position_limit, self.velocity_limit)
         self.config_limit = ConfigLimit(robot)
         self.barrier: CollisionBarrier | None = None
         if scene is not None or distance_model is not None:
@@ -203,14 +204,6 @@ class DiffIK:
         self._lo, self._hi = self._bounds[0], self._bounds[1]
         self._box = self._bounds[:, :n]
         self._G_barrier, self._h_barrier = self._G[r:], self._hi[n + r:]
-        # Box: position limits (rows lo, hi) within the velocity limits.
-        self._lim = np.vstack([self.position_limit.lo, self.position_limit.hi])
-        self._v_lo, self._v_hi = self.velocity_limit.bounds(robot.q_home)
-        # Joint positions from which a full velocity step stays within the position limits:
-        # there the box is the velocity limits alone (kept from step to step, not rewritten).
-        self._free_lo = (self.position_limit.lo + self._v_hi).tolist()
-        self._free_hi = (self.position_limit.hi - self._v_hi).tolist()
-        self._box_is_velocity = False
         self.set_posture_weight(posture_weight)
         self._z_target = (0.0, 0.0, -1.0)
         # Rigid robots (q = Pinocchio q): one kinematics pass serves the tip and the dampers.
@@ -312,17 +305,7 @@ class DiffIK:
         T, J = self._pose_jacobian(q)
         self.T = T
         self._fill_cost(q, ql, T, J)
-        # Box: position limits clamped into the velocity limits (never an empty interval).
-        box = self._box
-        if all([a <= x <= b for a, x, b in zip(self._free_lo, ql, self._free_hi)]):
-            if not self._box_is_velocity:
-                box[0], box[1] = self._v_lo, self._v_hi
-                self._box_is_velocity = True
-        else:
-            np.subtract(self._lim, q, out=box)
-            np.maximum(box, self._v_lo, out=box)
-            np.minimum(box, self._v_hi, out=box)
-            self._box_is_velocity = False
+        self.step_box.fill(q, ql, self._box)
         n, r = self._n, self.config_limit.n_rows
         G, lo, hi = self._G, self._lo, self._hi
         if r:

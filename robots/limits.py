@@ -11,7 +11,7 @@ import numpy as np
 
 from .robot import Robot
 
-__all__ = ["JointPositionLimit", "JointVelocityLimit", "ConfigLimit"]
+__all__ = ["JointPositionLimit", "JointVelocityLimit", "StepBox", "ConfigLimit"]
 
 
 class JointPositionLimit:
@@ -38,6 +38,39 @@ class JointVelocityLimit:
 
     def bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return self._lb, self._ub
+
+
+class StepBox:
+    """The box of a joint step: the position limit's bounds clamped into the velocity limit's
+    (never an empty interval: a joint outside its limits moves back at most at v_max).
+
+    ``fill(q, ql, box)`` writes [lb; ub] into ``box`` (2, nq) in place. Where a full
+    velocity step in either direction stays within the position limits the box is the
+    velocity limits alone; it is then written only once, not on every step.
+    """
+
+    def __init__(self, position: JointPositionLimit, velocity: JointVelocityLimit) -> None:
+        self._g = position.gain
+        self._lim = np.vstack([position.lo, position.hi])
+        self._v_lo, self._v_hi = velocity.bounds(position.lo)
+        # g (lo - q) <= -v and g (hi - q) >= v  <=>  lo + v / g <= q <= hi - v / g
+        self._free_lo = (position.lo + self._v_hi / self._g).tolist()
+        self._free_hi = (position.hi - self._v_hi / self._g).tolist()
+        self._velocity_only: np.ndarray | None = None     # the box holding just the velocity limits
+
+    def fill(self, q: np.ndarray, ql: list[float], box: np.ndarray) -> None:
+        """Box (2, nq) of the step at q (``ql``: q as a list of floats)."""
+        if all([a <= x <= b for a, x, b in zip(self._free_lo, ql, self._free_hi)]):
+            if self._velocity_only is not box:
+                box[0], box[1] = self._v_lo, self._v_hi
+                self._velocity_only = box
+            return
+        np.subtract(self._lim, q, out=box)
+        if self._g != 1.0:
+            box *= self._g
+        np.maximum(box, self._v_lo, out=box)
+        np.minimum(box, self._v_hi, out=box)
+        self._velocity_only = None
 
 
 class ConfigLimit:
