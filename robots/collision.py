@@ -293,14 +293,15 @@ class CollisionBarrier:
         return G, h
 
     def fill(self, q: np.ndarray, G: np.ndarray, h: np.ndarray, kinematics: bool = True,
-             inf: float = np.inf, tip_pose: np.ndarray | None = None,
+             inf: float = np.inf, tip_pose: np.ndarray | Sequence[Sequence[float]] | None = None,
              tip_jacobian: np.ndarray | None = None) -> None:
         """Write the rows into G (m, nq) and h (m,) in place (h = ``inf`` for inactive pairs).
 
         ``kinematics=False`` reuses the kinematics already computed into
         ``distance_model.data`` for this q (the IK shares one pass with the tip task).
-        ``tip_pose`` (4x4) and ``tip_jacobian`` (6, nq) [linear; angular] at q serve the
-        pairs on the tip's body (broad phase, activation distances). G and h left without
+        ``tip_pose`` (4x4, an array or its ``tolist()``) and ``tip_jacobian`` (6, nq)
+        [linear; angular] at q serve the pairs on the tip's body (broad phase, activation
+        distances). G and h left without
         rows by the previous call are not rewritten when passed again without rows (the
         caller must not change them in between).
         """
@@ -346,7 +347,8 @@ class CollisionBarrier:
             act[k] = a if a < static[k] else static[k]
         return act
 
-    def _pairs_to_evaluate(self, ql: list[float], tip_pose: np.ndarray | None, act: list[float]) -> list[int]:
+    def _pairs_to_evaluate(self, ql: list[float], tip_pose: np.ndarray | Sequence[Sequence[float]] | None,
+                           act: list[float]) -> list[int]:
         """Broad phase: the pairs whose distance may now be below ``act`` (all on the first call)."""
         w, q_last = self._w, self._q_last
         self._q_last = ql
@@ -360,7 +362,8 @@ class CollisionBarrier:
         if tip_pose is None:                # tip motion unknown: evaluate the tip-body pairs
             self._T_last = None
             return need + [k for k, _, _ in self._tip]
-        (r0, r1, r2, x), (r3, r4, r5, y), (r6, r7, r8, z), _ = tip_pose.tolist()
+        (r0, r1, r2, x), (r3, r4, r5, y), (r6, r7, r8, z), _ = (
+            tip_pose.tolist() if isinstance(tip_pose, np.ndarray) else tip_pose)
         T_last, self._T_last = self._T_last, ([r0, r1, r2, r3, r4, r5, r6, r7, r8], [x, y, z])
         if T_last is None:
             return need + [k for k, _, _ in self._tip]

@@ -42,12 +42,18 @@ _INF = 1e30   # "no bound" for DAQP (and OSQP)
 
 def as_target(target) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """(p (3,), z (3,) unit, x (3,) or None) from a 4x4 pose or a (p, z_axis) pair (base frame, m)."""
+    p, z, x = _parse_target(target)
+    return p, np.array(z), x
+
+
+def _parse_target(target) -> tuple[np.ndarray, tuple[float, float, float], np.ndarray | None]:
+    """``as_target`` with the unit z axis as three floats."""
     if isinstance(target, np.ndarray) and target.shape == (4, 4):
         T = np.asarray(target, float)
         if not np.all(np.isfinite(T)):
             raise ValueError("IK target pose contains NaN/inf: pass a finite 4x4 pose")
-        z = T[:3, 2] / np.linalg.norm(T[:3, 2])
-        return T[:3, 3].copy(), z, T[:3, 0].copy()
+        z0, z1, z2 = (T[:3, 2] / np.linalg.norm(T[:3, 2])).tolist()
+        return T[:3, 3].copy(), (z0, z1, z2), T[:3, 0].copy()
     try:
         p, z = target
         p = np.asarray(p, dtype=float)
@@ -62,7 +68,7 @@ def as_target(target) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     nz = math.sqrt(z0 * z0 + z1 * z1 + z2 * z2)
     if not (nz > 1e-12 and math.isfinite(nz) and math.isfinite(p0 + p1 + p2)):
         raise ValueError(f"IK target must be finite with a non-zero z axis, got p={p}, z={z}")
-    return p, z / nz, None
+    return p, (z0 / nz, z1 / nz, z2 / nz), None
 
 
 class DaqpSolver:
@@ -224,10 +230,10 @@ class DiffIK:
     # ------------------------------------------------------------------ targets
     def set_target(self, target) -> None:
         """Target: a 4x4 tip pose, or (p (3,), z_axis (3,)) in the base frame (m)."""
-        p, z, x = as_target(target)
+        p, z, x = _parse_target(target)
         self.position.target = p
-        self.axis.target = z
-        self._z_target = tuple(z.tolist())
+        self.axis.target = np.array(z)
+        self._z_target = z
         self._use_roll = x is not None and self.roll.weight > 0
         if x is not None:
             self.roll.target = x
@@ -251,10 +257,11 @@ class DiffIK:
             self.barrier.distance_model.kinematics(q)
         return rob.fk(q).copy(), rob.jacobian(q)
 
-    def _fill_cost(self, q: np.ndarray, ql: list[float], T: np.ndarray, J: np.ndarray) -> None:
-        """H = A^T A and f = -A^T b of the tasks at q (``ql`` = q as a list; tip pose T,
-        Jacobian J), in place."""
-        (_, _, z0, p0), (_, _, z1, p1), (_, _, z2, p2), _ = T.tolist()
+    def _fill_cost(self, q: np.ndarray, ql: list[float], T: np.ndarray, Tl: list[list[float]],
+                   J: np.ndarray) -> None:
+        """H = A^T A and f = -A^T b of the tasks at q (tip pose T, Jacobian J; ``ql``, ``Tl``:
+        q and T as lists), in place."""
+        (_, _, z0, p0), (_, _, z1, p1), (_, _, z2, p2), _ = Tl
         # Tool axis: rotate z towards z* by the angle between them, about unit(z x z*).
         t0, t1, t2 = self._z_target
         c0, c1, c2 = z1 * t2 - z2 * t1, z2 * t0 - z0 * t2, z0 * t1 - z1 * t0
@@ -304,7 +311,8 @@ class DiffIK:
         ql = q.tolist()
         T, J = self._pose_jacobian(q)
         self.T = T
-        self._fill_cost(q, ql, T, J)
+        Tl = T.tolist()
+        self._fill_cost(q, ql, T, Tl, J)
         self.step_box.fill(q, ql, self._box)
         n, r = self._n, self.config_limit.n_rows
         G, lo, hi = self._G, self._lo, self._hi
@@ -312,7 +320,7 @@ class DiffIK:
             G[:r], hi[n:n + r] = self.config_limit.rows(q)
         if self.barrier is not None:
             self.barrier.fill(q, self._G_barrier, self._h_barrier, kinematics=False, inf=_INF,
-                              tip_pose=T, tip_jacobian=J)
+                              tip_pose=Tl, tip_jacobian=J)
         dq = self.solver.solve(self._H, self._f, G, lo, hi)
         if dq is None and self.barrier is not None:
             # Inside the margin and cannot recover at once: only forbid getting closer.
