@@ -4,6 +4,10 @@
 150 mm, clipped at 0, max 5) x 60 probes, random start; inference GP length-scale 15 mm,
 sf 1, sn 0.01; tau 1, theta 0.8; the clean 10 x 10 tiling of regions. Mean recall and
 standard error at 10/20/30/60 probes for all five algorithms, beside the published table.
+Probes carry force noise (default sd 0.03 N). Same-run anchor: the original code's
+AAS look-ahead (`ORIGINAL`: prior predictive variance cached forever) on the same
+ground truths, with the paired difference; AAS is also run with the paper's
+noise-free probes.
 
     python benchmarks/recall_discrete.py [--runs 100] [--quick] [--noise 0.03]
 """
@@ -29,11 +33,29 @@ PUBLISHED = {"aas": (0.423, 0.782, 0.933, 0.993), "lse": (0.312, 0.585, 0.789, 0
 AT = (10, 20, 30, 60)
 
 
+#: The original MATLAB AAS look-ahead: the prior predictive variance cached forever
+#: (exploration 1) and the reporting GP's own predictive. The same-run anchor.
+ORIGINAL = {"exploration": 1.0, "predictive": "fixed"}
+
+
 def one(job):
-    alg, seed, noise, budget = job
+    alg, seed, noise, budget, acq = job
     res = pp.run_search(pp.Phantom.random(seed), alg, budget=budget, seed=seed,
-                        lengthscale=0.015, force_noise_sd=noise)
+                        lengthscale=0.015, force_noise_sd=noise, acquisition=acq)
     return res.recall, res.precision[-1]
+
+
+def run(pool, label: str, alg: str, noise: float, runs: int, acq: dict | None, out: dict) -> np.ndarray:
+    """Recall curves (runs, 60) of one algorithm; prints a row and fills `out`."""
+    rows = pool.map(one, [(alg, s, noise, max(AT), acq) for s in range(runs)])
+    R = np.array([r[0] for r in rows])
+    m, se = R.mean(0), R.std(0, ddof=1) / np.sqrt(runs)
+    cells = "".join(f"  {m[a - 1]:.3f}±{se[a - 1]:.3f} ({p:.3f})" for a, p in zip(AT, PUBLISHED[alg]))
+    print(f"{label:22s}{cells}   {np.mean([r[1] for r in rows]):.3f}")
+    for a in AT:
+        out[f"{label}@{a}"] = round(float(m[a - 1]), 3)
+        out[f"{label}@{a}_se"] = round(float(se[a - 1]), 3)
+    return R
 
 
 def main() -> None:
@@ -46,18 +68,20 @@ def main() -> None:
     runs = 5 if args.quick else args.runs
     t0 = time.perf_counter()
     out = {"benchmark": "recall_discrete", "runs": runs, "force_noise_sd": args.noise}
-    print(f"{'':8s}" + "".join(f"{'@' + str(a):>22s}" for a in AT) + "   precision@60")
+    print(f"{'':22s}" + "".join(f"{'@' + str(a):>22s}" for a in AT) + "   precision@60")
     with Pool(args.workers) as pool:
-        for alg in PUBLISHED:
-            rows = pool.map(one, [(alg, s, args.noise, max(AT)) for s in range(runs)])
-            R = np.array([r[0] for r in rows])
-            m, se = R.mean(0), R.std(0, ddof=1) / np.sqrt(runs)
-            cells = "".join(f"  {m[a - 1]:.3f}±{se[a - 1]:.3f} ({p:.3f})" for a, p in zip(AT, PUBLISHED[alg]))
-            print(f"{alg:8s}{cells}   {np.mean([r[1] for r in rows]):.3f}")
-            for a in AT:
-                out[f"{alg}@{a}"] = round(float(m[a - 1]), 3)
-                out[f"{alg}@{a}_se"] = round(float(se[a - 1]), 3)
-    print("(ours mean ± standard error, published in brackets)")
+        ours = {alg: run(pool, alg, alg, args.noise, runs, None, out) for alg in PUBLISHED}
+        orig = run(pool, "aas_original", "aas", args.noise, runs, ORIGINAL, out)
+        if args.noise > 0:
+            run(pool, "aas_noise_free", "aas", 0.0, runs, None, out)
+    print("(mean ± standard error over the same ground truths, published in brackets; aas_original:\n"
+          " the original code's look-ahead, the same-run anchor; aas_noise_free: the paper's exact probes)")
+    d = ours["aas"] - orig
+    dm, dse = d.mean(0), d.std(0, ddof=1) / np.sqrt(runs)
+    print("aas - aas_original (paired):" + "".join(f"  @{a}: {dm[a - 1]:+.3f}±{dse[a - 1]:.3f}" for a in AT))
+    for a in AT:
+        out[f"aas_minus_original@{a}"] = round(float(dm[a - 1]), 3)
+        out[f"aas_minus_original@{a}_se"] = round(float(dse[a - 1]), 3)
     aas = [out[f"aas@{a}"] for a in AT]
     out["aas_at_or_above_published"] = all(o >= p for o, p in zip(aas, PUBLISHED["aas"]))
     out["order_at_30"] = " > ".join(sorted(("aas", "lse", "unc", "ei"), key=lambda k: -out[f"{k}@30"]))
