@@ -7,9 +7,12 @@ microseconds on a desktop Linux (``time.sleep`` alone overshoots by 50-100 us).
 """
 from __future__ import annotations
 
+import gc
 import os
+import sys
 import time
-from typing import Protocol, runtime_checkable
+from contextlib import contextmanager
+from typing import Iterator, Protocol, runtime_checkable
 
 
 @runtime_checkable
@@ -77,6 +80,24 @@ class WallClock:
 
     def sleep(self, dt: float) -> None:
         self.sleep_until(self.now() + dt)
+
+
+@contextmanager
+def servo_section() -> Iterator[None]:
+    """Real-time hygiene while a loop streams at the servo rate: no garbage-collector
+    pauses (a full collection takes tens of milliseconds here, longer than the watchdog
+    allows) and a 0.1 ms GIL switch interval, so that another thread (the log writer)
+    never holds the servo loop for longer. Both are restored on exit; nesting is fine."""
+    gc_was = gc.isenabled()
+    gc.disable()
+    switch = sys.getswitchinterval()
+    sys.setswitchinterval(min(switch, 1e-4))
+    try:
+        yield
+    finally:
+        sys.setswitchinterval(switch)
+        if gc_was:
+            gc.enable()
 
 
 def request_realtime_priority(priority: int = 50) -> bool:

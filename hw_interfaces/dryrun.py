@@ -4,13 +4,12 @@ uses, and report how well the loop kept time and tracked.
 
 The loop is paced on the adapter's clock: a `WallClock` (connect(..., realtime=True))
 sleeps until 0.3 ms before each deadline and then spins; the garbage collector is
-paused during the loop. Each tick: wait for the deadline, read the tick time, send the
-setpoint (`servo_jp`), read the joints and the calibrated wrench.
+paused during the loop (`clock.servo_section`). Each tick: wait for the deadline, read
+the tick time, send the setpoint (`servo_jp`), read the joints and the calibrated wrench.
 """
 from __future__ import annotations
 
 import gc
-import sys
 import json
 from dataclasses import dataclass, field
 from typing import Any, Optional
@@ -18,6 +17,7 @@ from typing import Any, Optional
 import numpy as np
 
 from .base import Adapter
+from .clock import servo_section
 from .errors import CommandError, SafetyStop
 
 
@@ -113,35 +113,28 @@ def dry_run(adapter: Adapter, trajectory: Any, *, approach: bool = True,
     stop: Optional[SafetyStop] = None
     clock = adapter.clock
     k_done = 0
-    # Real-time hygiene for the whole streamed part (approach included): no garbage
-    # collector pauses, and a short GIL switch interval so the log writer thread never
-    # holds the servo loop for more than ~0.1 ms.
+    # Real-time hygiene for the whole streamed part (approach included), after a full
+    # collection now, while nothing streams yet.
     gc.collect()
-    gc_was = gc.isenabled()
-    gc.disable()
-    switch = sys.getswitchinterval()
-    sys.setswitchinterval(min(switch, 1e-4))
     approached = False
     try:
-        if gap > adapter.safety.config.rest_deadband:
-            adapter.move_jp(q[0]).wait()      # a stop here propagates, as before streaming
-        approached = True
-        t0 = clock.now() + T
-        for k in range(m):
-            clock.sleep_until(t0 + k * T)
-            ticks[k] = clock.now()
-            adapter.servo_jp(q[k])
-            q_meas[k], _ = adapter.measured_js()
-            wrench[k], _ = adapter.measured_cf()
-            k_done = k + 1
+        with servo_section():
+            if gap > adapter.safety.config.rest_deadband:
+                adapter.move_jp(q[0]).wait()      # a stop here propagates, as before streaming
+            approached = True
+            t0 = clock.now() + T
+            for k in range(m):
+                clock.sleep_until(t0 + k * T)
+                ticks[k] = clock.now()
+                adapter.servo_jp(q[k])
+                q_meas[k], _ = adapter.measured_js()
+                wrench[k], _ = adapter.measured_cf()
+                k_done = k + 1
     except SafetyStop as exc:
         if not approached:
             raise
         stop = exc
     finally:
-        sys.setswitchinterval(switch)
-        if gc_was:
-            gc.enable()
         try:
             if stop is None or not adapter.safety.retracting:
                 adapter.hold()

@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING, Optional
 import numpy as np
 from ruckig import InputParameter, Result, Ruckig, Trajectory
 
+from .clock import servo_section
 from .errors import CommandError, MotionCancelled, MotionTimeout
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -65,37 +66,17 @@ class MoveHandle:
         self.cancelled = True
 
     def wait(self, timeout: Optional[float] = None) -> "MoveHandle":
-        """Run the move to completion (or raise). Default timeout: 2 x duration + 2 s."""
+        """Run the move to completion (or raise). Default timeout: 2 x duration + 2 s.
+        The streaming runs in a `servo_section` (no garbage-collector pauses)."""
         a = self._adapter
         if self.done:
             return self
         if self.cancelled:
             raise MotionCancelled("move_jp was pre-empted by another command or a hold")
         timeout = 2.0 * self.duration + 2.0 if timeout is None else float(timeout)
-        clock, T = a.clock, a.period
-        t_start = clock.now()
-        t_next = t_start
         try:
-            while True:
-                if self.cancelled:
-                    raise MotionCancelled("move_jp was pre-empted by another command or a hold")
-                if clock.now() - t_start > timeout:
-                    a.hold()
-                    q, _ = a.measured_js()
-                    raise MotionTimeout(
-                        f"move_jp did not reach its goal within {timeout:.3f} s (planned "
-                        f"{self.duration:.3f} s); remaining error "
-                        f"{float(np.max(np.abs(q - self.q_goal))):.2e}; arm held")
-                if self._k < len(self.setpoints):
-                    a._servo(self.setpoints[self._k], "move")
-                    self._k += 1
-                else:
-                    q, _ = a.measured_js()
-                    if np.max(np.abs(q - self.q_goal)) <= self.settle_tol:
-                        break
-                    a._servo(self.q_goal, "move")
-                t_next += T
-                clock.sleep_until(t_next)
+            with servo_section():
+                self._stream(timeout)
         except BaseException:
             self.cancelled = True
             a._move_finished(self)
@@ -104,3 +85,31 @@ class MoveHandle:
         a._move_finished(self)
         a.safety.idle()
         return self
+
+    def _stream(self, timeout: float) -> None:
+        """Stream the remaining setpoints, then the goal until the arm settles on it
+        (MotionTimeout, the arm held, after `timeout` s of the adapter's clock)."""
+        a = self._adapter
+        clock, T = a.clock, a.period
+        t_start = clock.now()
+        t_next = t_start
+        while True:
+            if self.cancelled:
+                raise MotionCancelled("move_jp was pre-empted by another command or a hold")
+            if clock.now() - t_start > timeout:
+                a.hold()
+                q, _ = a.measured_js()
+                raise MotionTimeout(
+                    f"move_jp did not reach its goal within {timeout:.3f} s (planned "
+                    f"{self.duration:.3f} s); remaining error "
+                    f"{float(np.max(np.abs(q - self.q_goal))):.2e}; arm held")
+            if self._k < len(self.setpoints):
+                a._servo(self.setpoints[self._k], "move")
+                self._k += 1
+            else:
+                q, _ = a.measured_js()
+                if np.max(np.abs(q - self.q_goal)) <= self.settle_tol:
+                    return
+                a._servo(self.q_goal, "move")
+            t_next += T
+            clock.sleep_until(t_next)
