@@ -255,29 +255,34 @@ class CollisionBarrier:
         m = distance_model.n_pairs
         act = np.full(m, self.influence)
         self._step: list[float] = []
-        # Tip-body pairs: (pair, tip_reach, activation before the tip's motion is added).
-        self._tip = [(k, float(r), np.inf) for k, r in enumerate(distance_model.tip_reach) if np.isfinite(r)]
+        tip_pairs = [k for k, r in enumerate(distance_model.tip_reach) if np.isfinite(r)]
+        self._reach = np.where(np.isfinite(distance_model.tip_reach), distance_model.tip_reach, 0.0).tolist()
+        base = np.full(m, np.inf)            # tip-body pairs: activation before the tip's motion
         if max_step is not None:
             step = np.abs(np.asarray(max_step, dtype=float))
             # Joints that cannot move (max_step 0) add nothing, also where the bound is inf.
             reach = np.where(step > 0, distance_model.speed_bounds, 0.0) @ step
             act = np.minimum(act, self.margin + reach / self.gain)
             self._step = step.tolist()
-            self._tip = [(k, r, self.margin + r * float(step.sum()) / self.gain) for k, r, _ in self._tip]
+            base = self.margin + distance_model.tip_reach * step.sum() / self.gain
         self.activation: list[float] = act.tolist()
         self._act = list(self.activation)    # this step's activation distances (m)
-        tips = {k for k, _, _ in self._tip}
-        self._others = [k for k in range(m) if k not in tips]
-        # Broad-phase state: motion since the start (m), and at each pair's last evaluation.
+        # (pair, tip_reach, activation before the tip's motion, static activation)
+        self._tip = [(k, self._reach[k], float(base[k]), self.activation[k]) for k in tip_pairs]
+        self._others = [k for k in range(m) if k not in set(tip_pairs)]
+        # Broad-phase state: the motion so far and at each pair's last evaluation.
         w = distance_model.speed_bounds.max(axis=0) if m else np.zeros(0)
         self._w: list[float] | None = w.tolist() if np.all(np.isfinite(w)) else None
         self._q_last: list[float] | None = None
-        self._travel = 0.0                   # sum of w . |dq| over the q given to fill
+        self._travel = 0.0                   # sum of w . |dq| over the q given to fill (m)
         self._T_last: tuple[list[float], list[float]] | None = None   # tip (R row-major, p)
-        self._shift = self._turn = 0.0       # sums of |dp| and |dR|_F / sqrt(2) of the tip pose
+        self._shift = self._turn = 0.0       # sums of |dp| (m) and |dR|_F / sqrt(2) of the tip pose
         self._d: list[float] = [np.inf] * m  # distance at each pair's last evaluation (m)
-        self._at = [(0.0, 0.0, 0.0)] * m     # (travel, shift, turn) then
+        self._t_eval = [0.0] * m             # travel then
         self._t_next = [0.0] * m             # travel that may bring a pair within self.activation
+        self._others_next = 0.0              # the smallest t_next of the other (non tip-body) pairs
+        self._tip_slack = [0.0] * m          # d + shift + turn * tip_reach then (tip-body pairs)
+        self._tip_known = False              # the tip's motion since those evaluations is bounded
         self._cleared: tuple[np.ndarray, ...] = ()    # (G, h) the last fill left without rows
 
     @property
@@ -308,16 +313,22 @@ class CollisionBarrier:
         dm = self.distance_model
         if kinematics:
             dm.kinematics(q)
-        act = self._activation_now(tip_jacobian)
-        need = self._pairs_to_evaluate(q.tolist(), tip_pose, act)
+        need, act = self._broad_phase(q.tolist(), tip_pose, tip_jacobian)
         m, d = self.n_rows, self._d
         if len(need) > m // 2:              # coal once for all pairs, else pair by pair
             need = range(m)
-        now = (self._travel, self._shift, self._turn)
-        for k, dk in zip(need, dm.raw_distances(None if len(need) == m else need) if need else ()):
-            d[k] = dk
-            self._at[k] = now
-            self._t_next[k] = now[0] + dk - self.activation[k]
+        if need:
+            t, s, u = self._travel, self._shift, self._turn
+            static, reach = self.activation, self._reach
+            others_seen = False
+            for k, dk in zip(need, dm.raw_distances(None if len(need) == m else need)):
+                d[k] = dk
+                self._t_eval[k] = t
+                self._t_next[k] = t + dk - static[k]
+                self._tip_slack[k] = dk + s + u * reach[k]
+                others_seen = others_seen or not reach[k]
+            if others_seen and self._others:
+                self._others_next = min([self._t_next[k] for k in self._others])
         rows = [k for k in need if d[k] < act[k]]
         if rows:
             g, d_s = self.gain, self.margin
@@ -331,47 +342,49 @@ class CollisionBarrier:
             G.fill(0.0)
             h.fill(inf)
             self._cleared = (G, h)
+        return len(rows)
 
-    def _activation_now(self, tip_jacobian: np.ndarray | None) -> list[float]:
-        """Activation distances (m) for this step: tip-body pairs tightened by the tip's motion."""
-        act, static = self._act, self.activation
-        if tip_jacobian is None or not self._step:
-            for k, _, _ in self._tip:
-                act[k] = static[k]
-            return act
-        # The tip point moves at most sum_j max_step_j |J_lin[:, j]| in this step.
-        jx, jy, jz, *_ = tip_jacobian.tolist()
-        tip = sum(map(mul, self._step, map(math.hypot, jx, jy, jz))) / self.gain
-        for k, _, base in self._tip:
-            a = base + tip
-            act[k] = a if a < static[k] else static[k]
-        return act
-
-    def _pairs_to_evaluate(self, ql: list[float], tip_pose: np.ndarray | Sequence[Sequence[float]] | None,
-                           act: list[float]) -> list[int]:
-        """Broad phase: the pairs whose distance may now be below ``act`` (all on the first call)."""
+    def _broad_phase(self, ql: list[float], tip_pose: np.ndarray | Sequence[Sequence[float]] | None,
+                     tip_jacobian: np.ndarray | None) -> tuple[list[int], list[float]]:
+        """The pairs whose distance may now be below this step's activation distance, and those
+        distances (m): every pair on the first call."""
         w, q_last = self._w, self._q_last
         self._q_last = ql
         if w is None or q_last is None:
-            self._T_last = None
-            return list(range(self.n_rows))
-        self._travel = t = self._travel + sum(map(mul, w, map(abs, map(sub, ql, q_last))))
-        need = [k for k in self._others if t >= self._t_next[k]]
+            need = list(self._others)
+        else:
+            self._travel = t = self._travel + sum(map(mul, w, map(abs, map(sub, ql, q_last))))
+            need = [k for k in self._others if t >= self._t_next[k]] if t >= self._others_next else []
+        act = self._act
         if not self._tip:
-            return need
-        if tip_pose is None:                # tip motion unknown: evaluate the tip-body pairs
+            return need, act
+        # Tip-body pairs. Activation: the tip point moves at most sum_j max_step_j |J_lin[:, j]|
+        # in this step. Distance: |x' - x| <= |dp| + |(R' - R) c| <= |dp| + |dR|_F |c| / sqrt(2)
+        # for x = p + R c since their last evaluation (when the tip pose is known throughout).
+        tip = np.inf
+        if tip_jacobian is not None and self._step:
+            jx, jy, jz, *_ = tip_jacobian.tolist()
+            tip = sum(map(mul, self._step, map(math.hypot, jx, jy, jz))) / self.gain
+        known = False
+        if tip_pose is not None:
+            (r0, r1, r2, x), (r3, r4, r5, y), (r6, r7, r8, z), _ = (
+                tip_pose.tolist() if isinstance(tip_pose, np.ndarray) else tip_pose)
+            T_last, self._T_last = self._T_last, ([r0, r1, r2, r3, r4, r5, r6, r7, r8], [x, y, z])
+            if T_last is not None and self._tip_known:
+                self._shift += math.dist(self._T_last[1], T_last[1])
+                self._turn += math.dist(self._T_last[0], T_last[0]) / math.sqrt(2.0)
+                known = True
+        else:
             self._T_last = None
-            return need + [k for k, _, _ in self._tip]
-        (r0, r1, r2, x), (r3, r4, r5, y), (r6, r7, r8, z), _ = (
-            tip_pose.tolist() if isinstance(tip_pose, np.ndarray) else tip_pose)
-        T_last, self._T_last = self._T_last, ([r0, r1, r2, r3, r4, r5, r6, r7, r8], [x, y, z])
-        if T_last is None:
-            return need + [k for k, _, _ in self._tip]
-        # |x' - x| <= |p' - p| + |(R' - R) c| <= |dp| + |dR|_F |c| / sqrt(2) for x = p + R c.
-        self._shift = s = self._shift + math.dist(self._T_last[1], T_last[1])
-        self._turn = u = self._turn + math.dist(self._T_last[0], T_last[0]) / math.sqrt(2.0)
-        d, at = self._d, self._at
-        return need + [k for k, r, _ in self._tip if d[k] - (s - at[k][1]) - (u - at[k][2]) * r < act[k]]
+        s, u, slack = self._shift, self._turn, self._tip_slack
+        for k, r, base, top in self._tip:
+            a = base + tip
+            act[k] = a = a if a < top else top
+            if not known or slack[k] - s - u * r < a:
+                need.append(k)
+        # Every tip-body pair is evaluated when the motion was unknown, so it is known from here on.
+        self._tip_known = tip_pose is not None
+        return need, act
 
     @property
     def last_distances(self) -> np.ndarray:
@@ -380,10 +393,12 @@ class CollisionBarrier:
         Exact for the pairs evaluated there (every pair within its activation distance);
         for the others the broad phase's lower bound (at least the activation distance).
         """
-        t, s, u = self._travel, self._shift, self._turn
-        d = [dk - (t - at[0]) for dk, at in zip(self._d, self._at)]
-        for k, r, _ in self._tip:
-            d[k] = max(d[k], self._d[k] - (s - self._at[k][1]) - (u - self._at[k][2]) * r)
+        t = self._travel
+        d = [dk - (t - tk) for dk, tk in zip(self._d, self._t_eval)]
+        if self._tip_known:
+            s, u = self._shift, self._turn
+            for k, r, _, _ in self._tip:
+                d[k] = max(d[k], self._tip_slack[k] - s - u * r)
         return np.array(d)
 
     def check(self, q: np.ndarray, where: str = "") -> float:

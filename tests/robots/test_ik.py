@@ -242,3 +242,32 @@ def test_broad_phase_gives_the_rows_of_a_full_evaluation(setup):
         skipped += int(np.sum(kept.last_distances < d - 1e-9))
     if robot.name == "ur5":          # 18 pairs, most far away: some rows, and pairs left out
         assert with_rows > 0 and skipped > 0
+
+
+def test_broad_phase_on_links_away_from_the_tip():
+    """A block over the UR5's upper arm, the arm lifted towards it and back at full speed: the
+    kept-alive barrier's rows for those links equal a fresh barrier's."""
+    import coal
+    from robots.scene import Obstacle
+
+    robot = load_robot("ur5")
+    pose = np.eye(4)
+    pose[:3, 3] = [-0.338, 0.068, 0.57]
+    bodies = [Obstacle("block", coal.Box(0.3, 0.3, 0.05), pose)]
+    dt = 1.0 / robot.servo_rate
+    kept = CollisionBarrier(DistanceModel(robot, bodies, gjk_tolerance=1e-10), max_step=robot.v_max * dt)
+    dm = DistanceModel(robot, bodies, gjk_tolerance=1e-10)
+    n = dm.n_pairs
+    q = robot.q_home.copy()
+    rows_upper_arm = 0
+    for i in range(300):
+        q[1] += robot.v_max[1] * dt * (1.0 if (i // 60) % 2 else -1.0)
+        T, J = robot.fk(q).copy(), robot.jacobian(q)
+        G, h = np.zeros((n, robot.nq)), np.empty(n)
+        kept.fill(q, G, h, tip_pose=T, tip_jacobian=J)
+        G_ref, h_ref = np.zeros((n, robot.nq)), np.empty(n)
+        CollisionBarrier(dm, max_step=robot.v_max * dt).fill(q, G_ref, h_ref, tip_pose=T, tip_jacobian=J)
+        np.testing.assert_allclose(h, h_ref, atol=1e-9)
+        np.testing.assert_allclose(G, G_ref, atol=1e-9)
+        rows_upper_arm += bool(np.isfinite(h[1]))
+    assert dm.pair_names[1] == ("upper_arm_link", "block") and 0 < rows_upper_arm < 300
