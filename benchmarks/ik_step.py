@@ -4,7 +4,8 @@ the same tasks (tip position, tool axis with roll free, posture), the same limit
 a collision barrier on the same pairs, with pink's best installed QP backend (daqp via
 qpsolvers). Both include the kinematics/distances update. Medians of several runs.
 
-Also compares our two kept-alive solvers (DAQP default vs OSQP option).
+Also compares our two kept-alive solvers (DAQP default vs OSQP option), and reports how
+many pairs coal evaluates per step (broad phase) and how many damper rows reach the QP.
 
     .venv/bin/python benchmarks/ik_step.py [--quick]
 """
@@ -35,6 +36,29 @@ def _median_time(fn, n: int, reps: int) -> float:
             fn()
         ts.append((time.perf_counter() - t0) / n)
     return float(np.median(ts))
+
+
+def _collision_work(ik: DiffIK, step, n: int) -> tuple[float, float]:
+    """Mean coal pair evaluations and damper rows per step over n more steps (untimed)."""
+    barrier, dm = ik.barrier, ik.barrier.distance_model
+    raw, fill = dm.raw_distances, barrier.fill
+    counts = {"pairs": 0, "rows": 0}
+
+    def counted_raw(pairs=None):
+        counts["pairs"] += dm.n_pairs if pairs is None else len(pairs)
+        return raw(pairs)
+
+    def counted_fill(*a, **kw):
+        rows = fill(*a, **kw)
+        counts["rows"] += rows
+        return rows
+    dm.raw_distances, barrier.fill = counted_raw, counted_fill
+    try:
+        for _ in range(n):
+            step()
+    finally:
+        del dm.raw_distances, barrier.fill
+    return counts["pairs"] / n, counts["rows"] / n
 
 
 def main() -> None:
@@ -70,6 +94,8 @@ def main() -> None:
             ours_step()
         results[solver] = _median_time(ours_step, n, reps)
         qs[solver] = q.copy()
+        if solver == "daqp":
+            pairs_evaluated, damper_rows = _collision_work(ik, ours_step, 400)
     n_pairs = DiffIK(robot, scene).barrier.n_rows
 
     # ---- pink, same tasks / limits / pairs
@@ -123,14 +149,16 @@ def main() -> None:
 
     ours = results["daqp"]
     print(f"UR5 IK step, {robot.nq} joints, {n_pairs} collision pairs (dampers), dt = {dt * 1e3:.1f} ms")
-    print(f"  ours (DAQP kept alive): {ours * 1e6:8.1f} us")
+    print(f"  ours (DAQP kept alive): {ours * 1e6:8.1f} us  (per step coal evaluates {pairs_evaluated:.1f} of "
+          f"{n_pairs} pairs and {damper_rows:.1f} damper rows reach the QP: no other row can bind within v_max dt)")
     print(f"  ours (OSQP kept alive): {results['osqp'] * 1e6:8.1f} us  (the design card's solver; "
           f"DAQP is {results['osqp'] / ours:.1f}x faster)")
     if anchor is not None:
         print(f"  pink ({pink_solver}):           {anchor * 1e6:8.1f} us   ratio pink/ours = {anchor / ours:.2f}")
     print(json.dumps({"benchmark": "ik_step", "ours": ours, "anchor": anchor, "unit": "s",
                       "ratio": (anchor / ours) if anchor else None, "ours_osqp": results["osqp"],
-                      "anchor_solver": pink_solver, "n_pairs": n_pairs,
+                      "anchor_solver": pink_solver, "n_pairs": n_pairs, "pairs_evaluated": pairs_evaluated,
+                      "damper_rows": damper_rows,
                       "target": "<= 100 us and >= 2x"}))
 
 
