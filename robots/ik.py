@@ -16,8 +16,14 @@ Solver: DAQP (dual active set, dense) by default, OSQP as the option the design
 card names. ``benchmarks/ik_step.py`` measured both kept alive on the UR5 step
 (6 variables, 18 damper rows): DAQP solves the QP several times faster than an
 updated OSQP (REFERENCE section 9: 9.5 us vs 42 us for a 6-variable box QP) and
-returns the exact active-set solution instead of an ADMM approximation, so the
-whole step stays under 100 us. Both solvers are created once and updated per step.
+returns the exact active-set solution instead of an ADMM approximation. Both solvers
+are created once and updated per step.
+
+Per-step cost (the UR5 step is ~100 us, most of it Python-to-C calls): one kinematics
+pass serves the tip task and the dampers; the QP arrays are preallocated and refilled
+in place; coal evaluates only the pairs the broad phase cannot rule out, and only pairs
+whose row could bind within v_max dt get one (``robots.collision.CollisionBarrier``);
+none of this changes the QP's solution.
 
 Frames: base frame of the robot for every target and Jacobian.
 """
