@@ -4,7 +4,8 @@ Runs a lifted palpation trajectory (robots.lift.lift_path; a synthetic smooth jo
 trajectory where lifting fails) through adapter + safety layer + simulated backend on
 the wall clock at the platform's servo rate (500 Hz UR5, 1 kHz dVRK PSM and IREP), with
 the MCAP log on, and reports the achieved rate and the period error |dt - T| (p50, p99,
-max). Anchor, same run: the same loop paced by time.sleep alone (no final spin).
+max). Anchor, same run: the same loop paced by one time.sleep per tick alone (no
+slicing, no final spin).
 Target: the nominal rate held and p99 period error < 0.5 ms.
 
 Beside the jitter (which other load on the machine moves), the CPU cost of one tick is
@@ -24,6 +25,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import argparse  # noqa: E402
 import gc  # noqa: E402
 import json  # noqa: E402
+import math  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 from types import SimpleNamespace  # noqa: E402
@@ -69,12 +71,11 @@ def trajectory(platform: str, seconds: float):
     return SimpleNamespace(t=t[:m], q=q[:m]), src
 
 
-def one_run(platform: str, traj, spin_margin: float, log_dir: str):
-    """One wall-clock dry run of `traj` (the DryRunReport, or None if it failed before
+def one_run(platform: str, traj, clock: WallClock, log_dir: str):
+    """One dry run of `traj` on `clock` (the DryRunReport, or None if it failed before
     streaming)."""
-    clock = WallClock(spin_margin=spin_margin)
     arm = connect(platform, tissue=UniformTissue(400.0), clock=clock,
-                  log=os.path.join(log_dir, f"{platform}_{spin_margin}.mcap"))
+                  log=os.path.join(log_dir, f"{platform}_{clock.spin_margin}.mcap"))
     try:
         with arm:
             return dry_run(arm, traj)
@@ -140,8 +141,9 @@ def main() -> None:
             traj, src = trajectory(platform, seconds)
             ours, anchor = [], []
             for _ in range(runs):
-                ours.append(one_run(platform, traj, 3e-4, d))
-                anchor.append(one_run(platform, traj, 0.0, d))
+                ours.append(one_run(platform, traj, WallClock(), d))  # sleep in slices, spin
+                anchor.append(one_run(platform, traj, WallClock(spin_margin=0.0,
+                                                                max_sleep=math.inf), d))
             tick_cpu, log_cpu = tick_cost(platform, traj, d)
             n_failed = sum(x is None for x in ours)
             ours = [x for x in ours if x is not None]

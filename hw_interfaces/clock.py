@@ -1,9 +1,10 @@
 """Clocks that pace the servo loop: a simulated clock (tests) and a wall clock (dry runs).
 
 Both measure seconds from their own start. `sleep_until(t)` returns at (or just after)
-time `t`: the simulated clock jumps there; the wall clock sleeps until `spin_margin`
-before the deadline and then busy-waits, which holds a 1 kHz loop to a few tens of
-microseconds on a desktop Linux (``time.sleep`` alone overshoots by 50-100 us).
+time `t`: the simulated clock jumps there; the wall clock sleeps (in slices of at most
+`max_sleep`) until `spin_margin` before the deadline and then busy-waits, which holds a
+1 kHz loop to a few tens of microseconds on a desktop Linux (``time.sleep`` alone
+overshoots by 50-100 us).
 """
 from __future__ import annotations
 
@@ -58,13 +59,16 @@ class WallClock:
     """Wall-clock time from `time.perf_counter`, paced by sleep-then-spin.
 
     `spin_margin` (s): how long before a deadline `sleep_until` stops sleeping and
-    starts spinning (0.3 ms by default).
+    starts spinning (0.3 ms by default). `max_sleep` (s): the longest single sleep; a
+    longer wait is slept in slices (on a virtual machine a sleep's overshoot grows with
+    its length: here p99 ~30 us for 0.5 ms, ~220 us for 1.7 ms, near the spin margin).
     """
 
     realtime = True
 
-    def __init__(self, spin_margin: float = 3e-4) -> None:
+    def __init__(self, spin_margin: float = 3e-4, max_sleep: float = 5e-4) -> None:
         self.spin_margin = float(spin_margin)
+        self.max_sleep = float(max_sleep)
         self._t0 = time.perf_counter()
 
     def now(self) -> float:
@@ -73,8 +77,9 @@ class WallClock:
     def sleep_until(self, t: float) -> None:
         target = self._t0 + t
         remaining = target - time.perf_counter()
-        if remaining > self.spin_margin:
-            time.sleep(remaining - self.spin_margin)
+        while remaining > self.spin_margin:
+            time.sleep(min(remaining - self.spin_margin, self.max_sleep))
+            remaining = target - time.perf_counter()
         while time.perf_counter() < target:
             pass
 

@@ -81,3 +81,24 @@ def test_benchmark_quick_smoke():
     last = json.loads(out.strip().splitlines()[-1])
     assert last["benchmark"] == "servo_loop"
     assert set(last["platforms"]) == {"ur5", "dvrk_psm", "irep"}
+
+
+def test_wall_clock_sleeps_in_slices_then_spins_to_the_deadline(monkeypatch):
+    import time
+
+    from hw_interfaces import WallClock
+    slept = []
+    real_sleep = time.sleep
+
+    def sleep(dt):
+        slept.append(dt)
+        real_sleep(dt)
+    monkeypatch.setattr(time, "sleep", sleep)
+    clock = WallClock(spin_margin=3e-4, max_sleep=5e-4)
+    t = clock.now() + 3e-3
+    clock.sleep_until(t)
+    assert clock.now() >= t
+    assert len(slept) >= 2 and all(0 < dt <= 5e-4 for dt in slept)
+    slept.clear()
+    clock.sleep_until(clock.now() - 1.0)  # a deadline in the past returns at once
+    assert slept == []
