@@ -110,33 +110,40 @@ def _numbers(xs: Sequence[float]) -> str:
     return fmt % tuple(xs)
 
 
-_NAMES: dict[tuple[str, ...], str] = {}
+_JSON_TEXT: dict[Any, str] = {}
+
+
+def _json_text(value: Union[str, tuple[str, ...]]) -> str:
+    """JSON of a string or a tuple of strings (frame ids, joint names, sources: a few
+    distinct values, encoded once)."""
+    text = _JSON_TEXT.get(value)
+    if text is None:
+        text = _JSON_TEXT[value] = json.dumps(
+            list(value) if isinstance(value, tuple) else value, separators=(",", ":"))
+    return text
 
 
 def _joint_state(names: Sequence[str], position: Sequence[float],
                  velocity: Sequence[float]) -> str:
-    key = tuple(names)
-    text = _NAMES.get(key)
-    if text is None:
-        text = _NAMES[key] = json.dumps(list(key), separators=(",", ":"))
-    return f'"name":{text},"position":[{_numbers(position)}],"velocity":[{_numbers(velocity)}]'
+    return (f'"name":{_json_text(tuple(names))},"position":[{_numbers(position)}],'
+            f'"velocity":[{_numbers(velocity)}]')
 
 
 def _pose_in_frame(frame_id: str, T: Sequence[Sequence[float]]) -> str:
     """T: the 4x4 pose as nested rows (ndarray.tolist())."""
     x, y, z, qx, qy, qz, qw = _numbers([T[0][3], T[1][3], T[2][3], *quat_xyzw(T)]).split(",")
-    return (f'"frame_id":{json.dumps(frame_id)},"pose":{{"position":{{"x":{x},"y":{y},"z":{z}}},'
+    return (f'"frame_id":{_json_text(frame_id)},"pose":{{"position":{{"x":{x},"y":{y},"z":{z}}},'
             f'"orientation":{{"x":{qx},"y":{qy},"z":{qz},"w":{qw}}}}}')
 
 
 def _wrench(frame_id: str, wrench: Sequence[float], raw: Sequence[float]) -> str:
     fx, fy, fz, tx, ty, tz = _numbers(wrench).split(",")
-    return (f'"frame_id":{json.dumps(frame_id)},"force":{{"x":{fx},"y":{fy},"z":{fz}}},'
+    return (f'"frame_id":{_json_text(frame_id)},"force":{{"x":{fx},"y":{fy},"z":{fz}}},'
             f'"torque":{{"x":{tx},"y":{ty},"z":{tz}}},"raw":[{_numbers(raw)}]')
 
 
 def _joint_command(position: Sequence[float], source: str) -> str:
-    return f'"position":[{_numbers(position)}],"source":{json.dumps(source)}'
+    return f'"position":[{_numbers(position)}],"source":{_json_text(source)}'
 
 
 _TEMPLATES: dict[str, Callable[..., str]] = {
@@ -313,6 +320,8 @@ class McapLog:
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._epoch_ns = time.time_ns()
+        self._stamp_t: float = math.nan   # the time of the cached ',"t":..,"timestamp":..}'
+        self._stamp = ""
         self.flush_messages = int(flush_messages)
         self.flush_interval = float(flush_interval)
         self._pending = 0
@@ -386,9 +395,11 @@ class McapLog:
         ns = self._epoch_ns + int(round(t * 1e9))
         sec, nsec = divmod(ns, 1_000_000_000)
         if isinstance(fields, tuple):
-            body = _TEMPLATES[schema](*fields)
-            return ns, (f'{{{body},"t":{_numbers((t,))},'
-                        f'"timestamp":{{"sec":{sec},"nsec":{nsec}}}}}').encode()
+            if t != self._stamp_t:  # a tick's messages share their time
+                self._stamp_t = t
+                self._stamp = (f',"t":{_numbers((t,))},'
+                               f'"timestamp":{{"sec":{sec},"nsec":{nsec}}}}}')
+            return ns, f"{{{_TEMPLATES[schema](*fields)}{self._stamp}".encode()
         fields["t"] = t
         fields["timestamp"] = {"sec": sec, "nsec": nsec}
         return ns, json.dumps(fields, separators=(",", ":"), check_circular=False).encode()
