@@ -299,16 +299,16 @@ class CollisionBarrier:
 
     def fill(self, q: np.ndarray, G: np.ndarray, h: np.ndarray, kinematics: bool = True,
              inf: float = np.inf, tip_pose: np.ndarray | Sequence[Sequence[float]] | None = None,
-             tip_jacobian: np.ndarray | None = None) -> None:
-        """Write the rows into G (m, nq) and h (m,) in place (h = ``inf`` for inactive pairs).
+             tip_jacobian: np.ndarray | None = None) -> int:
+        """Write the rows into G (m, nq) and h (m,) in place (h = ``inf`` for inactive pairs);
+        returns the number of pairs with a row.
 
         ``kinematics=False`` reuses the kinematics already computed into
         ``distance_model.data`` for this q (the IK shares one pass with the tip task).
         ``tip_pose`` (4x4, an array or its ``tolist()``) and ``tip_jacobian`` (6, nq)
         [linear; angular] at q serve the pairs on the tip's body (broad phase, activation
-        distances). G and h left without
-        rows by the previous call are not rewritten when passed again without rows (the
-        caller must not change them in between).
+        distances). G and h left without rows by the previous call are not rewritten when
+        passed again without rows (the caller must not change them in between).
         """
         dm = self.distance_model
         if kinematics:
