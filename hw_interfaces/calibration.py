@@ -42,9 +42,12 @@ class SensorMount:
         (a, b, c, _), (d, e, f, _), (g, h, i, _), _ = T_base_tip.tolist()
         (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = self.R.tolist()
         px, py, pz = self.p.tolist()
-        R = [[a * m00 + b * m10 + c * m20, a * m01 + b * m11 + c * m21, a * m02 + b * m12 + c * m22],
-             [d * m00 + e * m10 + f * m20, d * m01 + e * m11 + f * m21, d * m02 + e * m12 + f * m22],
-             [g * m00 + h * m10 + i * m20, g * m01 + h * m11 + i * m21, g * m02 + h * m12 + i * m22]]
+        R = [[a * m00 + b * m10 + c * m20, a * m01 + b * m11 + c * m21,
+              a * m02 + b * m12 + c * m22],
+             [d * m00 + e * m10 + f * m20, d * m01 + e * m11 + f * m21,
+              d * m02 + e * m12 + f * m22],
+             [g * m00 + h * m10 + i * m20, g * m01 + h * m11 + i * m21,
+              g * m02 + h * m12 + i * m22]]
         return R, [a * px + b * py + c * pz, d * px + e * py + f * pz, g * px + h * py + i * pz]
 
     def raw_from_contact(self, T_base_tip: np.ndarray, force: np.ndarray,

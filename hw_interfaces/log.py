@@ -176,30 +176,26 @@ class _ChunkWriter:
         self._chunk_messages = 0
         self._chunk_t0 = self._chunk_t1 = 0
         stream.write(MCAP_MAGIC)
-        self._write_records(Header(profile="", library=library))
+        stream.write(self._bytes(Header(profile="", library=library)))
 
-    def _write_records(self, *records: Any) -> None:
-        b = RecordBuilder()
-        for r in records:
-            r.write(b)
-        self._stream.write(b.end())
-
-    def _add_to_chunk(self, record: Any) -> None:
+    @staticmethod
+    def _bytes(record: Any) -> bytes:
+        """One record (an mcap.records object) as bytes."""
         b = RecordBuilder()
         record.write(b)
-        self._records += b.end()
+        return b.end()
 
     def add_schema(self, name: str, encoding: str, data: bytes) -> int:
         schema = Schema(id=len(self._schemas) + 1, name=name, encoding=encoding, data=data)
         self._schemas.append(schema)
-        self._add_to_chunk(schema)
+        self._records += self._bytes(schema)
         return schema.id
 
     def add_channel(self, topic: str, message_encoding: str, schema_id: int) -> int:
         channel = Channel(id=len(self._channels) + 1, topic=topic,
                           message_encoding=message_encoding, schema_id=schema_id, metadata={})
         self._channels.append(channel)
-        self._add_to_chunk(channel)
+        self._records += self._bytes(channel)
         return channel.id
 
     def add_message(self, channel_id: int, log_time: int, data: bytes) -> None:
@@ -236,9 +232,7 @@ class _ChunkWriter:
         chunk = Chunk(compression=name, data=packed, message_start_time=self._chunk_t0,
                       message_end_time=self._chunk_t1, uncompressed_crc=zlib.crc32(data),
                       uncompressed_size=len(data))
-        b = RecordBuilder()
-        chunk.write(b)
-        chunk_record = b.end()
+        chunk_record = self._bytes(chunk)
         chunk_start = self._stream.tell()
         index_start = chunk_start + len(chunk_record)
         offsets: dict[int, int] = {}
@@ -268,7 +262,7 @@ class _ChunkWriter:
         """The last chunk, the data end, the summary (schemas, channels, statistics, chunk
         indexes, summary offsets) and the footer, as mcap's Writer lays them out."""
         self.finish_chunk()
-        self._write_records(DataEnd(data_section_crc=0))
+        self._stream.write(self._bytes(DataEnd(data_section_crc=0)))
         summary_start = self._stream.tell()
         groups = [(Opcode.SCHEMA, self._schemas), (Opcode.CHANNEL, self._channels),
                   (Opcode.STATISTICS, [Statistics(
@@ -294,8 +288,9 @@ class _ChunkWriter:
         crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, offsets_start),
                          zlib.crc32(summary))
         self._stream.write(summary)
-        self._write_records(Footer(summary_start=summary_start,
-                                   summary_offset_start=offsets_start, summary_crc=crc))
+        self._stream.write(self._bytes(Footer(summary_start=summary_start,
+                                              summary_offset_start=offsets_start,
+                                              summary_crc=crc)))
         self._stream.write(MCAP_MAGIC)
 
 
@@ -390,7 +385,8 @@ class McapLog:
         self._queue.put(messages)
         self.n_messages += len(messages)
 
-    def _encode(self, schema: str, t: float, fields: Union[dict[str, Any], tuple]) -> tuple[int, bytes]:
+    def _encode(self, schema: str, t: float,
+                fields: Union[dict[str, Any], tuple]) -> tuple[int, bytes]:
         """(log time ns, JSON bytes) of one queued message."""
         ns = self._epoch_ns + int(round(t * 1e9))
         sec, nsec = divmod(ns, 1_000_000_000)

@@ -21,6 +21,11 @@ A stop holds the arm, logs a /arm/safety event, flushes the log and puts the lay
 FAULT. A stop found by a command is raised at once; one found on a tick is raised by
 the next command. Commands in FAULT raise StateError until `reset()` (the adapter's
 `enable()`) re-arms the layer.
+
+The per-joint limits (robot.q_min/q_max/v_max/a_max/j_max) are read when the layer is
+built. The checks of one command or tick run on Python floats where that is cheaper
+than numpy's fixed cost per call on a handful of joints; the tip pose (`fk`) and the
+calibrated wrench (`tip_wrench`) of a tick are computed once and shared.
 """
 from __future__ import annotations
 
@@ -262,10 +267,10 @@ class SafetyLayer:
             x, y, z = r.fk(q)[:3, 3].tolist()
         (lx, ly, lz), (hx, hy, hz) = self._lo_xyz, self._hi_xyz
         if not (lx <= x <= hx and ly <= y <= hy and lz <= z <= hz):
+            box = f"{np.round(self._lo, 3).tolist()}..{np.round(self._hi, 3).tolist()}"
             raise self._trip(WorkspaceStop(
                 f"command puts the tip at {[round(x, 4), round(y, 4), round(z, 4)]} m, outside "
-                f"the workspace box {np.round(self._lo, 3).tolist()}..{np.round(self._hi, 3).tolist()}; "
-                "refused and held", t, tip=[x, y, z]), pending=False)
+                f"the workspace box {box}; refused and held", t, tip=[x, y, z]), pending=False)
 
     def check_command(self, q: np.ndarray, t: float) -> None:
         """Raise (after tripping) if `q` may not be sent now (static checks, then velocity,
@@ -477,4 +482,5 @@ class SafetyLayer:
             (topics["measured_js"], "palpate.JointState", t,
              (self.robot.joint_names, tick.q.tolist(), tick.qd.tolist())),
             (topics["measured_cp"], "foxglove.PoseInFrame", t, (frame, T_tip.tolist())),
-            (topics["measured_cf"], "palpate.Wrench", t, (frame, w.tolist(), tick.wrench.tolist()))])
+            (topics["measured_cf"], "palpate.Wrench", t,
+             (frame, w.tolist(), tick.wrench.tolist()))])
