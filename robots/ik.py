@@ -30,7 +30,6 @@ Frames: base frame of the robot for every target and Jacobian.
 from __future__ import annotations
 
 import math
-from typing import Sequence
 
 import numpy as np
 import pinocchio as pin
