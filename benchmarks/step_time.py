@@ -2,7 +2,7 @@
 
 Ours: the incremental belief (rank-1 GP, grid and region posteriors) and the AAS
 look-ahead updated in place, then scored, with the default acquisition (tempered
-variance, fitted predictive; its hyper-parameters are frozen past 100 points). Anchor: a straightforward implementation on
+variance, averaged predictive). Anchor: a straightforward implementation on
 scikit-learn's GaussianProcessRegressor: refit on all data, predict on the candidates,
 recompute the region covariances and the look-ahead from scratch, score.
 
@@ -65,7 +65,7 @@ def main() -> None:
     ph = Phantom.random(0)
     grid, regions = Grid.over(EXTENT, (100, 100)), Regions.tile(EXTENT, (10, 10))
     belief = Belief(grid, regions, LS, SF, SN)
-    acq = ActiveAreaSearch(belief, TAU, THETA)          # defaults: tempered, fitted predictive
+    acq = ActiveAreaSearch(belief, TAU, THETA)          # defaults: tempered, averaged predictive
     X = rng.uniform(0, 0.15, (200 + reps, 2))
     y = ph.value_at(X)
     for i in range(200):

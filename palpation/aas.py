@@ -18,13 +18,14 @@ randomized protocol (100 runs, benchmarks/recall_discrete.py), gamma = 0.5 raise
 recall at 10/20/30 probes over gamma = 0 (0.44/0.71/0.90 -> 0.47/0.76/0.91): the default.
 
 `predictive` says what y* is likely to be. "fixed": the reporting GP's own predictive
-N(m*, V). "fitted" (default): a GP of the same family with length-scale and signal sd
-refitted by marginal likelihood (`palpation.predictive.FittedPredictive`), variance
+N(m*, V). "averaged" (default): SE GPs averaged over a grid of length-scales and signal
+sds by marginal likelihood (`palpation.predictive.AveragedPredictive`), variance
 floored at V: y* ~ N(m_p, max(V_p, V)). The reporting GP's update for a given y* is
 exact either way, so P = Phi((s (mu_g + C/V (m_p - m*) - tau) - beta' Phi^-1(theta))
 / (nu sqrt(max(V_p, V) / V))). On the paper's protocol, where the inference
-length-scale (15 mm) is half the truth's (30 mm), this lifts AAS to 0.48/0.78/0.93
-at 10/20/30 probes (100 runs).
+length-scale (15 mm) is half the truth's (30 mm), AAS reaches 0.49/0.80/0.93 at
+10/20/30 probes (400 ground truths, seeds 100-499; the reporting predictive with the
+original's cached prior V: 0.45/0.76/0.91).
 """
 from __future__ import annotations
 
@@ -35,7 +36,7 @@ from .acquisition import Acquisition
 from .belief import Belief
 from .errors import ConfigError
 from .gp import Update
-from .predictive import FittedPredictive
+from .predictive import AveragedPredictive
 
 # Below this argument Phi < 1e-9: such (region, candidate) pairs add nothing.
 _ARG_FLOOR = -6.0
@@ -48,14 +49,14 @@ class ActiveAreaSearch(Acquisition):
     name = "aas"
 
     def __init__(self, belief: Belief, tau: float = 1.0, theta: float = 0.8, sign: float = 1.0,
-                 exploration: float = 0.5, predictive: str = "fitted") -> None:
+                 exploration: float = 0.5, predictive: str = "averaged") -> None:
         super().__init__(belief)
         if not 0.0 <= exploration <= 1.0:
             raise ConfigError(f"exploration must be in [0, 1], got {exploration!r}")
         self.exploration = float(exploration)
-        if predictive not in ("fixed", "fitted"):
-            raise ConfigError(f"predictive must be 'fixed' or 'fitted', got {predictive!r}")
-        self.predictive = None if predictive == "fixed" else FittedPredictive(
+        if predictive not in ("fixed", "averaged"):
+            raise ConfigError(f"predictive must be 'fixed' or 'averaged', got {predictive!r}")
+        self.predictive = None if predictive == "fixed" else AveragedPredictive(
             belief.grid, belief.kernel.lengthscale, belief.kernel.signal_sd, belief.noise_sd)
         if not 0.5 <= theta < 1.0:
             raise ConfigError(f"theta must be in [0.5, 1), got {theta!r}")

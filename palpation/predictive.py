@@ -2,80 +2,79 @@
 
 AAS scores a candidate by how the *reporting* GP (the protocol's fixed
 hyper-parameters) would move after a measurement y*. That update is exact for any
-y*; what y* is likely to be is a separate question, best answered by the model that
-fits the data. `FittedPredictive` is a zero-mean GP with the same SE kernel family
-whose length-scale and signal sd are refitted by marginal likelihood on a geometric
-schedule of observation counts (noise sd fixed: the sensor's). Until `min_points`
-observations it uses the reporting GP's hyper-parameters; after `max_fit_points` the
-hyper-parameters stay fixed (they are well determined by then, and a refit is O(n^3)).
+y*; what y* is likely to be is a separate question, best answered by a model that
+fits the data. `AveragedPredictive` averages zero-mean SE GPs over a grid of
+length-scales and signal sds (multiples of the reporting GP's), each weighted by its
+marginal likelihood p(y | X, l_k, sf_k) under a uniform prior on the grid (Bayesian
+model averaging), and hands back the mixture's mean and variance (moment matched).
+
+Why averaging and not a maximum-likelihood refit: with few, adaptively chosen probes
+the likelihood is flat and its maximum jumps (on the paper's protocol, 8 probes gave
+l from 7.5 to 60 mm); the average keeps every plausible model in play. Measured on
+400 ground truths of the paper's protocol (seeds 100-499), AAS recall at 10/20/30
+probes went 0.471/0.781/0.921 (ML refit) -> 0.489/0.803/0.926; a grid reaching below
+the reporting hyper-parameters (l x 0.75, sf x 0.5) gave less (0.475/0.782/0.922 on
+seeds 100-299).
+
+Every model keeps its own GridPosterior (O(nN) per observation each). A model whose
+weight falls below `prune` (1e-8: below anything it could add to the mixture) is
+dropped for good; within a few tens of probes one or two models remain.
 """
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import minimize
 
-from .gp import GaussianProcess, negative_log_likelihood
+from .errors import ConfigError
+from .gp import GaussianProcess
 from .grid import Grid
 from .posterior import GridPosterior
 
 
-def fit_se_hyperparameters(X: np.ndarray, y: np.ndarray, s: np.ndarray, noise_sd: float,
-                           init: tuple[float, float], bounds: tuple[tuple[float, float], ...]
-                           ) -> tuple[float, float]:
-    """(lengthscale m, signal sd) maximising log p(y | X) of a zero-mean SE GP with
-    position sd s (m) and fixed noise sd; L-BFGS-B over log-parameters within bounds."""
-    res = minimize(lambda th: negative_log_likelihood(X, y, s, *np.exp(th), noise_sd),
-                   np.log(init), method="L-BFGS-B", bounds=[tuple(np.log(b)) for b in bounds])
-    l, sf = np.exp(res.x)
-    return float(l), float(sf)
+class AveragedPredictive:
+    """Predictive mean and variance of y on the grid, averaged over SE hyper-parameters.
 
+    The grid is ``lengthscale * lengthscale_factors`` x ``signal_sd * signal_factors``
+    (m, phantom units); the noise sd (the sensor's) is shared.
+    """
 
-class FittedPredictive:
-    """Posterior predictive mean and variance of y on the grid under refitted hyper-parameters."""
-
-    def __init__(self, grid: Grid, lengthscale: float, signal_sd: float, noise_sd: float,
-                 min_points: int = 5, growth: float = 1.4, max_fit_points: int = 100,
-                 lengthscale_range: tuple[float, float] = (0.5, 4.0),
-                 signal_range: tuple[float, float] = (0.25, 5.0)) -> None:
-        self.grid, self.noise_sd = grid, float(noise_sd)
-        self.lengthscale, self.signal_sd = float(np.mean(lengthscale)), float(signal_sd)
-        self._l0, self._sf0 = self.lengthscale, self.signal_sd
-        self.min_points, self.growth = int(min_points), float(growth)
-        self.max_fit_points = int(max_fit_points)
-        self._lr, self._sr = lengthscale_range, signal_range
-        self._X, self._y, self._s = [], [], []
-        self._next_fit = self.min_points
-        self._rebuild()
-
-    def _rebuild(self) -> None:
-        self.gp = GaussianProcess(self.lengthscale, self.signal_sd, self.noise_sd,
-                                  capacity=max(64, 2 * len(self._y)))
-        self.post = GridPosterior(self.gp, self.grid)
-        for x, y, s in zip(self._X, self._y, self._s):
-            self.post.apply(self.gp.add(x, y, s))
+    def __init__(self, grid: Grid, lengthscale: float | np.ndarray, signal_sd: float, noise_sd: float,
+                 lengthscale_factors: tuple[float, ...] = (1.0, 1.5, 2.0, 3.0),
+                 signal_factors: tuple[float, ...] = (1.0, 2.0, 3.0), prune: float = 1e-8) -> None:
+        if min(lengthscale_factors, default=0) <= 0 or min(signal_factors, default=0) <= 0:
+            raise ConfigError("lengthscale_factors and signal_factors must be non-empty and positive")
+        self.grid, self.noise_sd, self.prune = grid, float(noise_sd), float(prune)
+        ls = np.asarray(lengthscale, dtype=float)
+        self.hyper = [(ls * a, float(signal_sd) * b) for a in lengthscale_factors for b in signal_factors]
+        self.gps = [GaussianProcess(l, sf, noise_sd) for l, sf in self.hyper]
+        self.posts = [GridPosterior(gp, grid) for gp in self.gps]
+        self.weights = np.full(len(self.gps), 1.0 / len(self.gps))
+        self._mix()
 
     def observe(self, x: np.ndarray, y: float, position_sd: float = 0.0) -> None:
-        """Add one measurement; refit when the count reaches the schedule."""
-        self._X.append(np.asarray(x, dtype=float))
-        self._y.append(float(y))
-        self._s.append(float(position_sd))
-        if self.max_fit_points >= len(self._y) >= self._next_fit:
-            self.lengthscale, self.signal_sd = fit_se_hyperparameters(
-                np.array(self._X), np.array(self._y), np.array(self._s), self.noise_sd,
-                (self.lengthscale, self.signal_sd),
-                ((self._l0 * self._lr[0], self._l0 * self._lr[1]),
-                 (self._sf0 * self._sr[0], self._sf0 * self._sr[1])))
-            self._next_fit = max(self._next_fit + 1, int(np.ceil(self._next_fit * self.growth)))
-            self._rebuild()
-        else:
-            self.post.apply(self.gp.add(x, y, position_sd))
+        """Condition every model on one measurement y at x (m), then re-weight."""
+        for gp, post in zip(self.gps, self.posts):
+            post.apply(gp.add(x, y, position_sd))
+        log_ml = np.array([gp.log_marginal_likelihood() for gp in self.gps])
+        w = np.exp(log_ml - log_ml.max())
+        w /= w.sum()
+        keep = w >= self.prune
+        self.hyper = [h for h, k in zip(self.hyper, keep) if k]
+        self.gps = [g for g, k in zip(self.gps, keep) if k]
+        self.posts = [p for p, k in zip(self.posts, keep) if k]
+        self.weights = w[keep] / w[keep].sum()
+        self._mix()
+
+    def _mix(self) -> None:
+        self._mean = sum(w * p.mean for w, p in zip(self.weights, self.posts))
+        second = sum(w * (p.var + p.mean ** 2) for w, p in zip(self.weights, self.posts))
+        self._var = np.maximum(second - self._mean ** 2, 0.0)
 
     @property
     def mean(self) -> np.ndarray:
         """(N,) predictive mean of y on the grid."""
-        return self.post.mean
+        return self._mean
 
     @property
     def var(self) -> np.ndarray:
         """(N,) predictive variance of y (noise included) on the grid."""
-        return self.post.var + self.noise_sd ** 2
+        return self._var + self.noise_sd ** 2

@@ -13,6 +13,7 @@ from palpation.aas import ActiveAreaSearch
 from palpation.belief import Belief
 from palpation.errors import ConfigError
 from palpation.grid import Grid
+from palpation.predictive import AveragedPredictive
 from palpation.regions import Regions
 
 EXTENT = (0.1, 0.1)
@@ -137,31 +138,59 @@ def ref_nll(X, y, s, ls, sf):
     return 0.5 * y @ np.linalg.solve(K, y) + 0.5 * np.linalg.slogdet(K)[1]
 
 
+def ref_mixture(X, y, s, xs, hyper):
+    """Reference Bayesian model average of y* at xs: weights from the dense marginal
+    likelihood of each (l, sf), mixture mean and variance (noise included)."""
+    nll = np.array([ref_nll(X, y, s, l, sf) for l, sf in hyper])
+    w = np.exp(-(nll - nll.min()))
+    w /= w.sum()
+    mv = np.array([ref_predictive(X, y, s, xs, l, sf) for l, sf in hyper])
+    m = w @ mv[:, 0]
+    return w, m, w @ (mv[:, 1] + mv[:, 0] ** 2) - m ** 2
+
+
 @pytest.mark.parametrize("seed, noisy", [(0, False), (1, True)])
-def test_fitted_predictive_matches_refit_integration(seed, noisy):
-    """predictive="fitted": y* ~ N(m_p, max(V_p, V)) from a GP with refitted (l, sf); the
-    reporting GP's update for each y* is still exact. Checked against the integration over
-    y* with refits, and the fitted (l, sf) against a brute-force likelihood."""
-    aas, X, y, s = build(seed, noisy, 1.0, 1.0, n=12, predictive="fitted")
+def test_averaged_predictive_matches_refit_integration(seed, noisy):
+    """predictive="averaged": y* ~ N(m_p, max(V_p, V)) with (m_p, V_p) the moments of the
+    marginal-likelihood-weighted mixture of SE GPs over the (l, sf) grid; the reporting
+    GP's update for each y* is still exact. Checked against dense per-model refits and
+    the integration over y* with refits of the reporting GP."""
+    aas, X, y, s = build(seed, noisy, 1.0, 1.0, n=12, predictive="averaged")
     p = aas.predictive
-    l, sf = p.lengthscale, p.signal_sd
-    assert (l, sf) != (float(np.mean(LS)), SF), "a refit should have happened at 5, 7 and 10 points"
-    X10, y10, s10 = X[:10], y[:10], s[:10]                         # the last refit saw 10 points
-    best = ref_nll(X10, y10, s10, l, sf)
-    for dl, ds in [(1.05, 1), (0.95, 1), (1, 1.05), (1, 0.95)]:
-        lo_b = (0.5 * np.mean(LS) <= l * dl <= 4 * np.mean(LS)) and (0.25 * SF <= sf * ds <= 5 * SF)
-        if lo_b:
-            assert best <= ref_nll(X10, y10, s10, l * dl, sf * ds) + 1e-6
+    assert 2 <= len(p.hyper) <= 12 and not np.allclose(p.weights, p.weights[0])
     b = aas.belief
     P = aas.region_gain()
     open_ = ~aas.found()
     for j in np.r_[np.argmax(aas.scores()), np.arange(0, len(b.grid), 41)]:
         xs = b.grid.points[j]
-        mp, Vp = ref_predictive(X, y, s, xs, l, sf)
+        w, mp, Vp = ref_mixture(X, y, s, xs, p.hyper)
+        np.testing.assert_allclose(p.weights, w, rtol=1e-8, atol=1e-12)
+        assert p.mean[j] == pytest.approx(mp, abs=1e-9) and p.var[j] == pytest.approx(Vp, abs=1e-9)
         _, V = ref_predictive(X, y, s, xs)
         ref = ref_found_probability(X, y, s, xs, b.regions, 1.0, 0.8, 1.0,
                                     ystar_model=(mp, max(Vp, V)))[open_]
         np.testing.assert_allclose(P[:, j], ref, atol=1e-3, rtol=0, err_msg=f"candidate {j}")
+
+
+def test_averaged_predictive_prunes_only_negligible_models():
+    """Dropping models below `prune` leaves the mixture as it is without pruning."""
+    grid = Grid.over(EXTENT, (15, 15))
+    rng = np.random.default_rng(3)
+    full = AveragedPredictive(grid, LS, SF, SN, prune=0.0)
+    pruned = AveragedPredictive(grid, LS, SF, SN)
+    for x in rng.uniform(0, 0.1, (40, 2)):
+        yv = 2.0 * np.exp(-np.sum((x - [0.05, 0.05]) ** 2) / (2 * 0.03 ** 2))
+        full.observe(x, yv)
+        pruned.observe(x, yv)
+    assert len(full.gps) == 12 and len(pruned.gps) < 12
+    np.testing.assert_allclose(pruned.mean, full.mean, atol=1e-7)
+    np.testing.assert_allclose(pruned.var, full.var, atol=1e-7)
+    assert pruned.weights.sum() == pytest.approx(1.0)
+
+
+def test_averaged_predictive_bad_grid():
+    with pytest.raises(ConfigError, match="factors"):
+        AveragedPredictive(Grid.over(EXTENT, (5, 5)), LS, SF, SN, lengthscale_factors=(1.0, -2.0))
 
 
 def test_bad_predictive():
