@@ -9,11 +9,9 @@ time (whichever first), on every safety stop and on close, so a crash (even SIGK
 loses at most the chunk in progress and what was queued behind it (~0.1 s).
 
 The servo loop logs four messages per control tick. They are queued as plain values
-(`McapLog.write_values`) and encoded by the writer thread with fixed templates, and the
-chunks are assembled by `_ChunkWriter` (one `struct.pack` per message, the other record
-types from `mcap.records`), so the log costs the writer thread a few microseconds per
-message where json.dumps plus mcap's general-purpose Writer cost tens: the writer
-shares the interpreter lock with the servo loop.
+(`McapLog.write_values`) and encoded by the writer thread with fixed templates (cheaper
+than json.dumps: the writer shares the interpreter lock with the servo loop), then
+written by mcap's own Writer.
 
 Topics (arm = "UR5", "PSM1", "IREP"): /arm/measured_js, /arm/measured_cp,
 /arm/measured_cf, /arm/servo_jp (commands), /arm/safety (stops), /arm/operating_state.
@@ -30,20 +28,16 @@ import io
 import json
 import math
 import queue
-import struct
 import threading
 import time
-import zlib
-from collections import defaultdict
 from pathlib import Path
-from typing import Any, BinaryIO, Callable, Sequence, Union
+from typing import Any, Callable, Sequence, Union
 
 import numpy as np
-from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
-from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Message,
-                          Schema, Statistics, SummaryOffset)
+from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
 
 from .errors import LogFormatError
 
@@ -76,7 +70,8 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "is_homed": {"type": "boolean"}, "is_busy": {"type": "boolean"}}},
 }
 
-COMPRESSIONS = ("none", "lz4", "zstd")
+COMPRESSIONS = {"none": CompressionType.NONE, "lz4": CompressionType.LZ4,
+                "zstd": CompressionType.ZSTD}
 
 
 def quat_xyzw(R: Union[np.ndarray, Sequence[Sequence[float]]]) -> tuple[float, float, float, float]:
@@ -152,148 +147,6 @@ _TEMPLATES: dict[str, Callable[..., str]] = {
 
 
 # ---- the file -----------------------------------------------------------------------
-_MESSAGE = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log/publish time
-
-
-class _ChunkWriter:
-    """A chunked, indexed MCAP file written incrementally (what mcap's Writer writes with
-    chunking, message and chunk indexes, statistics and summary offsets; no attachments
-    or metadata). Schemas and channels are written into the chunk in progress, as mcap's
-    Writer does, so every finished chunk is readable on its own."""
-
-    def __init__(self, stream: BinaryIO, compression: str, library: str) -> None:
-        self._stream = stream
-        self._compression = compression
-        self._schemas: list[Schema] = []
-        self._channels: list[Channel] = []
-        self._chunk_indexes: list[ChunkIndex] = []
-        self._counts: dict[int, int] = defaultdict(int)
-        self._n_messages = 0
-        self._t_first: int = 0
-        self._t_last: int = 0
-        self._records = bytearray()  # the chunk in progress
-        self._index: dict[int, list[int]] = {}  # channel -> [log_time, offset, ...] in the chunk
-        self._chunk_messages = 0
-        self._chunk_t0 = self._chunk_t1 = 0
-        stream.write(MCAP_MAGIC)
-        stream.write(self._bytes(Header(profile="", library=library)))
-
-    @staticmethod
-    def _bytes(record: Any) -> bytes:
-        """One record (an mcap.records object) as bytes."""
-        b = RecordBuilder()
-        record.write(b)
-        return b.end()
-
-    def add_schema(self, name: str, encoding: str, data: bytes) -> int:
-        schema = Schema(id=len(self._schemas) + 1, name=name, encoding=encoding, data=data)
-        self._schemas.append(schema)
-        self._records += self._bytes(schema)
-        return schema.id
-
-    def add_channel(self, topic: str, message_encoding: str, schema_id: int) -> int:
-        channel = Channel(id=len(self._channels) + 1, topic=topic,
-                          message_encoding=message_encoding, schema_id=schema_id, metadata={})
-        self._channels.append(channel)
-        self._records += self._bytes(channel)
-        return channel.id
-
-    def add_message(self, channel_id: int, log_time: int, data: bytes) -> None:
-        """One Message record (sequence 0, publish time = log time, ns) into the chunk."""
-        if self._chunk_messages == 0:
-            self._chunk_t0 = self._chunk_t1 = log_time
-        else:
-            self._chunk_t0 = min(self._chunk_t0, log_time)
-            self._chunk_t1 = max(self._chunk_t1, log_time)
-        index = self._index.get(channel_id)
-        if index is None:
-            index = self._index[channel_id] = []
-        index += (log_time, len(self._records))
-        self._records += _MESSAGE.pack(Opcode.MESSAGE, 22 + len(data), channel_id, 0,
-                                       log_time, log_time)
-        self._records += data
-        self._chunk_messages += 1
-        self._counts[channel_id] += 1
-
-    def finish_chunk(self) -> None:
-        """Write the chunk in progress (if it holds a message) and its message indexes."""
-        if self._chunk_messages == 0:
-            return
-        data = bytes(self._records)
-        if self._compression == "lz4":
-            import lz4.frame
-            packed = lz4.frame.compress(data)
-        elif self._compression == "zstd":
-            import zstandard
-            packed = zstandard.compress(data)
-        else:
-            packed = data
-        name = "" if self._compression == "none" else self._compression
-        chunk = Chunk(compression=name, data=packed, message_start_time=self._chunk_t0,
-                      message_end_time=self._chunk_t1, uncompressed_crc=zlib.crc32(data),
-                      uncompressed_size=len(data))
-        chunk_record = self._bytes(chunk)
-        chunk_start = self._stream.tell()
-        index_start = chunk_start + len(chunk_record)
-        offsets: dict[int, int] = {}
-        indexes = bytearray()
-        for cid, entries in self._index.items():
-            offsets[cid] = index_start + len(indexes)
-            indexes += struct.pack(f"<BQHI{len(entries)}Q", Opcode.MESSAGE_INDEX,
-                                   6 + 8 * len(entries), cid, 8 * len(entries), *entries)
-        self._stream.write(chunk_record)
-        self._stream.write(indexes)
-        self._chunk_indexes.append(ChunkIndex(
-            message_start_time=self._chunk_t0, message_end_time=self._chunk_t1,
-            chunk_start_offset=chunk_start, chunk_length=len(chunk_record),
-            message_index_offsets=offsets, message_index_length=len(indexes),
-            compression=name, compressed_size=len(packed), uncompressed_size=len(data)))
-        if self._n_messages == 0:
-            self._t_first, self._t_last = self._chunk_t0, self._chunk_t1
-        else:
-            self._t_first = min(self._t_first, self._chunk_t0)
-            self._t_last = max(self._t_last, self._chunk_t1)
-        self._n_messages += self._chunk_messages
-        self._records.clear()
-        self._index.clear()
-        self._chunk_messages = 0
-
-    def finish(self) -> None:
-        """The last chunk, the data end, the summary (schemas, channels, statistics, chunk
-        indexes, summary offsets) and the footer, as mcap's Writer lays them out."""
-        self.finish_chunk()
-        self._stream.write(self._bytes(DataEnd(data_section_crc=0)))
-        summary_start = self._stream.tell()
-        groups = [(Opcode.SCHEMA, self._schemas), (Opcode.CHANNEL, self._channels),
-                  (Opcode.STATISTICS, [Statistics(
-                      message_count=self._n_messages, schema_count=len(self._schemas),
-                      channel_count=len(self._channels), attachment_count=0,
-                      metadata_count=0, chunk_count=len(self._chunk_indexes),
-                      message_start_time=self._t_first, message_end_time=self._t_last,
-                      channel_message_counts=dict(self._counts))]),
-                  (Opcode.CHUNK_INDEX, self._chunk_indexes),
-                  (Opcode.ATTACHMENT_INDEX, []), (Opcode.METADATA_INDEX, [])]
-        b = RecordBuilder()
-        offsets = []
-        for opcode, records in groups:
-            start = b.count
-            for r in records:
-                r.write(b)
-            offsets.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + start,
-                                         group_length=b.count - start))
-        offsets_start = summary_start + b.count
-        for o in offsets:
-            o.write(b)
-        summary = b.end()
-        crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, offsets_start),
-                         zlib.crc32(summary))
-        self._stream.write(summary)
-        self._stream.write(self._bytes(Footer(summary_start=summary_start,
-                                              summary_offset_start=offsets_start,
-                                              summary_crc=crc)))
-        self._stream.write(MCAP_MAGIC)
-
-
 class McapLog:
     """An MCAP file written incrementally (see the module docstring).
 
@@ -311,7 +164,8 @@ class McapLog:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.path, "wb")
-        self._writer = _ChunkWriter(self._file, compression, "palpate-hw_interfaces")
+        self._writer = Writer(self._file, chunk_size=1 << 30, compression=COMPRESSIONS[compression])
+        self._writer.start(profile="", library="palpate-hw_interfaces")
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._epoch_ns = time.time_ns()
@@ -346,10 +200,10 @@ class McapLog:
         if cid is None:
             sid = self._schemas.get(schema)
             if sid is None:
-                sid = self._writer.add_schema(schema, "jsonschema",
-                                              json.dumps(SCHEMAS[schema]).encode())
+                sid = self._writer.register_schema(name=schema, encoding="jsonschema",
+                                                   data=json.dumps(SCHEMAS[schema]).encode())
                 self._schemas[schema] = sid
-            cid = self._writer.add_channel(topic, "json", sid)
+            cid = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=sid)
             self._channels[topic] = cid
         return cid
 
@@ -422,7 +276,8 @@ class McapLog:
                 messages = (item,)
             for topic, schema, t, fields in messages:
                 ns, data = self._encode(schema, t, fields)
-                self._writer.add_message(self._channel(topic, schema), ns, data)
+                self._writer.add_message(channel_id=self._channel(topic, schema), log_time=ns,
+                                         data=data, publish_time=ns)
                 self._pending += 1
                 if self._pending >= self.flush_messages:
                     self._flush_now()
@@ -430,8 +285,7 @@ class McapLog:
                 self._flush_now()
 
     def _flush_now(self) -> None:
-        self._writer.finish_chunk()
-        self._file.flush()
+        self._writer.flush()   # finishes the chunk in progress and flushes the file
         self.n_flushed += self._pending
         self._pending = 0
         self._last_flush = time.perf_counter()

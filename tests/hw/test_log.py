@@ -141,43 +141,6 @@ def test_sigkill_mid_run_leaves_a_readable_log(tmp_path):
     assert len(log["/PSM1/servo_jp"]["t"]) > 100
 
 
-@pytest.mark.parametrize("compression", ["none", "lz4", "zstd"])
-def test_chunk_writer_writes_what_the_mcap_writer_writes(compression):
-    """The log's own chunk writer lays a file out byte for byte as mcap's Writer does
-    (chunks with schemas and channels inside, message indexes, summary, footer)."""
-    import io
-
-    from mcap.writer import CompressionType, Writer
-
-    from hw_interfaces.log import _ChunkWriter
-    rng = np.random.default_rng(0)
-    ref_out, our_out = io.BytesIO(), io.BytesIO()
-    ref = Writer(ref_out, chunk_size=1 << 30, compression={
-        "none": CompressionType.NONE, "lz4": CompressionType.LZ4,
-        "zstd": CompressionType.ZSTD}[compression])
-    ref.start(profile="", library="test")
-    ours = _ChunkWriter(our_out, compression, "test")
-    channels = {}
-    for i in range(500):
-        topic = ("/A/x", "/A/y", "/B/z")[rng.integers(3)]
-        if topic not in channels:
-            sid = ref.register_schema(name=topic, encoding="jsonschema", data=b"{}")
-            assert ours.add_schema(topic, "jsonschema", b"{}") == sid
-            cid = ref.register_channel(topic=topic, message_encoding="json", schema_id=sid)
-            assert ours.add_channel(topic, "json", sid) == cid
-            channels[topic] = cid
-        ns = int(1e9 + i * 1e6 + rng.integers(-3e6, 3e6))  # log times not monotonic
-        data = b'{"i":%d}' % i
-        ref.add_message(channel_id=channels[topic], log_time=ns, publish_time=ns, data=data)
-        ours.add_message(channels[topic], ns, data)
-        if i % 64 == 63:
-            ref.flush()
-            ours.finish_chunk()
-    ref.finish()
-    ours.finish()
-    assert our_out.getvalue() == ref_out.getvalue()
-
-
 def test_write_values_encodes_what_write_encodes(tmp_path):
     """The servo loop's template-encoded messages read back to the same values (and
     types) as the same messages written as payload dicts."""
