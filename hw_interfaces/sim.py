@@ -28,7 +28,6 @@ from typing import Any, Optional
 import numpy as np
 
 from robots.robot import Robot
-from robots.surface import FlatSurface
 
 from .backend import JointReading, Tick, TickCallback, WrenchReading
 from .calibration import SensorMount
@@ -71,13 +70,6 @@ class SimBackend:
         self.mount = mount
         self.surface = None if scene is None else scene.surface
         self.tissue = tissue
-        # a flat patch is the organ-frame plane z = 0: its chart coordinates and height
-        # are the organ-frame coordinates of the point, its normal the frame's z axis
-        self._plane: Optional[tuple[list[list[float]], list[float]]] = None
-        if isinstance(self.surface, FlatSurface):
-            origin = self.surface.origin
-            self._plane = origin[:3, :3].tolist(), origin[:3, 3].tolist()
-            self._plane_normal = origin[:3, 2].copy()
         self.n_joints = robot.nq
         self._rng = np.random.default_rng(seed)
         self._bias = np.concatenate([self._rng.normal(0.0, params.ft_bias_sd, 3),
@@ -101,34 +93,20 @@ class SimBackend:
         self._wrench = WrenchReading(self._last.t, self._last.wrench)
 
     # ---- physics -------------------------------------------------------------
-    def _chart(self, p: np.ndarray) -> tuple[float, float, float]:
-        """(u, v, height) of a point p (3,) over the surface (m): `surface.project`, in
-        closed form on Python floats for a FlatSurface (a fraction of the cost of the
-        general, vectorised call, which the contact model makes every tick)."""
-        if self._plane is None:
-            uv, h = self.surface.project(p[None, :])
-            u, v = uv[0].tolist()
-            return u, v, float(h[0])
-        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = self._plane[0]
-        x, y, z = (a - b for a, b in zip(p.tolist(), self._plane[1]))
-        return (x * r00 + y * r10 + z * r20, x * r01 + y * r11 + z * r21,
-                x * r02 + y * r12 + z * r22)
-
     def contact(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
         """(force (3,) N base, contact point (3,) base, indentation m, tip pose 4x4) at q."""
         T = self.robot.fk(q)
         p = T[:3, 3]
         if self.surface is None or self.tissue is None:
             return np.zeros(3), p.copy(), 0.0, T
-        u, v, h = self._chart(p)
+        u, v, h = self.surface.project_point(p)
         r = self.robot.tip_radius
         delta = r - h
         u_max, v_max = self.surface.extent
         if delta <= 0.0 or not (0.0 <= u <= u_max and 0.0 <= v <= v_max):
             return np.zeros(3), p.copy(), 0.0, T
         uv = np.array([[u, v]])
-        n = (self._plane_normal if self._plane is not None
-             else np.asarray(self.surface.normal(uv), dtype=float)[0])
+        n = self.surface.normal_at(u, v)
         k = float(np.asarray(self.tissue.stiffness_at(uv), dtype=float).reshape(-1)[0])
         return k * delta * n, p - r * n, delta, T
 

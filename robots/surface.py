@@ -136,6 +136,17 @@ class Surface(ABC):
         uv, h = self._local_project((a - self._t) @ self._R)
         return (uv[0], h[0]) if single else (uv, h)
 
+    def project_point(self, p: np.ndarray) -> tuple[float, float, float]:
+        """(u, v, height) of one point p (3,) in the base frame (m): `project` as floats,
+        for callers asking once per servo tick (the simulated contact)."""
+        uv, h = self._local_project((np.asarray(p, dtype=float).reshape(1, 3) - self._t) @ self._R)
+        u, v = uv[0].tolist()
+        return u, v, float(h[0])
+
+    def normal_at(self, u: float, v: float) -> np.ndarray:
+        """Unit outward normal (3,) at one chart point (u, v) (m), base frame."""
+        return self.normal(np.array([[u, v]]))[0]
+
     def tool_poses(self, uv: np.ndarray, height: float | np.ndarray = 0.0) -> np.ndarray:
         """(N, 4, 4) tool poses: origin at point(uv) + height * normal, z along -normal.
 
@@ -173,6 +184,7 @@ class FlatSurface(Surface):
         if not (np.isfinite(thickness) and thickness > 0):
             raise PathError(f"FlatSurface thickness must be a positive length (m), got {thickness}")
         self.thickness = float(thickness)
+        self._R_rows, self._t_list = self._R.tolist(), self._t.tolist()
 
     def _local_point(self, uv):
         return np.column_stack([uv, np.zeros(len(uv))])
@@ -185,6 +197,18 @@ class FlatSurface(Surface):
 
     def _local_project(self, p):
         return p[:, :2].copy(), p[:, 2].copy()
+
+    def project_point(self, p: np.ndarray) -> tuple[float, float, float]:
+        """`Surface.project_point` in closed form on floats: the organ-frame coordinates
+        R^T (p - t) are (u, v, height) (a fraction of the vectorised call's cost)."""
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = self._R_rows
+        x, y, z = (a - b for a, b in zip(np.asarray(p, dtype=float).tolist(), self._t_list))
+        return (x * r00 + y * r10 + z * r20, x * r01 + y * r11 + z * r21,
+                x * r02 + y * r12 + z * r22)
+
+    def normal_at(self, u: float, v: float) -> np.ndarray:
+        """The organ frame's z axis (3,), the normal everywhere on a flat patch."""
+        return self._R[:, 2].copy()
 
     def body(self) -> tuple[coal.CollisionGeometry, np.ndarray]:
         """A box (u_max x v_max x thickness) whose top face is the chart."""

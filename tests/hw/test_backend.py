@@ -114,8 +114,8 @@ def test_calibration_recovers_the_contact_wrench():
 
 @pytest.mark.parametrize("curved", [False, True])
 def test_contact_model_follows_the_surface(curved):
-    """The simulator's contact (the flat patch in closed form, other surfaces through the
-    Surface API) is k * max(0, r - h) along the normal at the projected point."""
+    """The simulator's contact (through Surface.project_point / normal_at, closed form on
+    a flat patch) is k * max(0, r - h) along the normal at the projected point."""
     robot = load_robot("dvrk_psm")
     scene = Scene.default(robot, curved=curved)
     surf, k, r = scene.surface, 700.0, robot.tip_radius

@@ -76,6 +76,21 @@ def test_project_is_the_nearest_point_by_brute_force():
             assert np.linalg.norm(s.point(uvp[k]) - p[k]) <= brute + 1e-12
 
 
+def test_project_point_and_normal_at_match_the_vectorised_calls():
+    """The per-tick single-point forms (closed form on a flat patch) give `project` and
+    `normal` of the same point."""
+    rng = np.random.default_rng(4)
+    for s in surfaces(rng):
+        uv = random_uv(rng, s, 50)
+        p = s.point(uv) + rng.uniform(-0.005, 0.005, (50, 1)) * s.normal(uv)
+        uvp, hp = s.project(p)
+        for k in range(50):
+            u, v, h = s.project_point(p[k])
+            np.testing.assert_allclose([u, v, h], [*uvp[k], hp[k]], atol=1e-15)
+            assert all(isinstance(x, float) for x in (u, v, h))
+            np.testing.assert_allclose(s.normal_at(u, v), s.normal(uvp[k:k + 1])[0], atol=1e-15)
+
+
 def test_single_points_and_organ_frame():
     s = FlatSurface(np.eye(4), (0.08, 0.085))
     np.testing.assert_allclose(s.point([0.01, 0.02]), [0.01, 0.02, 0.0])
