@@ -26,7 +26,7 @@ from robots.robot import Robot
 from .backend import Backend
 from .calibration import SensorMount, ToolCalibration
 from .clock import Clock
-from .errors import CommandError, ConfigError, HardwareError, StateError
+from .errors import ConfigError, HardwareError, StateError
 from .log import McapLog
 from .motion import MoveHandle, plan_move
 from .safety import SafetyConfig, SafetyLayer

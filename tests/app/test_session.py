@@ -7,7 +7,6 @@ import pytest
 import palpation as pp
 from palpation.session import (ScaledTissue, SessionError, build_scene, default_depth, load_phantom,
                                run_session)
-from palpation.settings import Settings
 
 PH = pp.Phantom.load("2tumors")
 

@@ -11,7 +11,7 @@ from hw_interfaces import (AccelerationLimitStop, CommandError, ConfigLimitStop,
                            WatchdogStop, WorkspaceStop, connect, dry_run, read_log)
 from robots.errors import JointLimitError
 
-from hwkit import (InclusionTissue, UniformTissue, ik_position, press_config,
+from hwkit import (UniformTissue, ik_position, press_config,
                       quintic_trajectory)
 
 
