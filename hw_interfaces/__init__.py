@@ -13,10 +13,11 @@ from .calibration import SensorMount, ToolCalibration
 from .clock import Clock, SimClock, WallClock
 from .dryrun import DryRunReport, dry_run
 from .errors import (SAFETY_STOPS, AccelerationLimitStop, BackendTimeout, CommandError,
-                     ConfigError, ConfigLimitStop, EStopStop, ForceCapStop, HardwareError,
+                     ConfigLimitStop, EStopStop, ForceCapStop, HardwareError,
                      JointLimitStop, LogFormatError, MotionCancelled, MotionTimeout,
-                     NonFiniteCommandStop, SafetyStop, SensorFaultStop, StaleDataStop,
-                     StateError, VelocityLimitStop, WatchdogStop, WorkspaceStop)
+                     NonFiniteCommandStop, SafetyStop, SensorFaultStop, SetupError,
+                     StaleDataStop, StateError, VelocityLimitStop, WatchdogStop,
+                     WorkspaceStop)
 from .faults import FaultConfig, FaultInjector
 from .log import Log, McapLog, read_log
 from .motion import MoveHandle
@@ -33,7 +34,7 @@ __all__ = [
     "SimBackend", "SimParams", "FaultConfig", "FaultInjector",
     "SafetyLayer", "SafetyConfig", "SensorMount", "ToolCalibration",
     "Clock", "SimClock", "WallClock", "MoveHandle", "DryRunReport", "Log", "McapLog",
-    "HardwareError", "ConfigError", "CommandError", "StateError", "BackendTimeout",
+    "HardwareError", "SetupError", "CommandError", "StateError", "BackendTimeout",
     "MotionTimeout", "MotionCancelled", "LogFormatError", "SafetyStop", "SAFETY_STOPS",
     "JointLimitStop", "VelocityLimitStop", "AccelerationLimitStop", "ConfigLimitStop",
     "NonFiniteCommandStop", "WorkspaceStop", "ForceCapStop", "WatchdogStop",

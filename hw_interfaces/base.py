@@ -26,7 +26,7 @@ from robots.robot import Robot
 from .backend import Backend
 from .calibration import SensorMount, ToolCalibration
 from .clock import Clock
-from .errors import ConfigError, HardwareError, StateError
+from .errors import HardwareError, SetupError, StateError
 from .log import McapLog
 from .motion import MoveHandle, plan_move
 from .safety import SafetyConfig, SafetyLayer
@@ -115,7 +115,7 @@ class Adapter:
         self.scene = scene
         self.calibration = calibration or ToolCalibration(spec.mount)
         if abs(backend.period * spec.servo_rate - 1.0) > 1e-6:
-            raise ConfigError(f"{spec.name}: backend period {backend.period * 1e3:.3f} ms does "
+            raise SetupError(f"{spec.name}: backend period {backend.period * 1e3:.3f} ms does "
                               f"not match the platform's servo rate {spec.servo_rate:.0f} Hz")
         if safety is None:
             ws = workspace or default_workspace(robot, scene, spec.workspace_margin)

@@ -3,7 +3,8 @@
 Hierarchy::
 
     HardwareError
-      ConfigError          unknown platform / backend, bad options       (ValueError)
+      SetupError           bad arguments to connect / an adapter / a backend / a
+                           transport: unknown platform or backend, bad option (ValueError)
       CommandError         a command of the wrong shape or type          (ValueError)
       StateError           a command in the wrong operating state        (RuntimeError)
       BackendTimeout       the backend did not answer in time            (TimeoutError)
@@ -14,18 +15,23 @@ Hierarchy::
         JointLimitStop, VelocityLimitStop, AccelerationLimitStop, ConfigLimitStop,
         NonFiniteCommandStop, WorkspaceStop, ForceCapStop, WatchdogStop,
         StaleDataStop, SensorFaultStop, EStopStop
+
+Every class here derives from `HardwareError` (and builtin exception types) only: a
+hardware stop is not a `robots` error. Catch `JointLimitStop` (or `SafetyStop`) for a
+command the safety layer refused at the joint limits; `robots.JointLimitError` is what
+the planning side (IK, timing) raises before anything is sent.
 """
 from __future__ import annotations
-
-from robots.errors import JointLimitError
 
 
 class HardwareError(Exception):
     """Base class of every error raised by `hw_interfaces`."""
 
 
-class ConfigError(HardwareError, ValueError):
-    """An unknown platform or backend name, or an inconsistent option."""
+class SetupError(HardwareError, ValueError):
+    """Bad arguments to `connect`, an adapter, a backend or a transport: an unknown
+    platform or backend name, an unknown or out-of-range option, a peer that does not
+    match the adapter (joint count, servo rate), a missing optional package."""
 
 
 class CommandError(HardwareError, ValueError):
@@ -68,25 +74,25 @@ class SafetyStop(HardwareError, RuntimeError):
         self.detail = detail
 
 
-class JointLimitStop(SafetyStop, JointLimitError):
+class JointLimitStop(SafetyStop):
     """A joint position command outside [q_min, q_max]."""
 
     cause = "joint_limit"
 
 
-class VelocityLimitStop(SafetyStop, JointLimitError):
+class VelocityLimitStop(SafetyStop):
     """A command that needs more than v_max to reach within one control period."""
 
     cause = "velocity_limit"
 
 
-class AccelerationLimitStop(SafetyStop, JointLimitError):
+class AccelerationLimitStop(SafetyStop):
     """A command whose finite-difference acceleration exceeds a_max."""
 
     cause = "acceleration_limit"
 
 
-class ConfigLimitStop(SafetyStop, JointLimitError):
+class ConfigLimitStop(SafetyStop):
     """A command that violates the robot's configuration constraints (e.g. IREP bending)."""
 
     cause = "config_limit"

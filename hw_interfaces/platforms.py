@@ -23,7 +23,7 @@ from .backend import Backend
 from .base import Adapter, PlatformSpec
 from .calibration import SensorMount, ToolCalibration, rot_z
 from .clock import Clock, SimClock, WallClock
-from .errors import ConfigError
+from .errors import SetupError
 from .faults import FaultConfig, FaultInjector
 from .log import McapLog
 from .safety import SafetyConfig
@@ -113,7 +113,7 @@ def connect(platform: str, backend: Union[str, Backend] = "sim", tissue: Any = N
     """
     cls = PLATFORMS.get(platform) if isinstance(platform, str) else None
     if cls is None:
-        raise ConfigError(f"unknown platform {platform!r}; valid platforms: "
+        raise SetupError(f"unknown platform {platform!r}; valid platforms: "
                           f"{', '.join(sorted(PLATFORMS))}")
     if robot is None:
         from robots.load import load_robot
@@ -131,7 +131,7 @@ def connect(platform: str, backend: Union[str, Backend] = "sim", tissue: Any = N
             import hw_interfaces.transports  # noqa: F401  (registers the real transports)
             factory = BACKENDS.get(backend)
         if factory is None:
-            raise ConfigError(f"unknown backend {backend!r}; valid backends: "
+            raise SetupError(f"unknown backend {backend!r}; valid backends: "
                               f"{', '.join(sorted(BACKENDS))} (or pass a Backend instance)")
         if clock is None:
             clock = WallClock() if realtime else SimClock()
@@ -139,7 +139,7 @@ def connect(platform: str, backend: Union[str, Backend] = "sim", tissue: Any = N
                      **options)
     else:
         if options:
-            raise ConfigError(f"options {sorted(options)} apply to a named backend only")
+            raise SetupError(f"options {sorted(options)} apply to a named backend only")
         be = backend
     if faults is not None:
         be = FaultInjector(be, faults)

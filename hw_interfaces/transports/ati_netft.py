@@ -35,7 +35,7 @@ import numpy as np
 
 from ..backend import WrenchReading
 from ..clock import Clock, WallClock
-from ..errors import BackendTimeout, ConfigError
+from ..errors import BackendTimeout, SetupError, StateError
 from .errors import ProtocolError, StaleReadingError
 
 RDT_PORT = 49152
@@ -113,7 +113,7 @@ class NetFTClient:
                  status_error_mask: int = STATUS_ERROR, clock: Optional[Clock] = None,
                  on_sample: Optional[Callable[[WrenchReading], None]] = None) -> None:
         if counts_per_force <= 0 or counts_per_torque <= 0 or rate <= 0:
-            raise ConfigError("NetFTClient: counts_per_force, counts_per_torque and rate must "
+            raise SetupError("NetFTClient: counts_per_force, counts_per_torque and rate must "
                               "be positive (see the sensor's configuration page)")
         self.address = (host, int(port))
         self.scale = np.array([counts_per_force] * 3 + [counts_per_torque] * 3, dtype=float)
@@ -175,7 +175,7 @@ class NetFTClient:
     # ---- commands -----------------------------------------------------------------
     def _send(self, command: int, count: int = 0) -> None:
         if self._sock is None:
-            raise ConfigError("NetFTClient is not open; call open() first")
+            raise StateError("NetFTClient is not open; call open() first")
         self._sock.sendto(pack_request(command, count), self.address)
 
     def start_streaming(self, count: int = 0) -> None:

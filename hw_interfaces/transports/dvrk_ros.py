@@ -36,7 +36,7 @@ import numpy as np
 
 from ..backend import JointReading, Tick, TickCallback, WrenchReading
 from ..clock import Clock, WallClock
-from ..errors import BackendTimeout, CommandError, ConfigError
+from ..errors import BackendTimeout, CommandError, SetupError
 from .timebase import PeerClock
 
 DEBIAN_DIST = "/usr/lib/python3/dist-packages"
@@ -54,7 +54,7 @@ def import_rospy() -> Any:
     try:
         import rospy  # type: ignore
     except ImportError as exc:
-        raise ConfigError("backend 'dvrk_ros' needs ROS 1 rospy: run scripts/install-ros.sh "
+        raise SetupError("backend 'dvrk_ros' needs ROS 1 rospy: run scripts/install-ros.sh "
                           "(Debian: ros-core python3-rospy python3-sensor-msgs "
                           "python3-geometry-msgs)") from exc
     return rospy
@@ -268,9 +268,9 @@ def dvrk_ros_factory(adapter_cls, robot, *, clock: Clock, scene=None, tissue=Non
                      connect_timeout: float = 5.0, **options: Any) -> DvrkRosBackend:
     """`connect("dvrk_psm", backend="dvrk_ros", arm_name="PSM1", wrench_topic=...)`."""
     if tissue is not None or q0 is not None:
-        raise ConfigError("dvrk_ros talks to a real arm: do not pass tissue= or q0=")
+        raise SetupError("dvrk_ros talks to a real arm: do not pass tissue= or q0=")
     if options:
-        raise ConfigError(f"dvrk_ros: unknown options {sorted(options)}; valid: arm_name, "
+        raise SetupError(f"dvrk_ros: unknown options {sorted(options)}; valid: arm_name, "
                           "wrench_topic, connect_timeout")
     return DvrkRosBackend(arm_name or adapter_cls.spec.arm_name, n_joints=robot.nq,
                           period=1.0 / adapter_cls.spec.servo_rate, clock=clock,

@@ -33,7 +33,7 @@ import numpy as np
 
 from ..backend import JointReading, Tick, TickCallback, WrenchReading
 from ..clock import Clock, WallClock
-from ..errors import BackendTimeout, CommandError, ConfigError
+from ..errors import BackendTimeout, CommandError, SetupError, StateError
 from . import irep_proto as P
 from .errors import PeerRestartedError, ProtocolError
 from .timebase import PeerClock
@@ -89,7 +89,7 @@ class IrepUdpBackend:
     # ---- wire ------------------------------------------------------------------------
     def _send(self, typ: int, payload: bytes = b"") -> int:
         if self._sock is None:
-            raise ConfigError("irep_udp backend is not open; call open() first")
+            raise StateError("irep_udp backend is not open; call open() first")
         with self._send_lock:
             self._seq += 1
             seq = self._seq
@@ -222,11 +222,11 @@ class IrepUdpBackend:
                     "hw_interfaces.transports.irep_server) or check host/port")
         if self._welcome_joints != self.n_joints:
             self.close()
-            raise ConfigError(f"IREP server at {host}:{self.address[1]} has "
+            raise SetupError(f"IREP server at {host}:{self.address[1]} has "
                               f"{self._welcome_joints} joints, this arm {self.n_joints}")
         if abs(self.server_period - self.period) > 1e-9:
             self.close()
-            raise ConfigError(f"IREP server runs at {self.server_period * 1e3:.3f} ms, the "
+            raise SetupError(f"IREP server runs at {self.server_period * 1e3:.3f} ms, the "
                               f"adapter at {self.period * 1e3:.3f} ms: match the servo rates")
         self._restarted = False
 
@@ -317,11 +317,11 @@ def irep_udp_factory(adapter_cls, robot, *, clock: Clock, scene=None, tissue=Non
                      connect_timeout: float = 2.0, **options) -> IrepUdpBackend:
     """`connect(platform, backend="irep_udp", host=..., port=...)`."""
     if tissue is not None or q0 is not None:
-        raise ConfigError("irep_udp talks to a real (or separately simulated) arm: the tissue "
+        raise SetupError("irep_udp talks to a real (or separately simulated) arm: the tissue "
                           "and the start pose are on the robot side (irep_server --stiffness); "
                           "do not pass tissue= or q0=")
     if options:
-        raise ConfigError(f"irep_udp: unknown options {sorted(options)}; valid: host, port, "
+        raise SetupError(f"irep_udp: unknown options {sorted(options)}; valid: host, port, "
                           "connect_timeout")
     return IrepUdpBackend(host, port, n_joints=robot.nq, period=1.0 / adapter_cls.spec.servo_rate,
                           clock=clock, connect_timeout=connect_timeout)

@@ -32,7 +32,7 @@ import numpy as np
 
 from ..backend import JointReading, Tick, TickCallback, WrenchReading
 from ..clock import Clock, WallClock
-from ..errors import BackendTimeout, CommandError, ConfigError, StateError
+from ..errors import BackendTimeout, CommandError, SetupError, StateError
 from .ati_netft import RDT_PORT, NetFTClient
 from .errors import TransportError
 from .timebase import PeerClock
@@ -45,7 +45,7 @@ def _import_rtde() -> tuple[ModuleType, ModuleType]:
         import rtde_control  # type: ignore
         import rtde_receive  # type: ignore
     except ImportError as exc:
-        raise ConfigError("backend 'ur_rtde' needs the ur_rtde package: pip install "
+        raise SetupError("backend 'ur_rtde' needs the ur_rtde package: pip install "
                           "'palpate[ur]' (or pip install ur_rtde)") from exc
     return rtde_control, rtde_receive
 
@@ -62,9 +62,9 @@ class UrRtdeBackend:
                  reconnect_interval: float = 0.5, rtde_control: Any = None,
                  rtde_receive: Any = None) -> None:
         if not 0.03 <= lookahead <= 0.2:
-            raise ConfigError(f"ur_rtde: lookahead {lookahead} s outside ur_rtde's [0.03, 0.2]")
+            raise SetupError(f"ur_rtde: lookahead {lookahead} s outside ur_rtde's [0.03, 0.2]")
         if not 100 <= gain <= 2000:
-            raise ConfigError(f"ur_rtde: gain {gain} outside ur_rtde's [100, 2000]")
+            raise SetupError(f"ur_rtde: gain {gain} outside ur_rtde's [100, 2000]")
         if rtde_control is None or rtde_receive is None:
             rtde_control, rtde_receive = _import_rtde()
         self._mod_c, self._mod_r = rtde_control, rtde_receive
@@ -246,9 +246,9 @@ def ur_rtde_factory(adapter_cls, robot, *, clock: Clock, scene=None, tissue=None
     """`connect("ur5", backend="ur_rtde", host=robot_ip, netft_host=sensor_ip, ...)`;
     `servo`: speed, acceleration, lookahead, gain, deceleration of servoJ / servoStop."""
     if not host:
-        raise ConfigError("ur_rtde: pass host=<robot IP>")
+        raise SetupError("ur_rtde: pass host=<robot IP>")
     if tissue is not None or q0 is not None:
-        raise ConfigError("ur_rtde talks to a real arm: do not pass tissue= or q0=")
+        raise SetupError("ur_rtde talks to a real arm: do not pass tissue= or q0=")
     wall = clock if clock.realtime else WallClock()
     netft = None
     if netft_host:

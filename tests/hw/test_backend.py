@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hw_interfaces import (BACKENDS, Backend, ConfigError, CRTKArm, SensorMount, SimBackend,
+from hw_interfaces import (BACKENDS, Backend, CRTKArm, SensorMount, SetupError, SimBackend,
                            SimClock, SimParams, ToolCalibration, connect, register_backend)
 from hw_interfaces.calibration import rot_z
 from robots.load import load_robot
@@ -14,9 +14,9 @@ from hwkit import UniformTissue, ik_position, press_config, quintic_trajectory
 
 
 def test_unknown_platform_and_backend_list_the_valid_names():
-    with pytest.raises(ConfigError, match="unknown platform 'kuka'.*dvrk_psm, irep, ur5"):
+    with pytest.raises(SetupError, match="unknown platform 'kuka'.*dvrk_psm, irep, ur5"):
         connect("kuka")
-    with pytest.raises(ConfigError, match="unknown backend 'ros'.*valid backends: .*sim"):
+    with pytest.raises(SetupError, match="unknown backend 'ros'.*valid backends: .*sim"):
         connect("ur5", backend="ros")
 
 
@@ -26,7 +26,7 @@ def test_protocols_and_a_backend_instance_drop_in():
     assert isinstance(sim, Backend)
     with connect("dvrk_psm", backend=sim, robot=robot) as arm:
         assert isinstance(arm, CRTKArm) and arm.measured_js()[0].shape == (6,)
-    with pytest.raises(ConfigError, match="servo rate"):
+    with pytest.raises(SetupError, match="servo rate"):
         connect("ur5", backend=SimBackend(load_robot("ur5"), SimClock(), period=1e-3))
     made = []
 

@@ -5,14 +5,11 @@ import numpy as np
 import pytest
 
 from hw_interfaces import (AccelerationLimitStop, CommandError, ConfigLimitStop, EStopStop,
-                           ForceCapStop,
-                           JointLimitStop, MotionTimeout, NonFiniteCommandStop,
+                           ForceCapStop, JointLimitStop, MotionTimeout, NonFiniteCommandStop,
                            OperatingState, SafetyStop, StateError, VelocityLimitStop,
                            WatchdogStop, WorkspaceStop, connect, dry_run, read_log)
-from robots.errors import JointLimitError
 
-from hwkit import (UniformTissue, ik_position, press_config,
-                      quintic_trajectory)
+from hwkit import UniformTissue, ik_position, press_config, quintic_trajectory
 
 
 def _arm(platform, tmp_path, **kw):
@@ -158,7 +155,7 @@ def test_joint_limit_stop(platform, tmp_path):
             for q in _ramp_to_limit(arm, j, beyond=0.01):
                 arm.servo_jp(q)
                 arm.clock.sleep(arm.period)
-        assert isinstance(ei.value, JointLimitError) and ei.value.cause == "joint_limit"
+        assert ei.value.cause == "joint_limit" and ei.value.detail["joint"] == j
         _assert_stopped_and_logged(arm, tmp_path / "log.mcap", JointLimitStop)
         arm.enable()  # re-arm
         assert arm.operating_state is OperatingState.ENABLED

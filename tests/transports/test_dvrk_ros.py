@@ -17,7 +17,7 @@ import pytest
 
 import conformance as C
 from wirekit import ROOT, tolerant
-from hw_interfaces import (BackendTimeout, ConfigError, OperatingState, StaleDataStop,
+from hw_interfaces import (BackendTimeout, OperatingState, SetupError, StaleDataStop,
                            connect, dry_run)
 from hwkit import quintic_trajectory
 
@@ -27,7 +27,7 @@ def _rospy_available() -> bool:
     try:
         import_rospy()
         return True
-    except ConfigError:
+    except SetupError:
         return False
 
 

@@ -10,7 +10,7 @@ import pytest
 
 import conformance as C
 from wirekit import ServerProcess, tolerant
-from hw_interfaces import (BackendTimeout, ConfigError, OperatingState, SafetyStop,
+from hw_interfaces import (BackendTimeout, OperatingState, SafetyStop, SetupError,
                            StaleDataStop, StateError, connect, dry_run, read_log)
 from hw_interfaces.transports import IrepUdpBackend, PeerRestartedError
 from hw_interfaces.transports import irep_proto as P
@@ -205,7 +205,7 @@ def test_no_server_is_a_timeout_and_bad_options():
     with pytest.raises(BackendTimeout, match="no IREP server answered"):
         connect("irep", backend="irep_udp", port=port, connect_timeout=0.2)
     assert time.monotonic() - t0 < 2.0
-    with pytest.raises(ConfigError, match="robot side"):
+    with pytest.raises(SetupError, match="robot side"):
         connect("irep", backend="irep_udp", port=port, tissue=object())
-    with pytest.raises(ConfigError, match="unknown options"):
+    with pytest.raises(SetupError, match="unknown options"):
         connect("irep", backend="irep_udp", port=port, baud=9600)

@@ -7,7 +7,7 @@ import pytest
 
 import conformance as C
 from wirekit import tolerant
-from hw_interfaces import (ConfigError, OperatingState, StaleDataStop, StateError, connect,
+from hw_interfaces import (OperatingState, SetupError, StaleDataStop, StateError, connect,
                            dry_run, read_log)
 from hw_interfaces.platforms import IndustrialArm
 from hw_interfaces.transports.fakes import FakeNetFT, FakeRtde
@@ -122,9 +122,9 @@ def test_link_drop_reconnects(rig, tmp_path):
 def test_missing_ur_rtde_and_bad_options():
     import importlib.util
     if importlib.util.find_spec("rtde_control") is None:
-        with pytest.raises(ConfigError, match="pip install"):
+        with pytest.raises(SetupError, match="pip install"):
             connect("ur5", backend="ur_rtde", host="10.0.0.2")
-    with pytest.raises(ConfigError, match="host"):
+    with pytest.raises(SetupError, match="host"):
         connect("ur5", backend="ur_rtde")
-    with pytest.raises(ConfigError, match="lookahead"):
+    with pytest.raises(SetupError, match="lookahead"):
         connect("ur5", backend="ur_rtde", host="x", lookahead=0.5, rtde_modules=(1, 2))
