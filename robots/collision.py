@@ -44,7 +44,7 @@ class DistanceModel:
 
     ``compute(q)`` returns ``(d (m,), J (m, nq))`` with ``J = dd/dq`` of the robot's
     joint vector (through ``robot.pin_q_jacobian`` for coupled/continuum robots).
-    An independent implementation lives in ``robots.scene`` (used to cross-check).
+    The brute-force reference it is tested against is ``tests/robots/scene_reference.py``.
     ``speed_bounds`` (m, nq) and ``tip_reach`` (m,) bound how fast each distance can
     change (see ``CollisionBarrier``).
     """

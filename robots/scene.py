@@ -1,8 +1,8 @@
 """The palpation scene: an organ surface, its tissue body and obstacles, and robot-scene distances.
 
-Frames: everything is in the robot's base frame (obstacle poses, witness points,
-normals). `Scene.default(robot)` places the organ inside that robot's reachable
-workspace with the tool pointing down at it.
+Frames: everything is in the robot's base frame (obstacle poses, distances).
+`Scene.default(robot)` places the organ inside that robot's reachable workspace with
+the tool pointing down at it.
 
 Collision bodies (`scene.bodies`): index 0 is the organ's tissue body (from
 `surface.body()`), then the obstacles in the order given. `collision_pairs(robot)`
@@ -12,19 +12,19 @@ lists (robot collision-geometry index, body index) pairs, excluding
   holds it touch the tissue on purpose; the rest of the tool is checked), and
 - robot geometries fixed to the robot base (joint 0): their distance is constant.
 
-`scene.distances(robot, q)` evaluates every pair with coal through one
-`pinocchio.computeDistances` call on a kept-alive combined geometry model;
-`scene.distance_jacobian(robot, q)` adds d(distance)/dq for collision dampers.
+`scene.distance_model(robot)` is a `robots.collision.DistanceModel` on those pairs,
+kept alive per robot: the same engine the IK constrains and `lift_path` checks, so
+`scene.min_distance(robot, q)` (the session's violation report) measures what they do.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import NamedTuple, Sequence
 
 import coal
 import numpy as np
-import pinocchio as pin
 
+from robots.collision import DistanceModel
 from robots.errors import ModelError
 from robots.robot import Robot
 from robots.surface import DEFAULT_EXTENT, DomeSurface, FlatSurface, Surface
@@ -34,7 +34,6 @@ from robots.surface import DEFAULT_EXTENT, DomeSurface, FlatSurface, Surface
 #: sphere and what holds it: UR5 tip_sphere/tip_stylus, PSM tip_sphere/tip_jaw,
 #: IREP tip_sphere/stub): they touch the organ on purpose and are not checked against it.
 CONTACT_PREFIXES: tuple[str, ...] = ("tip", "stub")
-GJK_TOLERANCE = 1e-9   # m, coal's GJK/EPA stopping tolerance for non-analytic pairs
 
 
 @dataclass
@@ -67,23 +66,6 @@ class CollisionPair(NamedTuple):
     body: int
 
 
-@dataclass
-class Distances:
-    """Signed distances of the collision pairs and their witness points, all in the base frame.
-
-    d (P,) m (negative = penetration); p_robot, p_obstacle (P, 3) nearest points;
-    normal (P, 3) unit, from the obstacle towards the robot (moving the robot
-    point along +normal increases d).
-    """
-
-    pairs: list[CollisionPair]
-    d: np.ndarray
-    p_robot: np.ndarray
-    p_obstacle: np.ndarray
-    normal: np.ndarray
-    index: np.ndarray = field(default_factory=lambda: np.zeros(0, int))   # rows of checker.pairs kept
-
-
 def _segment_obstacle(name: str, a: np.ndarray, b: np.ndarray, radius: float, **kw) -> Obstacle:
     """A capsule obstacle whose axis runs from a to b (base frame)."""
     a, b = np.asarray(a, float), np.asarray(b, float)
@@ -114,7 +96,7 @@ class Scene:
         self.margin = float(margin)
         geom, pose = surface.body()
         self.organ = Obstacle("organ", geom, pose, ignore=organ_ignore, color=(0.85, 0.55, 0.55, 1.0))
-        self._checkers: dict[int, SceneCollision] = {}
+        self._distance_models: dict[int, DistanceModel] = {}
 
     @property
     def bodies(self) -> list[Obstacle]:
@@ -208,27 +190,17 @@ class Scene:
                 pairs.append(CollisionPair(i, j))
         return pairs
 
-    def checker(self, robot: Robot) -> "SceneCollision":
-        """The kept-alive distance evaluator for `robot` in this scene (built once per robot)."""
-        key = id(robot)
-        chk = self._checkers.get(key)
-        if chk is None or chk.robot is not robot:
-            chk = SceneCollision(self, robot)
-            self._checkers[key] = chk
-        return chk
-
-    def distances(self, robot: Robot, q: np.ndarray, influence: float = np.inf) -> Distances:
-        """Distances and witness points of the collision pairs closer than `influence` (m) at q (base frame)."""
-        return self.checker(robot).distances(q, influence)
-
-    def distance_jacobian(self, robot: Robot, q: np.ndarray,
-                          influence: float = np.inf) -> tuple[Distances, np.ndarray]:
-        """Distances at q and J (P, nq) = d(d)/dq (valid where d > 0 and the witness points are unique)."""
-        return self.checker(robot).distance_jacobian(q, influence)
+    def distance_model(self, robot: Robot) -> DistanceModel:
+        """The kept-alive distance engine for `robot` in this scene (built once per robot)."""
+        dm = self._distance_models.get(id(robot))
+        if dm is None or dm.robot is not robot:
+            dm = DistanceModel.from_scene(robot, self)
+            self._distance_models[id(robot)] = dm
+        return dm
 
     def min_distance(self, robot: Robot, q: np.ndarray) -> float:
-        """The smallest pair distance at q (m); +inf when there are no pairs."""
-        d = self.distances(robot, q).d
+        """The smallest signed pair distance at q (m, negative = penetration); +inf without pairs."""
+        d = self.distance_model(robot).distances(q)
         return float(d.min()) if d.size else float("inf")
 
     def __repr__(self) -> str:
@@ -241,87 +213,3 @@ def _pose(R: np.ndarray, t: Sequence[float]) -> np.ndarray:
     T[:3, :3] = R
     T[:3, 3] = t
     return T
-
-
-class SceneCollision:
-    """Robot-vs-scene distances with coal, on a combined Pinocchio GeometryModel kept alive.
-
-    Build through `scene.checker(robot)`. The robot's collision geometries keep
-    their indices; scene bodies are appended as geometries fixed to the universe.
-    """
-
-    def __init__(self, scene: Scene, robot: Robot) -> None:
-        self.scene = scene
-        self.robot = robot
-        self.pairs = scene.collision_pairs(robot)
-        self.n_robot = len(robot.collision_model.geometryObjects)
-        gm = pin.GeometryModel()
-        for g in robot.collision_model.geometryObjects:
-            gm.addGeometryObject(pin.GeometryObject(g))
-        for body in scene.bodies:
-            gm.addGeometryObject(pin.GeometryObject(f"scene/{body.name}", 0, 0, pin.SE3(body.pose), body.geometry))
-        for p in self.pairs:
-            gm.addCollisionPair(pin.CollisionPair(p.geometry, self.n_robot + p.body))
-        self.geometry_model = gm
-        self.geometry_data = pin.GeometryData(gm)
-        for req in self.geometry_data.distanceRequests:   # GJK to 1e-9 m (default 1e-6): smooth gradients
-            req.gjk_tolerance = GJK_TOLERANCE
-            req.epa_tolerance = GJK_TOLERANCE
-        self.data = robot.model.createData()
-        self._results = list(self.geometry_data.distanceResults)   # references, refreshed in place
-        self._all = np.arange(len(self.pairs))
-        model = robot.model
-        # mask[k, c] = 1 when velocity column c moves pair k's robot geometry (c supports its joint).
-        self._mask = np.zeros((len(self.pairs), model.nv))
-        for k, p in enumerate(self.pairs):
-            j = robot.collision_model.geometryObjects[p.geometry].parentJoint
-            for s_ in model.supports[j]:
-                if s_ > 0:
-                    self._mask[k, model.idx_vs[s_]:model.idx_vs[s_] + model.nvs[s_]] = 1.0
-
-    def distances(self, q: np.ndarray, influence: float = np.inf) -> Distances:
-        """Distances of the pairs closer than `influence` (m) at q, with witness points (base frame).
-
-        All pairs are evaluated (one coal call each, in C++); witness points are
-        read only for the pairs kept, so a finite `influence` (the damper's
-        activation distance) makes this cheaper.
-        """
-        qp = self.robot.pin_q(q)
-        pin.computeDistances(self.robot.model, self.data, self.geometry_model, self.geometry_data, qp)
-        res_all = self._results
-        d_all = np.array([r.min_distance for r in res_all])
-        if np.isfinite(influence):
-            keep = np.flatnonzero(d_all < influence)
-            sel = [res_all[k] for k in keep.tolist()]
-        else:
-            keep, sel = self._all, res_all
-        P = len(sel)
-        d = d_all[keep]
-        if P:
-            w = np.array([(r.getNearestPoint1(), r.getNearestPoint2()) for r in sel])
-            p1, p2 = w[:, 0], w[:, 1]
-        else:
-            p1 = p2 = np.zeros((0, 3))
-        if P and d.min() > 1e-6:
-            n = (p1 - p2) / d[:, None]
-        else:
-            # coal's normal points from object 1 (robot) to object 2 (body): flip it.
-            n = -np.array([r.normal for r in sel]).reshape(P, 3)
-        return Distances([self.pairs[k] for k in keep], d, p1, p2, n, keep)
-
-    def distance_jacobian(self, q: np.ndarray, influence: float = np.inf) -> tuple[Distances, np.ndarray]:
-        """Distances (pairs closer than `influence`) and J (P, nq) = d(d)/dq.
-
-        dd/dq = normal . (velocity Jacobian of the robot witness point); valid
-        where d > 0 and the witness points are unique.
-        """
-        dist = self.distances(q, influence)
-        robot = self.robot
-        Jw = pin.computeJointJacobians(robot.model, self.data, robot.pin_q(q))   # (6, nv), WORLD frame
-        n, p = dist.normal, dist.p_robot
-        pxn = np.column_stack([p[:, 1] * n[:, 2] - p[:, 2] * n[:, 1],
-                               p[:, 2] * n[:, 0] - p[:, 0] * n[:, 2],
-                               p[:, 0] * n[:, 1] - p[:, 1] * n[:, 0]])
-        # point velocity v_p = v + w x p (spatial velocity at the world origin): n.v_p = n.v + (p x n).w
-        J = (n @ Jw[:3] + pxn @ Jw[3:]) * self._mask[dist.index]
-        return dist, J @ robot.pin_q_jacobian(q)

@@ -99,13 +99,6 @@ def test_distance_jacobian_matches_finite_differences(setup):
         np.testing.assert_allclose(J, Jfd, atol=1e-4 * max(1.0, np.abs(Jfd).max()))
 
 
-def test_distances_agree_with_scene_helper(setup):
-    robot, scene = setup
-    dm = DistanceModel.from_scene(robot, scene)
-    q = robot.q_home
-    np.testing.assert_allclose(dm.distances(q), scene.distances(robot, q).d, atol=1e-6)
-
-
 def test_barrier_rows_only_near_pairs():
     robot = load_robot("ur5")
     scene = Scene.default(robot)

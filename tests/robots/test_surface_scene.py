@@ -1,4 +1,7 @@
-"""Organ surfaces (charts, normals, projection, bodies) and scenes (pairs, distances, placement)."""
+"""Organ surfaces (charts, normals, projection, bodies) and scenes (pairs, distances, placement).
+
+Scene distances come from `robots.collision.DistanceModel` (`scene.distance_model`);
+`scene_reference.SceneCollision` is the brute-force reference it is checked against."""
 from pathlib import Path
 
 import coal
@@ -6,10 +9,12 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from robots.collision import DistanceModel
 from robots.errors import ModelError, PathError
 from robots.load import load_robot
 from robots.scene import CONTACT_PREFIXES, Obstacle, Scene
 from robots.surface import DomeSurface, FlatSurface
+from scene_reference import SceneCollision
 
 HAVE_IREP = (Path(__file__).resolve().parents[2] / "robots" / "irep.py").is_file()
 
@@ -191,11 +196,14 @@ def _brute_force_distances(robot, scene, q):
 @pytest.mark.parametrize("curved", [False, True])
 def test_distances_match_direct_coal_calls_and_witnesses_are_consistent(robot, curved):
     scene = Scene.default(robot, curved=curved)
+    ref = SceneCollision(scene, robot)
     rng = np.random.default_rng(5)
     for q in [robot.q_home] + list(robot.q_home + rng.normal(scale=0.1, size=(5, robot.nq))):
         q = np.clip(q, robot.q_min, robot.q_max)
-        dist = scene.distances(robot, q)
-        np.testing.assert_allclose(dist.d, _brute_force_distances(robot, scene, q), atol=1e-9)
+        dist = ref.distances(q)
+        direct = _brute_force_distances(robot, scene, q)
+        np.testing.assert_allclose(dist.d, direct, atol=1e-9)
+        np.testing.assert_allclose(scene.distance_model(robot).distances(q), direct, atol=1e-6)
         np.testing.assert_allclose(np.linalg.norm(dist.p_robot - dist.p_obstacle, axis=1), np.abs(dist.d), atol=1e-8)
         np.testing.assert_allclose(np.linalg.norm(dist.normal, axis=1), 1.0, atol=1e-9)
         pos = dist.d > 1e-6
@@ -204,26 +212,66 @@ def test_distances_match_direct_coal_calls_and_witnesses_are_consistent(robot, c
 
 
 def test_influence_keeps_only_close_pairs(robot):
-    scene = Scene.default(robot)
-    full = scene.distances(robot, robot.q_home)
-    near = scene.distances(robot, robot.q_home, influence=0.05)
+    ref = SceneCollision(Scene.default(robot), robot)
+    full = ref.distances(robot.q_home)
+    near = ref.distances(robot.q_home, influence=0.05)
     assert [full.pairs[i] for i in near.index] == near.pairs
     np.testing.assert_allclose(near.d, full.d[full.d < 0.05], atol=1e-12)
 
 
 def test_distance_jacobian_matches_finite_differences(robot):
-    scene = Scene.default(robot, curved=True)
+    ref = SceneCollision(Scene.default(robot, curved=True), robot)
     rng = np.random.default_rng(6)
     h = 1e-5   # GJK pairs (the F/T cylinder) are accurate to ~1e-11 m: keep the FD noise below 1e-6
     for q in robot.q_home + rng.normal(scale=0.05, size=(5, robot.nq)):
-        dist, J = scene.distance_jacobian(robot, q)
+        dist, J = ref.distance_jacobian(q)
         assert J.shape == (len(dist.pairs), robot.nq)
         Jfd = np.zeros_like(J)
         for k in range(robot.nq):
             dq = np.zeros(robot.nq)
             dq[k] = h
-            Jfd[:, k] = (scene.distances(robot, q + dq).d - scene.distances(robot, q - dq).d) / (2 * h)
+            Jfd[:, k] = (ref.distances(q + dq).d - ref.distances(q - dq).d) / (2 * h)
         np.testing.assert_allclose(J, Jfd, atol=1e-6)
+
+
+@pytest.mark.parametrize("name", ["ur5", "dvrk_psm", "irep"])
+@pytest.mark.parametrize("curved", [False, True])
+def test_distance_model_matches_the_reference_on_random_configurations(name, curved):
+    """The package's engine (DistanceModel, GJK to 1e-6 m) and the brute-force reference (GJK
+    to 1e-9 m, own geometry model, witness-point Jacobian) agree within 1e-6 m on every pair at
+    q_home and at uniformly random in-limit configurations (penetrations included, signed), and
+    their distance Jacobians within 1e-6 where the pair is clear by 1 mm."""
+    robot = load_robot(name)
+    scene = Scene.default(robot, curved=curved)
+    dm, ref = DistanceModel.from_scene(robot, scene), SceneCollision(scene, robot)
+    assert dm.pairs == tuple(tuple(p) for p in ref.pairs)
+    rng = np.random.default_rng(7)
+    qs = [robot.q_home] + [q for q in rng.uniform(robot.q_min, robot.q_max, (60, robot.nq))
+                           if robot.within_limits(q)]
+    assert len(qs) > 30
+    signs = set()
+    for q in qs:
+        d, J = dm.compute(q)
+        dist, J_ref = ref.distance_jacobian(q)
+        np.testing.assert_allclose(d, dist.d, atol=1e-6, rtol=0)
+        clear = dist.d > 1e-3
+        np.testing.assert_allclose(J[clear], J_ref[clear], atol=1e-6, rtol=0)
+        signs |= set(np.sign(dist.d).tolist())
+    # both clear and penetrating pairs were compared (the IREP's short arm seldom reaches its patch)
+    assert signs == ({1.0} if name == "irep" else {-1.0, 1.0})
+
+
+def test_min_distance_is_the_cached_distance_model(robot):
+    """Scene.min_distance goes through one DistanceModel per robot, and equals the reference's minimum."""
+    scene = Scene.default(robot)
+    dm = scene.distance_model(robot)
+    assert scene.distance_model(robot) is dm and scene.distance_model(load_robot(robot.name)) is not dm
+    ref = SceneCollision(scene, robot)
+    rng = np.random.default_rng(8)
+    for q in robot.q_home + rng.normal(scale=0.1, size=(5, robot.nq)):
+        assert scene.min_distance(robot, q) == dm.distances(q).min()
+        assert scene.min_distance(robot, q) == pytest.approx(ref.distances(q).d.min(), abs=1e-6)
+    assert Scene(FlatSurface(np.eye(4)), organ_ignore=("",)).min_distance(robot, robot.q_home) == np.inf
 
 
 def test_scene_validation():
@@ -314,11 +362,12 @@ def test_irep_distance_jacobian_through_pin_q():
     scene = Scene.default(robot, curved=True)
     h = 1e-6
     q = np.array(robot.q_home, float) + np.array([0.01, 0.1, 0.05, -0.05, 0.1, 0.05])
-    dist, J = scene.distance_jacobian(robot, q)
+    ref = SceneCollision(scene, robot)
+    dist, J = ref.distance_jacobian(q)
     assert J.shape == (len(dist.pairs), robot.nq) and len(dist.pairs) > 0
     Jfd = np.zeros_like(J)
     for k in range(robot.nq):
         dq = np.zeros(robot.nq)
         dq[k] = h
-        Jfd[:, k] = (scene.distances(robot, q + dq).d - scene.distances(robot, q - dq).d) / (2 * h)
+        Jfd[:, k] = (ref.distances(q + dq).d - ref.distances(q - dq).d) / (2 * h)
     np.testing.assert_allclose(J, Jfd, atol=1e-6)
