@@ -33,9 +33,8 @@ import numpy as np
 from scipy.special import ndtr, ndtri
 
 from .acquisition import Acquisition
-from .belief import Belief
+from .belief import Belief, Observation
 from .errors import ConfigError
-from .gp import Update
 from .predictive import AveragedPredictive
 
 # Below this argument Phi < 1e-9: such (region, candidate) pairs add nothing.
@@ -70,11 +69,10 @@ class ActiveAreaSearch(Acquisition):
         self.C = belief.kernel.region_cov(r.lo, r.hi, belief.grid.points)   # (G, N), no data yet
         self.reported = np.zeros(len(r), dtype=bool)
 
-    def observe(self, u: Update) -> None:
-        w, q = self.belief.region_post.w, self.belief.post.q
-        self.C -= np.outer(w, q)
+    def _update(self, obs: Observation) -> None:
+        self.C -= np.outer(obs.w, obs.q)
         if self.predictive is not None:
-            self.predictive.observe(u.x, float(self.belief.gp.y[-1]), u.s)
+            self.predictive.observe(obs.x, obs.y, obs.s)
         self.reported |= self.belief.region_post.found(self.tau, self.theta, self.sign)
 
     def found(self) -> np.ndarray:

@@ -1,8 +1,12 @@
-"""The interface every acquisition implements, and its registry.
+"""The interface every acquisition implements.
 
 An acquisition scores every candidate of the belief's grid at once; larger is
 better. `normalised()` gives the same scores as a map in [0, 1] (continuous
-planning integrates it along paths).
+planning integrates it along paths). It is told each observation the belief folds
+in, right after, through `observe(obs)`; anything else (an observation skipped,
+repeated or told late) raises ObservationOrderError, since incremental state built
+from the wrong rows would be silently wrong. The registry of names is
+`palpation.algorithms`.
 """
 from __future__ import annotations
 
@@ -10,9 +14,8 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
-from .belief import Belief
-from .errors import ConfigError
-from .gp import Update
+from .belief import Belief, Observation
+from .errors import ObservationOrderError
 
 
 class Acquisition(ABC):
@@ -22,9 +25,20 @@ class Acquisition(ABC):
 
     def __init__(self, belief: Belief) -> None:
         self.belief = belief
+        self.n_seen = belief.n
 
-    def observe(self, u: Update) -> None:
-        """Called after the belief folded in an observation (incremental state)."""
+    def observe(self, obs: Observation) -> None:
+        """Fold in `obs`, the observation the belief has just added (its newest)."""
+        if obs.index != self.n_seen or obs.index != self.belief.n - 1:
+            raise ObservationOrderError(
+                f"{type(self).__name__} was told observation #{obs.index}, but it has seen "
+                f"{self.n_seen} and the belief holds {self.belief.n}: tell the acquisition each "
+                "observation right after Belief.observe returns it")
+        self._update(obs)
+        self.n_seen += 1
+
+    def _update(self, obs: Observation) -> None:
+        """Incremental state of a subclass for the belief's newest observation `obs`."""
 
     @abstractmethod
     def scores(self) -> np.ndarray:
@@ -40,24 +54,3 @@ class Acquisition(ABC):
         lo, hi = s.min(), s.max()
         out = (s - lo) / (hi - lo) if hi - lo > 1e-300 else np.zeros_like(s)
         return out.reshape(self.belief.grid.shape)
-
-
-def make_acquisition(name: str, belief: Belief, **params) -> Acquisition:
-    """Build the acquisition `name` ("aas", "lse", "unc", "ei", "random") on `belief`."""
-    from .aas import ActiveAreaSearch
-    from .ei import ExpectedImprovement
-    from .lse import LevelSetEstimation
-    from .random_search import RandomSearch
-    from .unc import UncertaintySampling
-
-    table = {c.name: c for c in (ActiveAreaSearch, LevelSetEstimation, UncertaintySampling,
-                                 ExpectedImprovement, RandomSearch)}
-    if name not in table:
-        raise ConfigError(f"unknown algorithm {name!r}; choose one of {sorted(table)}")
-    try:
-        return table[name](belief, **params)
-    except TypeError as e:
-        raise ConfigError(f"bad option for algorithm {name!r}: {e}") from None
-
-
-ALGORITHMS = ("aas", "lse", "unc", "ei", "random")

@@ -4,10 +4,27 @@ from __future__ import annotations
 
 import numpy as np
 
+from dataclasses import dataclass
+
 from .gp import GaussianProcess, Update
 from .grid import Grid
 from .posterior import GridPosterior
 from .regions import RegionPosterior, Regions
+
+
+@dataclass(frozen=True)
+class Observation:
+    """One observation folded into a Belief: its row `index` in the GP (0-based), the
+    point x (2,) m, value y, position sd s (m), the GP update `u`, and the new rows of
+    the grid posterior `q` (N,) and of the region posterior `w` (G,)."""
+
+    index: int
+    x: np.ndarray
+    y: float
+    s: float
+    u: Update
+    q: np.ndarray
+    w: np.ndarray
 
 
 class Belief:
@@ -19,7 +36,6 @@ class Belief:
         self.grid, self.regions = grid, regions
         self.post = GridPosterior(self.gp, grid)
         self.region_post = RegionPosterior(self.gp, regions)
-        self.last: Update | None = None
 
     @property
     def kernel(self):
@@ -29,13 +45,18 @@ class Belief:
     def noise_sd(self) -> float:
         return self.gp.noise_sd
 
-    def observe(self, x: np.ndarray, y: float, position_sd: float = 0.0) -> Update:
-        """Condition on y measured at x (m) with position sd (m)."""
+    @property
+    def n(self) -> int:
+        """Number of observations folded in."""
+        return self.gp.n
+
+    def observe(self, x: np.ndarray, y: float, position_sd: float = 0.0) -> Observation:
+        """Condition on y measured at x (m) with position sd (m); the returned
+        Observation is what an acquisition's `observe` is told."""
         u = self.gp.add(x, y, position_sd)
-        self.post.apply(u)
-        self.region_post.apply(u)
-        self.last = u
-        return u
+        q = self.post.apply(u)
+        w = self.region_post.apply(u)
+        return Observation(self.gp.n - 1, u.x, float(y), u.s, u, q, w)
 
     def mean_map(self) -> np.ndarray:
         """Posterior mean on the grid, shape (ny, nx)."""

@@ -15,3 +15,7 @@ class PhantomError(PalpationError, ValueError):
 
 class InfeasiblePlanError(PalpationError):
     """No plan satisfies the constraints (start inside an obstacle, no free space)."""
+
+
+class ObservationOrderError(PalpationError, RuntimeError):
+    """An acquisition was told an observation that is not the belief's next one."""

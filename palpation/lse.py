@@ -15,9 +15,8 @@ from __future__ import annotations
 import numpy as np
 
 from .acquisition import Acquisition
-from .belief import Belief
+from .belief import Belief, Observation
 from .errors import ConfigError
-from .gp import Update
 
 
 class LevelSetEstimation(Acquisition):
@@ -47,7 +46,7 @@ class LevelSetEstimation(Acquisition):
         lo[empty], hi[empty] = (p.mean - half)[empty], (p.mean + half)[empty]
         self.lo, self.hi = lo, hi
 
-    def observe(self, u: Update) -> None:
+    def _update(self, obs: Observation) -> None:
         self._intersect()
 
     def level(self) -> tuple[float, float]:

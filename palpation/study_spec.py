@@ -32,10 +32,11 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .acquisition import ALGORITHMS
+from .algorithms import ALGORITHMS
 from .errors import ConfigError, PalpationError
 from .phantom import BUNDLED, Phantom
-from .search import DEFAULTS, MODES, _check_options
+from .options import SearchOptions
+from .search import MODES
 
 __all__ = ["PROTOCOLS", "PhantomSpec", "StudySpec", "protocol_spec", "load_spec", "spec_from_dict"]
 
@@ -161,14 +162,14 @@ def _positive_int(v: Any, what: str) -> int:
 def _parameters(params: Any) -> dict:
     if not isinstance(params, dict):
         raise ConfigError(f"'parameters' must be a table of run_search options, got {params!r}")
-    valid = sorted(set(DEFAULTS) - set(NOT_IN_FILES))
+    valid = sorted(set(SearchOptions.names()) - set(NOT_IN_FILES))
     for k in params:
         if k in NOT_IN_FILES:
             raise ConfigError(f"parameter {k!r} cannot be set in a study (it is an object, not data); "
                               f"valid parameters are {valid}")
-        if k not in DEFAULTS:
+        if k not in SearchOptions.names():
             raise ConfigError(f"unknown parameter {k!r}; valid parameters are {valid}")
-    _check_options(dict(params))     # types and ranges, as run_search would check them
+    SearchOptions(**params)     # types and ranges, as run_search would check them
     return _plain(dict(params))
 
 

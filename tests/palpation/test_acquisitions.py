@@ -5,7 +5,8 @@ import pytest
 from scipy.linalg import cho_factor, cho_solve
 from scipy.stats import norm
 
-from palpation.acquisition import ALGORITHMS, Acquisition, make_acquisition
+from palpation.acquisition import Acquisition
+from palpation.algorithms import ALGORITHMS, make_acquisition
 from palpation.belief import Belief
 from palpation.ei import ExpectedImprovement
 from palpation.errors import ConfigError

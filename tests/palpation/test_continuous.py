@@ -34,9 +34,9 @@ def test_budget_of_one_and_bad_budget(phantom):
     assert len(res.points) == 1 and res.path.shape == (1, 2)
     with pytest.raises(ConfigError):
         pp.run_search(phantom, algorithm="unc", mode="continuous", budget=0, seed=0)
-    from palpation.continuous import run_continuous
-    with pytest.raises(ConfigError):
-        run_continuous(None, np.zeros(2), 0)
+    for bad in (0.0, -1.0, float("nan"), "soon"):
+        with pytest.raises(ConfigError, match="time_budget"):
+            pp.run_search(phantom, algorithm="unc", mode="continuous", seed=0, time_budget=bad)
 
 
 def test_obstacles_are_never_violated_and_start_checked(phantom):

@@ -213,7 +213,7 @@ def test_belief_keeps_all_posteriors_in_step():
     X, y, s = random_data(20, 9, True)
     for xi, yi, si in zip(X, y, s):
         u = b.observe(xi, yi, si)
-        assert b.last is u
+        assert u.index == b.n - 1 and u.y == yi
     m, v = b.gp.predict(grid.points)
     np.testing.assert_allclose(b.post.mean, m, atol=1e-10)
     np.testing.assert_allclose(b.post.var, v, atol=1e-10)

@@ -1,10 +1,12 @@
 """run_search in discrete mode: shapes, monotone recall, reproducibility, determinism
 without noise, the measurements themselves, and typed errors for bad input."""
 import numpy as np
+
+import palpation as pp
 import pytest
 
 from palpation import ConfigError, Phantom, run_search
-from palpation.acquisition import ALGORITHMS
+from palpation.algorithms import ALGORITHMS
 from palpation.metrics import precision, recall
 
 BUDGET = 6
@@ -186,3 +188,28 @@ def test_empty_candidate_grid(phantom):
 def test_negative_position_sd(phantom):
     with pytest.raises(ConfigError, match="position_sd"):
         run_search(phantom, "unc", budget=3, position_sd=-0.001)
+
+
+def test_time_budget_stops_at_the_robot_time_and_t_is_the_time_model():
+    """Discrete: each probe costs the transfer at transfer_speed plus the probe cycle;
+    no measurement lies past the time budget, and the next probe would have."""
+    ph = pp.Phantom.load("2tumors")
+    tm = pp.TimeModel(probe_cycle=2.0, transfer_speed=0.02)
+    res = run_search(ph, "aas", time_budget=40.0, seed=1, time_model=tm)
+    moves = np.r_[0.0, np.linalg.norm(np.diff(res.points, axis=0), axis=1)] / 0.02 + 2.0
+    np.testing.assert_allclose(res.t, np.cumsum(moves), rtol=1e-12)
+    assert res.t[-1] <= 40.0 and len(res.t) >= 5
+    assert res.robot_time > 40.0 or res.robot_time == res.t[-1]
+
+
+def test_time_budget_continuous_uses_the_palpation_speed():
+    ph = pp.Phantom.load("2tumors")
+    from palpation.cem import CEMOptions
+    v = 0.004
+    res = run_search(ph, "unc", mode="continuous", time_budget=12.0, seed=0,
+                     planner={"cem": CEMOptions(n_samples=100, n_iterations=3)},
+                     time_model={"palpation_speed": v, "probe_cycle": 1.0})
+    assert res.t[0] == 1.0 and np.all(np.diff(res.t) > 0) and res.t[-1] <= 12.0
+    # between successive samples of a plan the tool travels at least the chord at speed v
+    chord = np.linalg.norm(np.diff(res.points, axis=0), axis=1)
+    assert np.all(np.diff(res.t) >= chord / v - 1e-9)

@@ -1,0 +1,264 @@
+"""The one search loop (the paper's Algorithms 1 and 2), run against an Executor.
+
+Discrete (Algorithm 1): probe the start point, then, until a budget is spent, probe
+the candidate that maximises the acquisition (among the allowed ones: outside the
+restricted regions, not yet tried in vain), fold what was measured into the belief.
+
+Continuous (Algorithm 2): probe the start point, then plan a CE-optimised Dubins
+path on the normalised acquisition map (:class:`~palpation.trajectory.TrajectoryPlanner`),
+have the executor palpate along it, fold in every measurement, re-plan from the
+plan's end pose. `planner.replan_every = k` executes only the first k measurements
+of each plan (receding horizon). A plan is truncated after the measurement that
+spends the measurement budget.
+
+Budgets: `budget` measurements (the paper's protocols) and/or `time_budget` seconds
+of robot time (the executor's clock). A measurement taken after the time budget ran
+out is not used; no action starts once it has.
+
+Start: an explicit start must lie in free space (InfeasiblePlanError otherwise); a
+random one is redrawn until it does. The start heading is random; when no plan exists
+from a pose, 16 evenly spaced headings are tried before giving up. An action the
+executor reports "unreachable" marks its probe point as tried (discrete) or resets
+the planner's warm start and re-plans (continuous); after `MAX_UNREACHABLE` such
+actions in a search the loop gives up with InfeasiblePlanError.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+
+from .acquisition import Acquisition
+from .belief import Belief
+from .errors import ConfigError, InfeasiblePlanError
+from .executor import Executor, Measurements
+from .metrics import precision, recall
+from .options import SearchOptions
+from .phantom import Phantom
+from .trajectory import PlannedPath, TrajectoryPlanner
+
+__all__ = ["SearchState", "run_loop", "make_planner", "MAX_UNREACHABLE"]
+
+MAX_UNREACHABLE = 10
+_MAX_START_DRAWS = 1000
+_HEADINGS = 16
+
+
+@dataclass
+class SearchState:
+    """What the loop works on: the phantom (its chart and ground truth), the belief,
+    the acquisition, the budgets, and the records (one entry per measurement)."""
+
+    phantom: Phantom
+    belief: Belief
+    acquisition: Acquisition
+    truth: np.ndarray
+    rng: np.random.Generator
+    options: SearchOptions
+    position_sd: float
+    mode: str = "discrete"
+    budget: Optional[int] = None         # measurements
+    time_budget: Optional[float] = None  # s of robot time
+    points: list = field(default_factory=list)
+    values: list = field(default_factory=list)
+    t: list = field(default_factory=list)
+    recall: list = field(default_factory=list)
+    precision: list = field(default_factory=list)
+    path: list = field(default_factory=list)
+    plans: list = field(default_factory=list)
+    events: list = field(default_factory=list)   # (robot time s, status, reason) of failed actions
+    claimed: Optional[np.ndarray] = None
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        return len(self.values)
+
+    def found(self) -> np.ndarray:
+        """(G,) regions reported so far: once the posterior says found, a region stays
+        reported (Ma et al.'s active search collects each region once)."""
+        o = self.options
+        now = self.belief.region_post.found(o.tau, o.theta)
+        self.claimed = now if self.claimed is None else self.claimed | now
+        return self.claimed
+
+    def done(self, time: float) -> bool:
+        """True once a budget is spent (`time`: the executor's robot time, s)."""
+        return (self.budget is not None and self.n >= self.budget) or \
+            (self.time_budget is not None and time >= self.time_budget)
+
+    def record(self, m: Measurements) -> int:
+        """Fold the measurements of one action into the belief, the acquisition and the
+        records, in order, while the budgets last; then the callback after each.
+        Returns how many were used."""
+        used = 0
+        for x, y, s, t in zip(m.points, m.values, m.position_sd, m.t):
+            if (self.budget is not None and self.n >= self.budget) or \
+                    (self.time_budget is not None and t > self.time_budget):
+                break
+            x = np.asarray(x, dtype=float).reshape(2)
+            self.acquisition.observe(self.belief.observe(x, float(y), float(s)))
+            found = self.found()
+            self.points.append(x)
+            self.values.append(float(y))
+            self.t.append(float(t))
+            self.recall.append(recall(found, self.truth))
+            self.precision.append(precision(found, self.truth))
+            used += 1
+            if self.options.callback is not None:
+                self.options.callback(self)
+        if m.status != "ok":
+            self.events.append((float(m.t[-1]) if len(m.t) else None, m.status, m.reason))
+        return used
+
+
+def make_planner(state: SearchState) -> TrajectoryPlanner:
+    """The TrajectoryPlanner of a search state (its phantom's extent and its options)."""
+    o = state.options
+    p = o.planner
+    return TrajectoryPlanner(
+        state.phantom.extent, model=p.unicycle(), cem=p.cem_options(), obstacles=o.obstacles,
+        tip_radius=o.tip_radius, domain_margin=p.domain_margin, prior=o.prior, decay=p.decay,
+        eta=p.eta, score_rate=p.score_rate, measure_rate=p.measure_rate, dense_rate=p.dense_rate,
+        terminal_margin=p.terminal_margin, clearance_resolution=p.clearance_resolution)
+
+
+def run_loop(state: SearchState, executor: Executor, start: np.ndarray,
+             allowed: Optional[np.ndarray] = None) -> None:
+    """Run the search of `state` (mode, budgets) on `executor` from chart point `start` (m).
+
+    allowed: (N,) bool over the belief's candidates that may be probed (discrete) in
+    addition to the restricted regions of the options; None allows all.
+    Raises InfeasiblePlanError (no free start or plan, too many unreachable actions).
+    """
+    start = np.asarray(start, dtype=float).reshape(2)
+    if state.mode == "discrete":
+        _discrete(state, executor, start, allowed)
+    else:
+        _continuous(state, executor, start)
+
+
+def _unreachable(state: SearchState, fails: int, m: Measurements) -> int:
+    fails += 1
+    if fails >= MAX_UNREACHABLE:
+        raise InfeasiblePlanError(f"{fails} actions could not be carried out (last: {m.reason}); the "
+                                  "reachable part of the organ is too small or too fragmented")
+    return fails
+
+
+def _discrete(state: SearchState, ex: Executor, start: np.ndarray, allowed: Optional[np.ndarray]) -> None:
+    pts = state.belief.grid.points
+    o = state.options
+    if o.obstacles:
+        clear = TrajectoryPlanner(state.phantom.extent, obstacles=o.obstacles, tip_radius=o.tip_radius,
+                                  clearance_resolution=None).free.clearance(pts) >= 0
+        allowed = clear if allowed is None else allowed & clear
+    tried = np.zeros(len(pts), dtype=bool)
+    if allowed is not None:
+        if not allowed.any():
+            raise InfeasiblePlanError("no candidate point may be probed: the restricted regions or the "
+                                      "robot's reach exclude all of them")
+        if not allowed[_nearest(pts, start)]:
+            if o.start is not None:
+                raise InfeasiblePlanError(f"start ({start[0]:.4g}, {start[1]:.4g}) m lies in a restricted "
+                                          "region or out of the robot's reach; choose another start")
+            start = pts[state.rng.choice(np.flatnonzero(allowed))]
+    target, fails = start, 0
+    while not state.done(ex.time):
+        m = ex.probe(target)
+        if m.status == "unreachable":
+            fails = _unreachable(state, fails, m)
+        if state.record(m) == 0:
+            tried[_nearest(pts, target)] = True
+        if state.done(ex.time):
+            break
+        sc = state.acquisition.scores()
+        if allowed is not None or tried.any():
+            sc = np.array(sc, dtype=float)
+            sc[tried if allowed is None else (~allowed | tried)] = -np.inf
+            if not np.isfinite(sc).any():
+                raise InfeasiblePlanError("every allowed candidate was tried without a measurement")
+        target = pts[int(np.argmax(sc))]
+
+
+def _nearest(pts: np.ndarray, x: np.ndarray) -> int:
+    return int(np.argmin(np.sum((pts - x) ** 2, axis=1)))
+
+
+def _free_start(state: SearchState, planner: TrajectoryPlanner, start: np.ndarray) -> np.ndarray:
+    if state.options.start is not None:
+        if float(planner.free.clearance(start)) < 0:
+            raise InfeasiblePlanError(
+                f"start ({start[0]:.4g}, {start[1]:.4g}) m is inside a restricted region (within tip radius "
+                f"{planner.free.tip_radius:g} m) or outside the domain; choose a start in free space")
+        return start
+    hi = np.asarray(state.phantom.extent, dtype=float)
+    for _ in range(_MAX_START_DRAWS):
+        if planner.free.clearance(start) >= planner.terminal_margin:
+            return start
+        start = state.rng.uniform(0.0, 1.0, 2) * hi
+    raise InfeasiblePlanError("could not draw a start in free space: the restricted regions cover almost "
+                              "the whole domain; give an explicit start or relax the regions")
+
+
+def _plan(state: SearchState, planner: TrajectoryPlanner, acq_map: np.ndarray, pose: np.ndarray,
+          t: float) -> PlannedPath:
+    """A plan from `pose`, trying 16 headings from its own when none exists from it."""
+    last: Optional[InfeasiblePlanError] = None
+    for h in pose[2] + np.linspace(0.0, 2 * np.pi, _HEADINGS, endpoint=False):
+        try:
+            return planner.plan(acq_map, (pose[0], pose[1], h), t, state.rng)
+        except InfeasiblePlanError as e:
+            last = e
+    assert last is not None
+    raise last
+
+
+def _continuous(state: SearchState, ex: Executor, start: np.ndarray) -> None:
+    planner = make_planner(state)
+    every = state.options.planner.replan_every
+    start = _free_start(state, planner, start)
+    state.path.append(start.copy())
+    state.record(ex.probe(start))
+    pose: Optional[np.ndarray] = None
+    t, fails = 0.0, 0
+    while not state.done(ex.time):
+        acq_map = state.acquisition.normalised()
+        if pose is None:
+            pose = np.array([start[0], start[1], state.rng.uniform(-np.pi, np.pi)])
+        plan = _plan(state, planner, acq_map, pose, t)
+        k = plan.times.size if every is None else min(plan.times.size, every)
+        if state.budget is not None:
+            k = min(k, state.budget - state.n)
+        plan = plan.truncated(k)
+        m = ex.palpate(plan)
+        if m.status == "unreachable":
+            fails = _unreachable(state, fails, m)
+            planner.reset()
+            state.record(m)
+            continue
+        state.record(m)
+        state.path.extend(plan.dense[1:])
+        state.plans.append(plan)
+        pose = plan.end_pose
+        t += plan.duration
+
+
+def check_budgets(budget: Optional[int], time_budget: Optional[float]) -> tuple[Optional[int], Optional[float]]:
+    """(budget, time_budget) checked: a positive whole number of measurements and/or a
+    positive number of seconds; at least one is given."""
+    if budget is not None and (isinstance(budget, bool) or not isinstance(budget, (int, np.integer))
+                               or budget < 1):
+        raise ConfigError(f"budget must be a positive whole number of measurements, got {budget!r}")
+    if time_budget is not None:
+        try:
+            tb = float(time_budget)
+        except (TypeError, ValueError):
+            tb = float("nan")
+        if not (np.isfinite(tb) and tb > 0):
+            raise ConfigError(f"time_budget must be a positive number of seconds of robot time, got {time_budget!r}")
+        time_budget = tb
+    if budget is None and time_budget is None:
+        raise ConfigError("give a budget (measurements) or a time_budget (seconds of robot time)")
+    return (None if budget is None else int(budget)), time_budget

@@ -1,0 +1,260 @@
+"""Typed settings of a search and of its continuous planner (SI units).
+
+`run_search(phantom, ..., **options)` accepts the fields of :class:`SearchOptions` as
+keywords; `planner=` takes a :class:`PlannerOptions` or a dict of its field names.
+Both check every value on construction and raise :class:`~palpation.errors.ConfigError`
+naming the option, before anything runs.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+from typing import Any, Callable, Optional
+
+import numpy as np
+
+from .cem import CEMOptions
+from .dubins import UnicycleModel
+from .errors import ConfigError
+
+__all__ = ["SearchOptions", "PlannerOptions", "TimeModel"]
+
+
+def _number(name: str, v: Any, lo: float = -math.inf, lo_open: bool = False,
+            hi: float = math.inf, hi_open: bool = False, unit: str = "") -> float:
+    """v as a finite float within the bounds, or ConfigError naming the option."""
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        raise ConfigError(f"option {name!r} must be a number{unit and ' of ' + unit}, got {v!r}") from None
+    ok = math.isfinite(x) and (x > lo if lo_open else x >= lo) and (x < hi if hi_open else x <= hi)
+    if not ok:
+        lb = ("(" if lo_open else "[") + (f"{lo:g}" if math.isfinite(lo) else "-inf")
+        ub = (f"{hi:g}" if math.isfinite(hi) else "inf") + (")" if hi_open else "]")
+        raise ConfigError(f"option {name!r} must be a finite number in {lb}, {ub}{unit and ' ' + unit}, got {v!r}")
+    return x
+
+
+def _whole(name: str, v: Any, lo: int) -> int:
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer, float)) or int(v) != v or v < lo:
+        raise ConfigError(f"option {name!r} must be a whole number >= {lo}, got {v!r}")
+    return int(v)
+
+
+def _pair(name: str, v: Any, lo: int) -> tuple[int, int]:
+    try:
+        ok = len(v) == 2 and all(not isinstance(n, bool) and int(n) == n and n >= lo for n in v)
+    except TypeError:
+        ok = False
+    if not ok:
+        raise ConfigError(f"option {name!r} must be a pair (nx, ny) of whole numbers (>= {lo}), got {v!r}")
+    return int(v[0]), int(v[1])
+
+
+@dataclass(frozen=True)
+class TimeModel:
+    """Robot time (s) of the simulated executor's actions.
+
+    probe_cycle: s, one discrete probe at the point (approach, press, dwell, retract).
+    transfer_speed: m/s, tool speed of the lift-off / move / approach between probes.
+    palpation_speed: m/s, tool speed along a continuous path; None keeps the plan's own
+        timing (the planner's primitive durations: the paper's protocol).
+    """
+
+    probe_cycle: float = 1.5
+    transfer_speed: float = 0.05
+    palpation_speed: Optional[float] = None
+
+    def __post_init__(self) -> None:
+        _number("time_model.probe_cycle", self.probe_cycle, 0.0, unit="s")
+        _number("time_model.transfer_speed", self.transfer_speed, 0.0, lo_open=True, unit="m/s")
+        if self.palpation_speed is not None:
+            _number("time_model.palpation_speed", self.palpation_speed, 0.0, lo_open=True, unit="m/s")
+
+
+@dataclass(frozen=True)
+class PlannerOptions:
+    """The continuous planner (:class:`~palpation.trajectory.TrajectoryPlanner`).
+
+    Primitives: `n_primitives` of `primitive_duration` s, speed in [v_min, v_max] m/s,
+    turn rate in [-w_max, w_max] rad/s (or a whole `model`, which then wins). CE:
+    `n_samples` x `n_iterations` with `n_components` Gaussians (or a whole `cem`).
+    measure_rate: measurements per second along a plan (Hz). replan_every: execute
+    only the first k measurements of each plan, then re-plan (receding horizon); None
+    executes whole plans (the paper's Algorithm 2). decay, eta, score_rate, dense_rate,
+    terminal_margin, clearance_resolution, domain_margin: as TrajectoryPlanner.
+    """
+
+    v_min: float = 1e-4
+    v_max: float = 5e-3
+    w_max: float = 0.3
+    n_primitives: int = 5
+    primitive_duration: float = 1.0
+    measure_rate: float = 1.0
+    n_samples: int = 1000
+    n_iterations: int = 10
+    n_components: int = 3
+    replan_every: Optional[int] = None
+    decay: Any = None
+    eta: float = 1.0
+    score_rate: float = 10.0
+    dense_rate: float = 20.0
+    terminal_margin: Optional[float] = None
+    clearance_resolution: Optional[float] = 5e-4
+    domain_margin: float = 0.0
+    model: Optional[UnicycleModel] = None
+    cem: Optional[CEMOptions] = None
+
+    def __post_init__(self) -> None:
+        for k in ("v_min",):
+            _number(f"planner.{k}", getattr(self, k), 0.0, unit="m/s")
+        _number("planner.v_max", self.v_max, 0.0, lo_open=True, unit="m/s")
+        _number("planner.w_max", self.w_max, 0.0, lo_open=True, unit="rad/s")
+        if self.model is None and not self.v_min < self.v_max:
+            raise ConfigError(f"planner option v_min ({self.v_min!r} m/s) must be below v_max ({self.v_max!r} m/s)")
+        for k, unit in (("primitive_duration", "s"), ("measure_rate", "Hz"), ("eta", ""),
+                        ("score_rate", "Hz"), ("dense_rate", "Hz")):
+            _number(f"planner.{k}", getattr(self, k), 0.0, lo_open=True, unit=unit)
+        for k in ("n_primitives", "n_samples", "n_iterations", "n_components"):
+            _whole(f"planner.{k}", getattr(self, k), 1)
+        if self.replan_every is not None:
+            _whole("planner.replan_every", self.replan_every, 1)
+        _number("planner.domain_margin", self.domain_margin, 0.0, unit="m")
+        if self.terminal_margin is not None:
+            _number("planner.terminal_margin", self.terminal_margin, 0.0, unit="m")
+        if self.clearance_resolution is not None:
+            _number("planner.clearance_resolution", self.clearance_resolution, 0.0, lo_open=True, unit="m")
+        if self.model is not None and not isinstance(self.model, UnicycleModel):
+            raise ConfigError(f"planner option 'model' must be a UnicycleModel, got {type(self.model).__name__}")
+        if self.cem is not None and not isinstance(self.cem, CEMOptions):
+            raise ConfigError(f"planner option 'cem' must be a CEMOptions, got {type(self.cem).__name__}")
+
+    @classmethod
+    def coerce(cls, v: Any) -> "PlannerOptions":
+        """A PlannerOptions from itself, None (defaults) or a dict of field names."""
+        if v is None:
+            return cls()
+        if isinstance(v, cls):
+            return v
+        if not isinstance(v, dict):
+            raise ConfigError(f"option 'planner' must be a PlannerOptions or a dict of its fields, "
+                              f"got {type(v).__name__}")
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(v) - names)
+        if unknown:
+            raise ConfigError(f"unknown planner option(s) {unknown}; valid planner options are {sorted(names)}")
+        return cls(**v)
+
+    def unicycle(self) -> UnicycleModel:
+        """The motion primitives: `model`, or the one built from the flat fields."""
+        if self.model is not None:
+            return self.model
+        return UnicycleModel(n_primitives=self.n_primitives, duration=self.primitive_duration,
+                             v_bounds=(self.v_min, self.v_max), w_bounds=(-self.w_max, self.w_max))
+
+    def cem_options(self) -> CEMOptions:
+        """The cross-entropy settings: `cem`, or the one built from the flat fields."""
+        if self.cem is not None:
+            return self.cem
+        return CEMOptions(n_samples=self.n_samples, n_iterations=self.n_iterations,
+                          n_components=self.n_components)
+
+
+@dataclass(frozen=True)
+class SearchOptions:
+    """Options of :func:`palpation.run_search`. Lengths m, forces N, stiffness in phantom units.
+
+    tau: stiffness threshold of a region. theta: confidence for a region to count as
+    found, in [0.5, 1). lengthscale (m; None = the phantom's hint), signal_sd, noise_sd:
+    the GP. regions: (nx, ny) boxes tiling the chart. candidates: (nx, ny) candidate grid
+    (None = the phantom's grid). force_noise_sd: N (0 = the paper's noise-free probe).
+    depth: m, indentation of a press. position_sd: m (None = 0 discrete, 0.5 mm
+    continuous). ground_truth: "gp" (the paper's rule) or "mean". start: (u, v) m (None
+    = uniform at random). obstacles, prior, tip_radius (m): restricted regions, prior
+    map and tool footprint of the continuous planner; obstacles also exclude discrete
+    candidates. planner: PlannerOptions or a dict. acquisition: extra parameters of the
+    acquisition (e.g. exploration, predictive, beta, xi). time_model: TimeModel (or a
+    dict) of the simulated executor. callback: called with the SearchState after
+    each measurement.
+    """
+
+    tau: float = 1.0
+    theta: float = 0.8
+    lengthscale: Optional[float] = None
+    signal_sd: float = 1.0
+    noise_sd: float = 0.01
+    regions: tuple = (10, 10)
+    candidates: Optional[tuple] = None
+    force_noise_sd: float = 0.03
+    depth: float = 0.003
+    position_sd: Optional[float] = None
+    ground_truth: str = "gp"
+    start: Optional[Any] = None
+    obstacles: tuple = ()
+    prior: Any = None
+    tip_radius: float = 0.0025
+    planner: Any = None
+    acquisition: Optional[dict] = None
+    time_model: Any = None
+    callback: Optional[Callable] = field(default=None, compare=False)
+
+    def __post_init__(self) -> None:
+        from .metrics import RULES     # metrics imports the kernel stack; keep this module light
+
+        s = object.__setattr__
+        s(self, "tau", _number("tau", self.tau))
+        s(self, "theta", _number("theta", self.theta, 0.5, hi=1.0, hi_open=True))
+        if self.lengthscale is not None:
+            s(self, "lengthscale", _number("lengthscale", self.lengthscale, 0.0, lo_open=True, unit="m"))
+        s(self, "signal_sd", _number("signal_sd", self.signal_sd, 0.0, lo_open=True))
+        s(self, "noise_sd", _number("noise_sd", self.noise_sd, 0.0, lo_open=True))
+        s(self, "force_noise_sd", _number("force_noise_sd", self.force_noise_sd, 0.0, unit="N"))
+        s(self, "depth", _number("depth", self.depth, 0.0, lo_open=True, unit="m"))
+        s(self, "tip_radius", _number("tip_radius", self.tip_radius, 0.0, unit="m"))
+        if self.position_sd is not None:
+            s(self, "position_sd", _number("position_sd", self.position_sd, 0.0, unit="m"))
+        if self.ground_truth not in RULES:
+            raise ConfigError(f"option 'ground_truth' must be one of {RULES}, got {self.ground_truth!r}")
+        s(self, "regions", _pair("regions", self.regions, 1))
+        if self.candidates is not None:
+            s(self, "candidates", _pair("candidates", self.candidates, 2))
+        if self.start is not None:
+            try:
+                st = np.asarray(self.start, dtype=float)
+            except (TypeError, ValueError):
+                raise ConfigError(f"option 'start' must be a chart point (u, v) in metres, got {self.start!r}") from None
+            s(self, "start", st)
+        s(self, "obstacles", tuple(self.obstacles or ()))
+        s(self, "planner", PlannerOptions.coerce(self.planner))
+        if self.acquisition is not None and not isinstance(self.acquisition, dict):
+            raise ConfigError(f"option 'acquisition' must be a dict of acquisition parameters, got {self.acquisition!r}")
+        tm = self.time_model
+        if tm is None:
+            tm = TimeModel()
+        elif isinstance(tm, dict):
+            try:
+                tm = TimeModel(**tm)
+            except TypeError as e:
+                raise ConfigError(f"bad time_model option: {e}") from None
+        elif not isinstance(tm, TimeModel):
+            raise ConfigError(f"option 'time_model' must be a TimeModel or a dict, got {type(tm).__name__}")
+        s(self, "time_model", tm)
+        if self.callback is not None and not callable(self.callback):
+            raise ConfigError(f"option 'callback' must be callable, got {self.callback!r}")
+
+    @classmethod
+    def names(cls) -> tuple[str, ...]:
+        """The option names run_search accepts."""
+        return tuple(f.name for f in fields(cls))
+
+    @classmethod
+    def from_kwargs(cls, options: dict) -> "SearchOptions":
+        """SearchOptions from keyword options; unknown names raise ConfigError listing the valid ones."""
+        unknown = sorted(set(options) - set(cls.names()))
+        if unknown:
+            raise ConfigError(f"unknown option(s) {unknown}; valid options are {sorted(cls.names())}")
+        return cls(**options)
+
+    def replace(self, **changes: Any) -> "SearchOptions":
+        """A copy with `changes` (checked like the constructor)."""
+        return replace(self, **changes)
