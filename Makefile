@@ -20,6 +20,7 @@ demo: $(STAMP)
 	$(BIN)/palpate demo
 
 test: $(STAMP)
+	$(BIN)/lint-imports
 	$(BIN)/python -m pytest
 
 test-slow: $(STAMP)

@@ -11,7 +11,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from palpation.session import run_session  # noqa: E402
+from palpation.app.session import run_session  # noqa: E402
 
 budget = int(sys.argv[1]) if len(sys.argv) > 1 else 20
 res = run_session(robot="ur5", algorithm="aas", mode="continuous", budget=budget, seed=0,

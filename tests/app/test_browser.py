@@ -57,7 +57,7 @@ def test_viridis_hue_bands_are_what_the_check_assumes():
 
 
 def test_scene_page_shows_robot_and_coloured_organ(chromium, ur5_run, tmp_path):
-    from palpation.viewer import write_scene_html
+    from palpation.app.viewer import write_scene_html
     d = ur5_run.run_dir
     img = screenshot(chromium, d / "scene.html", tmp_path / "scene.png", tmp_path)
     # not blank: many distinct colours, real contrast

@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from palpation import cli
+from palpation.app import cli
 
 
 def _bad(capsys, argv, *needles):
@@ -83,7 +83,7 @@ def test_view_and_replay_of_a_run(ur5_run, capsys):
     assert "complete" in out and "/UR5/measured_cf" in out and "safety events: 0" in out
     assert (d / "replay.html").is_file()
     # the log's force maximum is the one the run reported (both are |measured_cf|)
-    from palpation.replay import replay_summary
+    from palpation.app.replay import replay_summary
     info = replay_summary(d / "log.mcap")
     assert info["max_force_N"] == pytest.approx(ur5_run.summary["max_force_N"], rel=0.05)
     assert info["duration_s"] == pytest.approx(ur5_run.summary["duration_s"], abs=0.1)
@@ -100,7 +100,7 @@ def test_demo_short(tmp_path, capsys):
 
 
 def test_settings_from_toml_and_flags(tmp_path):
-    from palpation.settings import Settings
+    from palpation.app.settings import Settings
     cfg = tmp_path / "s.toml"
     cfg.write_text('robot = "irep"\nbudget = 12\norgan_offset = [0.0, 0.001, 0.0]\n'
                    '[search]\nlengthscale = 0.01\n[planner]\nv_max = 0.01\n')
@@ -121,7 +121,7 @@ def test_settings_from_toml_and_flags(tmp_path):
 ])
 def test_settings_errors_name_the_key(data, needle):
     from palpation.errors import ConfigError
-    from palpation.settings import Settings
+    from palpation.app.settings import Settings
     with pytest.raises(ConfigError, match=needle.replace("(", r"\(")):
         Settings.from_dict(data)
 

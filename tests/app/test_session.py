@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import palpation as pp
-from palpation.session import (ScaledTissue, SessionError, build_scene, default_depth, load_phantom,
+from palpation.app.session import (ScaledTissue, SessionError, build_scene, default_depth, load_phantom,
                                run_session)
 
 PH = pp.Phantom.load("2tumors")
@@ -67,12 +67,13 @@ def test_unreachable_cells_become_a_restricted_mask():
     """Shift the UR5's organ so that its far half leaves the workspace: the reachability
     mask restricts exactly cells whose IK fails, and every measurement avoids them."""
     from robots import load_robot
-    from palpation.reachability import probe_reachability
+    from palpation.app.reachability import reach_mask
+    from robots.reachability import probe_reachability
     robot = load_robot("ur5")
     scene, s = build_scene(robot, PH.extent, organ_offset=(-0.26, 0.0, 0.0))
     reach = probe_reachability(robot, scene, 0.003, (7, 7))
     assert 0 < reach.fraction < 1
-    mask = reach.mask(s)
+    mask = reach_mask(reach, s)
     centres = reach.cell_centres()
     assert np.all((mask.signed_distance(centres * s) < 0) == ~reach.ok)
     # the loop on that placement only measures in reachable cells

@@ -32,11 +32,11 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .algorithms import ALGORITHMS
-from .errors import ConfigError, PalpationError
-from .phantom import BUNDLED, Phantom
-from .options import SearchOptions
-from .search import MODES
+from ..algorithms import ALGORITHMS
+from ..errors import ConfigError, PalpationError
+from ..phantom import BUNDLED, Phantom
+from ..options import SearchOptions
+from ..search import MODES
 
 __all__ = ["PROTOCOLS", "PhantomSpec", "StudySpec", "protocol_spec", "load_spec", "spec_from_dict"]
 

@@ -13,7 +13,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .errors import PalpationError
+from ..errors import PalpationError
 
 #: demo settings: the full loop on the simulated UR5 (about a minute here)
 DEMO = {"robot": "ur5", "algorithm": "aas", "mode": "continuous", "budget": 60}

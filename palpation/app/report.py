@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .phantom import Phantom
-from .search import SearchResult
+from ..phantom import Phantom
+from ..search import SearchResult
 
 
 def new_run_dir(root: str | Path = "runs", tag: str = "run") -> Path:
@@ -121,7 +121,7 @@ def write_run(res: SearchResult, phantom: Phantom, out: Path, extra: dict | None
 
 
 def write_session(result, phantom: Phantom, robot, scene, out: Path) -> dict:
-    """A robot session's run directory (palpation.session): settings.json (session and
+    """A robot session's run directory (palpation.app.session): settings.json (session and
     search settings), recall.csv, stiffness_map.png, summary.json, executed.npz,
     scene.html (meshcat) and report.html; log.mcap is written by the adapter during the
     run. Returns {name: path}."""

@@ -2,8 +2,8 @@
 cores or on a Dask cluster, persisted run by run so that an interrupted study resumes,
 and summarised as a tidy table, a recall figure and a mean ± standard-error table.
 
-    from palpation.study import run_study
-    from palpation.study_spec import protocol_spec
+    from palpation.app.study import run_study
+    from palpation.app.study_spec import protocol_spec
     out = run_study(protocol_spec("paper-discrete", runs=100), "studies/paper-discrete")
 
 A study directory holds::
@@ -34,8 +34,8 @@ from typing import Any, Callable, Iterable, Iterator
 
 import numpy as np
 
-from .errors import ConfigError
-from .search import run_search
+from ..errors import ConfigError
+from ..search import run_search
 from .study_spec import PROTOCOLS, PhantomSpec, StudySpec, load_spec, protocol_spec
 
 __all__ = ["Job", "StudyResult", "run_study", "execute_job", "read_results", "summarise", "register",
@@ -277,7 +277,7 @@ def run_study(spec: StudySpec, out: str | Path, workers: int | None = None, sche
     """Run (or resume) `spec` into directory `out`; returns what was done.
 
     Args:
-        spec: the study (see `palpation.study_spec`).
+        spec: the study (see `palpation.app.study_spec`).
         out: study directory; created, or resumed if it holds the same spec.
         workers: local processes (default os.cpu_count(); 1 = serial, in this process).
         scheduler: a dask.distributed scheduler address (tcp://host:8786); runs go there.

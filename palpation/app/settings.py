@@ -31,7 +31,8 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from .errors import ConfigError
+from ..errors import ConfigError
+from ..options import PlannerOptions, SearchOptions
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -40,6 +41,11 @@ else:  # pragma: no cover
 
 ROBOTS = ("ur5", "dvrk_psm", "irep")
 BACKENDS = ("sim",)
+
+#: Planner defaults of a robot session (phantom chart): faster primitives and one
+#: measurement every 2 s of plan, i.e. samples up to 16 mm apart, which reached recall
+#: >= 0.9 at 60 measurements on the bundled phantom (1 Hz at 5 mm/s: about 0.5).
+SESSION_PLANNER: dict[str, float] = {"v_min": 1e-3, "v_max": 0.012, "w_max": 1.5, "measure_rate": 0.5}
 
 #: [planner] keys -> meaning (units)
 PLANNER_KEYS: dict[str, str] = {
@@ -102,7 +108,7 @@ class Settings:
     # ------------------------------------------------------------------ validation
     def validate(self) -> "Settings":
         """Check every field; ConfigError naming the key on a bad value."""
-        from .acquisition import ALGORITHMS
+        from ..algorithms import ALGORITHMS
 
         _choice("robot", self.robot, ROBOTS)
         _choice("algorithm", self.algorithm, tuple(ALGORITHMS))
@@ -140,6 +146,8 @@ class Settings:
                 self.planner[key] = _int(f"planner.{key}", v, lo=1)
             else:
                 self.planner[key] = _float(f"planner.{key}", v, 0.0, 100.0)
+        PlannerOptions.coerce({**SESSION_PLANNER, **self.planner})   # v_min < v_max, rates > 0, ...
+        SearchOptions.from_kwargs(dict(self.search))                  # ranges, before anything runs
         return self
 
     # ------------------------------------------------------------------ sources

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ConfigError
+from ..errors import ConfigError
 
 #: arm name in the log topics -> robot name
 ARMS = {"UR5": "ur5", "PSM1": "dvrk_psm", "IREP": "irep"}

@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 
 import palpation as pp
-from palpation import study
-from palpation.cli import main
+from palpation.app import study
+from palpation.app.cli import main
 from palpation.errors import ConfigError
-from palpation.study import path_length_at, read_results, run_study, summarise
-from palpation.study_spec import load_spec, protocol_spec, spec_from_dict
+from palpation.app.study import path_length_at, read_results, run_study, summarise
+from palpation.app.study_spec import load_spec, protocol_spec, spec_from_dict
 
 BUDGET, RUNS, ALGS = 8, 3, ["aas", "lse"]
 _REAL_EXECUTE = study.execute_job

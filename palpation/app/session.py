@@ -1,0 +1,259 @@
+"""The closed loop with a robot in it: plan -> lift -> execute -> measure -> GP update -> re-plan.
+
+    from palpation.app.session import run_session
+    res = run_session(robot="dvrk_psm", budget=60, out="runs")   # -> SessionResult
+    res.summary["recall"], res.run_dir
+
+One turn of the loop (DESIGN.md, "The flow of one search"):
+
+1. plan, in the phantom's chart (metres): discrete mode picks the acquisition's best
+   reachable candidate; continuous mode plans a CE-optimised Dubins path over the
+   normalised acquisition map (:class:`palpation.trajectory.TrajectoryPlanner`);
+2. lift the chart path to a timed joint trajectory (`robots.lift_path`): a discrete
+   probe is approach -> press to `depth` -> retract over one point; a continuous plan
+   is the planner's dense path pressed at `depth` (approach and retract by the
+   indentation only, so the tip stays on the surface between plans);
+3. execute it through the platform adapter (`hw_interfaces.connect`, simulated backend
+   by default, MCAP log in the run directory), streaming at the servo rate on the
+   adapter's clock (the simulated clock runs faster than real time);
+4. stiffness from what the robot MEASURED: the indentation is r - height of the
+   measured tip centre (`measured_cp` projected on the surface, r = tip radius) and the
+   force is the calibrated `measured_cf` along the surface normal. A discrete press
+   gives the least-squares line through force vs indentation
+   (:func:`palpation.sensing.estimate_stiffness`); a continuous measurement is the
+   zero-intercept slope sum(delta f) / sum(delta^2) over `window` seconds of contact
+   around the tick where the executed path reaches the planner's sample (matched by
+   arc length along the path), the indentation being nearly constant there;
+5. GP update with that value at the measured chart point
+   (:meth:`palpation.loop.SearchState.record`), then re-plan; the loop itself is
+   `palpation.loop.run_loop`, the same one `run_search` runs, on a
+   :class:`palpation.app.executor.RobotExecutor`.
+
+Chart mapping. The scene's organ chart may be smaller than the phantom (the IREP's
+patch is 0.02 x 0.02 m, the bundled phantom 0.078 x 0.084 m). The phantom chart is
+mapped onto the scene chart by one uniform scale s = max(1, u_ph / u_scene,
+v_ph / v_scene) (u_scene, v_scene: the robot's default patch): the scene chart is
+built with extent (u_ph / s, v_ph / s) and uv_scene = uv_phantom / s. The tissue the
+simulated backend touches is :class:`ScaledTissue`, stiffness_at(uv_scene) =
+phantom.stiffness_at(s * uv_scene) in N/m. Planning, the GP and all reported
+positions stay in the phantom chart; the executed path length is reported on the organ.
+
+Reachability. Before anything is planned, the IK probes a grid of chart cells
+(:mod:`robots.reachability`); cells the robot cannot press (or only through a
+collision) become a restricted :class:`palpation.obstacles.Mask` for the planner and
+are excluded from the discrete candidates. No reachable cell at all is an error
+(the organ is out of reach).
+
+This module is the application layer: it imports `robots` and `hw_interfaces`.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Optional
+
+import numpy as np
+from tqdm import tqdm
+
+from hw_interfaces import connect
+from robots import FlatSurface, Scene, load_robot
+from robots.reachability import probe_reachability
+
+from ..errors import ConfigError, InfeasiblePlanError
+from ..loop import SearchState, run_loop
+from ..phantom import BUNDLED, Phantom
+from ..search import SearchResult, prepare_search, search_result
+from .executor import ExecutorSettings, RobotExecutor, SessionError
+from .reachability import reach_mask
+from .settings import SESSION_PLANNER, Settings
+
+__all__ = ["SessionError", "SessionResult", "ScaledTissue", "run_session", "load_phantom",
+           "build_scene", "default_depth"]
+
+#: Search defaults of a robot session: GP noise sd (relative units) for measured values.
+SESSION_SEARCH: dict[str, Any] = {"noise_sd": 0.03, "position_sd": 1e-4}
+
+
+class ScaledTissue:
+    """The phantom seen through the scene chart: stiffness_at(uv_scene) =
+    phantom.stiffness_at(scale * uv_scene), N/m (the sim backend's tissue)."""
+
+    def __init__(self, phantom: Phantom, scale: float) -> None:
+        self.phantom = phantom
+        self.scale = float(scale)
+
+    def stiffness_at(self, uv: np.ndarray) -> np.ndarray:
+        return self.phantom.stiffness_at(np.atleast_2d(uv) * self.scale)
+
+
+@dataclass
+class SessionResult:
+    """A finished session: the search result (phantom chart), the summary figures, the
+    executed data (`executed`: arrays, from the RobotExecutor), the run directory (or None)."""
+
+    search: SearchResult
+    summary: dict
+    settings: Settings
+    executed: dict
+    reach_ok: np.ndarray
+    scale: float
+    run_dir: Path | None = None
+    files: dict = field(default_factory=dict)
+
+
+# ---------------------------------------------------------------------- set-up
+def load_phantom(spec: str | Path | Phantom) -> Phantom:
+    """A bundled phantom by name, or a CSV map (columns x_mm, y_mm, stiffness)."""
+    if isinstance(spec, Phantom):
+        return spec
+    s = str(spec)
+    if s in BUNDLED:
+        return Phantom.load(s)
+    p = Path(s)
+    if p.is_file():
+        return Phantom.from_csv(p)
+    raise ConfigError(f"phantom {s!r} is neither a bundled phantom ({', '.join(BUNDLED)}) nor an "
+                      "existing CSV file (columns x_mm, y_mm, stiffness)")
+
+
+def default_depth(robot, phantom: Phantom) -> float:
+    """Indentation (m): min(robot.max_depth, 0.6 x force cap / the phantom's largest
+    stiffness), so that the stiffest spot is pressed with at most 60 % of the robot's
+    force cap."""
+    k_max = float(phantom.values.max()) * phantom.stiffness_scale
+    return float(min(robot.max_depth, 0.6 * robot.force_cap / max(k_max, 1e-9)))
+
+
+def build_scene(robot, phantom_extent: tuple[float, float], organ_offset=(0.0, 0.0, 0.0),
+                margin: float | None = None):
+    """(scene, scale): the robot's default scene with the organ chart sized to the
+    phantom by the uniform scale (module docstring), shifted by `organ_offset` (m, base)."""
+    kw = {} if margin is None else {"margin": margin}
+    ref = Scene.default(robot, **kw).surface.extent
+    ext = np.asarray(phantom_extent, dtype=float)
+    scale = float(max(1.0, ext[0] / ref[0], ext[1] / ref[1]))
+    scene = Scene.default(robot, extent=(ext[0] / scale, ext[1] / scale), **kw)
+    off = np.asarray(organ_offset, dtype=float)
+    if np.any(off != 0):
+        T = scene.surface.origin.copy()
+        T[:3, 3] += off
+        scene = Scene(FlatSurface(T, scene.surface.extent), scene.obstacles, margin=scene.margin)
+    return scene, scale
+
+
+# ---------------------------------------------------------------------- the loop
+def run_session(settings: Settings | None = None, phantom: Phantom | None = None,
+                out: str | Path | None = None, progress: bool = False,
+                callback: Callable[[SearchState], None] | None = None, **kw: Any) -> SessionResult:
+    """Run the closed loop (module docstring) and, if `out` is given, write the run
+    directory out/<id>/ (palpation.app.report.write_session).
+
+    settings: a Settings, or keyword settings (robot=, algorithm=, mode=, budget=, ...).
+    phantom: the phantom to touch (default: settings.phantom).
+    Raises SessionError (out of reach, repeated safety stops), ConfigError (settings),
+    robots / hw_interfaces errors for model or hardware faults.
+    """
+    if settings is None:
+        settings = Settings(**kw)
+    elif kw:
+        settings = Settings.from_dict(settings.as_dict(), **kw)
+    wall0 = time.perf_counter()
+    ph = load_phantom(phantom if phantom is not None else settings.phantom)
+    robot = load_robot(settings.robot)
+    scene, scale = build_scene(robot, ph.extent, settings.organ_offset, settings.margin)
+    depth = settings.depth if settings.depth is not None else default_depth(robot, ph)
+
+    reach = probe_reachability(robot, scene, depth, settings.reach_grid)
+    if not reach.ok.any():
+        first = next(iter(reach.reasons.values()), "")
+        raise SessionError(f"the organ is out of reach of the {robot.name}: none of the {reach.ok.size} probe "
+                           f"points of the chart can be pressed {depth * 1e3:.1f} mm deep ({first.split(':')[0]}); "
+                           "move the organ closer (organ_offset) or use another robot")
+    mask = reach_mask(reach, scale)
+
+    opts = {**SESSION_SEARCH, **settings.search, "depth": depth, "tip_radius": robot.tip_radius * scale,
+            "planner": {**SESSION_PLANNER, **settings.planner}}
+    if callback is not None or progress:
+        opts["callback"] = _callbacks(callback, _progress(settings.budget) if progress else None)
+    if mask is not None and settings.mode == "continuous":
+        opts["obstacles"] = (mask,)
+    state, start = prepare_search(ph, settings.algorithm, settings.mode, settings.budget, settings.seed, **opts)
+    allowed = None if mask is None or settings.mode == "continuous" \
+        else mask.signed_distance(state.belief.grid.points) > 0
+    ex_settings = ExecutorSettings(
+        depth=depth, probe_speed=settings.speed or robot.probe_speed,
+        palpation_speed=settings.speed or robot.palpation_speed, approach_height=settings.approach_height,
+        window=settings.window, force_threshold=settings.force_threshold, position_sd=state.position_sd)
+    run_dir = None
+    if out is not None:
+        from .report import new_run_dir
+        run_dir = new_run_dir(out, f"{robot.name}-{settings.algorithm}-{settings.mode}")
+    log = None if run_dir is None else run_dir / "log.mcap"
+    with connect(robot.name, backend=settings.backend, tissue=ScaledTissue(ph, scale), scene=scene,
+                 robot=robot, seed=settings.seed, log=log) as arm:
+        ex = RobotExecutor(arm, robot, scene, scale, ph.stiffness_scale, ex_settings)
+        try:
+            run_loop(state, ex, start, allowed)
+        except InfeasiblePlanError as e:
+            raise SessionError(str(e)) from None
+        finally:
+            robot_time = ex.time
+            sim_time = arm.clock.now()
+            events = [str(getattr(e, "cause", e)) for e in arm.safety.events]
+            max_force = float(arm.safety.max_force)
+    path = np.vstack(ex.path_chunks) * scale if settings.mode == "continuous" and ex.path_chunks else None
+    res = search_result(state, robot_time, path=path)
+    viol = ex.violations()
+    on_organ = [np.linalg.norm(np.diff(p, axis=0), axis=1).sum() for p in ex.path_chunks if len(p) > 1]
+    summary = {
+        "robot": robot.name, "backend": settings.backend, "algorithm": settings.algorithm,
+        "mode": settings.mode, "phantom": ph.name, "measurements": int(state.n),
+        "recall": float(res.recall[-1]), "precision": float(res.precision[-1]), "f1": float(res.f1),
+        "true_regions": int(res.truth.sum()), "found_regions": int(res.found.sum()),
+        "path_length_m": float(np.sum(on_organ)) if settings.mode == "continuous" else 0.0,
+        "chart_scale": scale, "depth_m": depth, "duration_s": float(sim_time),
+        "wall_time_s": float(time.perf_counter() - wall0),
+        "max_force_N": max_force, "force_cap_N": float(robot.force_cap),
+        "safety_events": events, "n_safety_events": len(events),
+        "reachable_fraction": reach.fraction, "missed_measurements": ex.missed, **viol,
+    }
+    executed = {
+        "t": np.concatenate(ex.t_chunks) if ex.t_chunks else np.zeros(0),
+        "force": np.concatenate(ex.force_chunks) if ex.force_chunks else np.zeros(0),
+        "tip": np.vstack(ex.tip_chunks) if ex.tip_chunks else np.zeros((0, 3)),
+        "q_final": ex.q_chunks[-1][-1] if ex.q_chunks else robot.q_home,
+        "points_uv": np.array(state.points), "reach_ok": reach.ok,
+    }
+    result = SessionResult(res, summary, settings, executed, reach.ok, scale, run_dir)
+    if run_dir is not None:
+        from .report import write_session
+        result.files = write_session(result, ph, robot, scene, run_dir)
+    return result
+
+
+def _callbacks(*cbs: Optional[Callable]) -> Callable:
+    cbs = tuple(c for c in cbs if c is not None)
+
+    def cb(state) -> None:
+        for c in cbs:
+            c(state)
+    return cb
+
+
+def _progress(total: int) -> Callable:
+    bar = tqdm(total=total, unit="meas", leave=False, file=sys.stderr, desc="palpating")
+
+    def cb(state) -> None:
+        bar.update(state.n - bar.n)
+        bar.set_postfix(recall=f"{state.recall[-1]:.2f}")
+        if state.n >= total:
+            bar.close()
+    return cb
+
+
+def summary_json(result: SessionResult) -> str:
+    """The summary as JSON text."""
+    return json.dumps(result.summary, indent=2, default=float)
