@@ -2,17 +2,13 @@
 
     python examples/00_discrete_search.py
 """
-import sys
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-import palpation as pp  # noqa: E402
+import palpation as pp
 
 phantom = pp.Phantom.load("2tumors")                       # 78 x 84 mm measured stiffness map
 res = pp.run_search(phantom, algorithm="aas", mode="discrete", budget=30, seed=0)
 
-print(f"{len(res.values)} probes, region recall {res.recall[-1]:.2f}, precision {res.precision[-1]:.2f}")
+print(f"{len(res.values)} probes, region recall {res.recall[-1]:.2f}, precision {res.precision[-1]:.2f}, "
+      f"{res.robot_time:.0f} s of (simulated) robot time")
 for n in (10, 20, 30):
     print(f"  recall after {n:2d} probes: {res.recall[n - 1]:.2f}")
 print("first probes (mm):", (res.points[:5] * 1e3).round(1).tolist())

@@ -11,48 +11,39 @@ from __future__ import annotations
 
 import argparse
 import sys
+import webbrowser
 from pathlib import Path
 
+from hw_interfaces.errors import HardwareError
+from robots.errors import RobotError
+
 from ..errors import PalpationError
+from .replay import render_replay, replay_summary
+from .session import run_session
+from .settings import Settings
+from .study import register as _register_study
+from .viewer import write_scene_html
 
 #: demo settings: the full loop on the simulated UR5 (about a minute here)
 DEMO = {"robot": "ur5", "algorithm": "aas", "mode": "continuous", "budget": 60}
 
 
-def _print_result(res, wall: float) -> None:
-    s = res.summary
-    hits = round(s["recall"] * s["true_regions"])
-    print(f"recall {s['recall']:.2f}, precision {s['precision']:.2f} ({hits} of {s['true_regions']} true "
-          f"regions found, {s['found_regions'] - hits} false alarm(s)), path {s['path_length_m'] * 1e3:.0f} mm on the organ, "
-          f"{s['duration_s']:.0f} s robot time ({wall:.0f} s here)")
-    print(f"max force {s['max_force_N']:.2f} N (cap {s['force_cap_N']:.0f} N), safety events: "
-          f"{s['n_safety_events']}, joint-limit violations: {s['joint_limit_violations']}, "
-          f"collision violations: {s['collision_violations']}")
-    print(f"report: {res.run_dir}/report.html")
-    print(f"        (scene.html, stiffness_map.png, summary.json, settings.json, recall.csv, log.mcap)")
-
-
-def _session(settings, label: str) -> int:
-    import time
-    from .session import run_session
-
-    ph = settings.phantom
+def _session(settings: Settings, label: str) -> int:
     print(f"palpate {label}: {settings.algorithm.upper()} {settings.mode}, {settings.budget} measurements, "
-          f"{settings.robot} ({settings.backend}), phantom {ph!r}", flush=True)
-    t0 = time.perf_counter()
+          f"{settings.robot} ({settings.backend}), phantom {settings.phantom!r}", flush=True)
     res = run_session(settings, out=settings.out, progress=True)
-    _print_result(res, time.perf_counter() - t0)
+    print(res.describe())
+    print(f"report: {res.run_dir}/report.html")
+    print("        (scene.html, stiffness_map.png, summary.json, settings.json, recall.csv, log.mcap)")
     return 0
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from .settings import Settings
-    st = Settings(**{**DEMO, "seed": args.seed, "out": args.out, **({"budget": args.budget} if args.budget else {})})
+    st = Settings(**{**DEMO, "seed": args.seed, "out": args.out, **({"budget": args.budget} if args.budget is not None else {})})
     return _session(st, "demo")
 
 
 def _run(args: argparse.Namespace) -> int:
-    from .settings import Settings
     flags = {k: getattr(args, k) for k in ("robot", "algorithm", "mode", "budget", "phantom", "backend",
                                             "seed", "out", "depth", "speed")}
     if args.organ_offset is not None:
@@ -63,17 +54,14 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _view(args: argparse.Namespace) -> int:
-    from .viewer import write_scene_html
     path = write_scene_html(args.run_dir)
     print(path.resolve())
     if args.open:
-        import webbrowser
         webbrowser.open(path.resolve().as_uri())
     return 0
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from .replay import replay_summary, render_replay
     info = replay_summary(args.log)
     print(info["text"])
     if args.render:
@@ -131,24 +119,12 @@ def build_parser() -> argparse.ArgumentParser:
     y.add_argument("--render", action="store_true",
                    help="also write replay.html next to the log (robot at its last pose, measured tip path)")
     y.set_defaults(func=_replay)
-    from .study import register as _register_study
     _register_study(sub)
     return p
 
 
-def _error_types() -> tuple[type[BaseException], ...]:
-    types: list[type[BaseException]] = [PalpationError, ValueError, OSError]
-    try:
-        from robots.errors import RobotError
-        types.append(RobotError)
-    except ImportError:  # pragma: no cover
-        pass
-    try:
-        from hw_interfaces.errors import HardwareError
-        types.append(HardwareError)
-    except ImportError:  # pragma: no cover
-        pass
-    return tuple(types)
+#: what a bad input or a hardware fault raises: one line on stderr, exit code 2
+USER_ERRORS = (PalpationError, RobotError, HardwareError, ValueError, OSError)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -158,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
         return int(e.code or 0)
     try:
         return args.func(args)
-    except _error_types() as e:
+    except USER_ERRORS as e:
         msg = " ".join(str(e).split())
         print(f"palpate {args.command}: error: {msg}", file=sys.stderr)
         return 2

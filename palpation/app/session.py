@@ -103,6 +103,18 @@ class SessionResult:
     run_dir: Path | None = None
     files: dict = field(default_factory=dict)
 
+    def describe(self) -> str:
+        """Two lines a person reads: what was found, at what cost, and whether it was safe."""
+        s = self.summary
+        hits = round(s["recall"] * s["true_regions"])
+        return (f"{s['robot']}: recall {s['recall']:.2f}, precision {s['precision']:.2f} ({hits} of "
+                f"{s['true_regions']} true regions found, {s['found_regions'] - hits} false alarm(s)) after "
+                f"{s['measurements']} measurements, path {s['path_length_m'] * 1e3:.0f} mm on the organ, "
+                f"{s['duration_s']:.0f} s robot time ({s['wall_time_s']:.0f} s here)\n"
+                f"max force {s['max_force_N']:.2f} N (cap {s['force_cap_N']:.0f} N), depth "
+                f"{s['depth_m'] * 1e3:.2f} mm, safety events: {s['n_safety_events']}, joint-limit "
+                f"violations: {s['joint_limit_violations']}, collision violations: {s['collision_violations']}")
+
 
 # ---------------------------------------------------------------------- set-up
 def load_phantom(spec: str | Path | Phantom) -> Phantom:
