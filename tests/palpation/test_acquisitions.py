@@ -154,3 +154,86 @@ def test_normalised_flat_map_is_zero():
     m = UncertaintySampling(b).normalised()          # prior variance: the same everywhere
     assert m.shape == b.grid.shape
     np.testing.assert_array_equal(m, 0.0)
+
+
+@pytest.mark.parametrize("name", ["aas", "lse"])
+def test_observation_out_of_order_raises_and_in_order_matches_a_fresh_build(name):
+    """Two belief updates followed by one acquisition update used to corrupt AAS silently;
+    now a skipped, repeated or late observation raises, and nothing was folded in."""
+    from palpation.errors import ObservationOrderError
+
+    b = make_belief()
+    acq = make_acquisition(name, b, tau=0.3)
+    X, y = data(4, 2)
+    o1 = b.observe(X[0], y[0])
+    o2 = b.observe(X[1], y[1])
+    for bad in (o1, o2):                     # o1 is late (the belief holds 2), o2 skips o1
+        with pytest.raises(ObservationOrderError, match="right after"):
+            acq.observe(bad)
+    assert acq.n_seen == 0
+    b2 = make_belief()
+    ref = make_acquisition(name, b2, tau=0.3)
+    feed(b2, ref, X[:3], y[:3])
+    b3 = make_belief()
+    acq3 = make_acquisition(name, b3, tau=0.3)
+    for i in range(3):
+        o = b3.observe(X[i], y[i])
+        acq3.observe(o)
+        with pytest.raises(ObservationOrderError):
+            acq3.observe(o)                  # the same one twice
+    np.testing.assert_array_equal(acq3.scores(), ref.scores())
+
+
+def test_registered_acquisition_runs_in_the_search_loop():
+    import palpation as pp
+    from palpation.algorithms import ALGORITHMS
+
+    class Westmost(Acquisition):
+        """Probes the candidate with the smallest u not yet probed (a plain, checkable rule)."""
+        name = "westmost"
+
+        def __init__(self, belief, tau=1.0):
+            super().__init__(belief)
+            self.tau, self.seen = tau, np.zeros(len(belief.grid), dtype=bool)
+
+        def _update(self, obs):
+            self.seen[np.argmin(np.sum((self.belief.grid.points - obs.x) ** 2, axis=1))] = True
+
+        def scores(self):
+            return np.where(self.seen, -np.inf, -self.belief.grid.points[:, 0])
+
+    pp.register_acquisition("westmost", Westmost)
+    try:
+        with pytest.raises(ConfigError, match="already registered"):
+            pp.register_acquisition("westmost", RandomSearch)
+        with pytest.raises(ConfigError, match="subclass"):
+            pp.register_acquisition("bad", dict)
+        ph = pp.Phantom.load("2tumors")
+        res = pp.run_search(ph, "westmost", budget=4, seed=0, start=(0.05, 0.05))
+        assert np.all(res.points[1:, 0] == 0.0)           # then the west edge of the grid
+    finally:
+        ALGORITHMS.pop("westmost", None)
+
+
+def test_discrete_mode_keeps_probes_out_of_restricted_regions():
+    import palpation as pp
+    from palpation.obstacles import Disc
+
+    ph = pp.Phantom.load("2tumors")
+    disc = Disc((0.04, 0.04), 0.02)
+    res = pp.run_search(ph, "aas", budget=25, seed=2, obstacles=[disc], tip_radius=0.002)
+    assert np.all(np.linalg.norm(res.points[1:] - [0.04, 0.04], axis=1) >= 0.02 + 0.002 - 1e-12)
+    with pytest.raises(pp.InfeasiblePlanError, match="restricted"):
+        pp.run_search(ph, "aas", budget=3, seed=2, obstacles=[disc], start=(0.04, 0.04))
+
+
+@pytest.mark.parametrize("bad, match", [
+    (dict(tau=float("nan")), "tau"), (dict(depth=float("nan")), "depth"), (dict(theta=1.0), "theta"),
+    (dict(lengthscale=0.0), "lengthscale"), (dict(regions=(1000, 1000)), "memory"),
+    (dict(planner={"v_min": 0.01, "v_max": 0.005}), "v_min"), (dict(planner={"measure_rate": 0}), "measure_rate"),
+    (dict(planner={"bogus": 1}), "bogus"), (dict(time_model={"transfer_speed": 0}), "transfer_speed"),
+])
+def test_bad_options_are_refused_before_the_search(bad, match):
+    import palpation as pp
+    with pytest.raises(ConfigError, match=match):
+        pp.run_search(pp.Phantom.load("2tumors"), "aas", budget=3, seed=0, **bad)
