@@ -16,12 +16,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 
-def rot_z(angle: float) -> np.ndarray:
-    """3x3 rotation about z by `angle` (rad)."""
-    c, s = np.cos(angle), np.sin(angle)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
 @dataclass(frozen=True)
 class SensorMount:
     """Where the F/T sensor sits on the tool: rotation R_tip_sensor (3x3) and the

@@ -9,9 +9,10 @@ time (whichever first), on every safety stop and on close, so a crash (even SIGK
 loses at most the chunk in progress and what was queued behind it (~0.1 s).
 
 The servo loop logs four messages per control tick. They are queued as plain values
-(`McapLog.write_values`) and encoded by the writer thread with fixed templates (cheaper
-than json.dumps: the writer shares the interpreter lock with the servo loop), then
-written by mcap's own Writer.
+(`McapLog.write_values`; the tip pose as its 4x4 array, converted to position and
+quaternion by Pinocchio on the writer thread) and encoded by the writer thread with fixed
+templates (cheaper than json.dumps: the writer shares the interpreter lock with the servo
+loop), then written by mcap's own Writer.
 
 Topics (arm = "UR5", "PSM1", "IREP"): /arm/measured_js, /arm/measured_cp,
 /arm/measured_cf, /arm/servo_jp (commands), /arm/safety (stops), /arm/operating_state.
@@ -34,6 +35,7 @@ from pathlib import Path
 from typing import Any, Callable, Sequence, Union
 
 import numpy as np
+import pinocchio as pin
 from mcap.opcode import Opcode
 from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
@@ -74,16 +76,10 @@ COMPRESSIONS = {"none": CompressionType.NONE, "lz4": CompressionType.LZ4,
                 "zstd": CompressionType.ZSTD}
 
 
-def quat_xyzw(R: Union[np.ndarray, Sequence[Sequence[float]]]) -> tuple[float, float, float, float]:
-    """Unit quaternion (x, y, z, w) of the rotation block of a 3x3 or 4x4 matrix (an array
-    or nested rows)."""
-    rows = R.tolist() if isinstance(R, np.ndarray) else R
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = (row[:3] for row in rows[:3])
-    w = math.sqrt(max(0.0, 1.0 + r00 + r11 + r22)) / 2.0
-    x = math.copysign(math.sqrt(max(0.0, 1.0 + r00 - r11 - r22)) / 2.0, r21 - r12)
-    y = math.copysign(math.sqrt(max(0.0, 1.0 - r00 + r11 - r22)) / 2.0, r02 - r20)
-    z = math.copysign(math.sqrt(max(0.0, 1.0 - r00 - r11 + r22)) / 2.0, r10 - r01)
-    return x, y, z, w
+def pose_xyzquat(T: np.ndarray) -> list[float]:
+    """[x, y, z (m), qx, qy, qz, qw] of a 4x4 pose array: its position and the unit
+    quaternion of its rotation (Pinocchio's conversion, exact at half turns too)."""
+    return pin.SE3ToXYZQUAT(pin.SE3(T)).tolist()
 
 
 # ---- JSON templates of the per-tick messages (the writer thread's hot path) -----------
@@ -124,9 +120,9 @@ def _joint_state(names: Sequence[str], position: Sequence[float],
             f'"velocity":[{_numbers(velocity)}]')
 
 
-def _pose_in_frame(frame_id: str, T: Sequence[Sequence[float]]) -> str:
-    """T: the 4x4 pose as nested rows (ndarray.tolist())."""
-    x, y, z, qx, qy, qz, qw = _numbers([T[0][3], T[1][3], T[2][3], *quat_xyzw(T)]).split(",")
+def _pose_in_frame(frame_id: str, T: np.ndarray) -> str:
+    """T: the 4x4 pose array (position m, orientation as a quaternion)."""
+    x, y, z, qx, qy, qz, qw = _numbers(pose_xyzquat(T)).split(",")
     return (f'"frame_id":{_json_text(frame_id)},"pose":{{"position":{{"x":{x},"y":{y},"z":{z}}},'
             f'"orientation":{{"x":{qx},"y":{qy},"z":{qz},"w":{qw}}}}}')
 
@@ -219,11 +215,12 @@ class McapLog:
         """Log one message of a servo-loop schema from its values, in this order:
 
         - "palpate.JointState": names, position, velocity;
-        - "foxglove.PoseInFrame": frame_id, the 4x4 pose as nested rows (`T.tolist()`);
+        - "foxglove.PoseInFrame": frame_id, the 4x4 pose array (encoded by the writer
+          thread, so it must not change afterwards: the safety layer's cached `fk`);
         - "palpate.Wrench": frame_id, [f; tau] (6 floats), raw (6 floats);
         - "palpate.JointCommand": position, source.
 
-        Numbers as Python floats (`ndarray.tolist()`), not modified afterwards. The same
+        Other numbers as Python floats (`ndarray.tolist()`), not modified afterwards. The same
         JSON as `write` with the equivalent payload dict, at a fraction of the cost.
         """
         if self.closed:

@@ -16,12 +16,13 @@ from pathlib import Path
 from typing import Any, Callable, Optional, Union
 
 import numpy as np
+import pinocchio as pin
 
 from robots.robot import Robot
 
 from .backend import Backend
 from .base import Adapter, PlatformSpec
-from .calibration import SensorMount, ToolCalibration, rot_z
+from .calibration import SensorMount, ToolCalibration
 from .clock import Clock, SimClock, WallClock
 from .errors import SetupError
 from .faults import FaultConfig, FaultInjector
@@ -37,7 +38,7 @@ class IndustrialArm(Adapter):
         name="ur5", arm_name="UR5", servo_rate=500.0,
         sim=SimParams(delay_periods=2, tau=0.008, encoder_sd=2e-6, ft_noise_sd=0.03,
                       ft_torque_noise_sd=2e-3, ft_bias_sd=0.8),
-        mount=SensorMount(rot_z(np.pi / 6), np.array([0.0, 0.0, -0.12])),
+        mount=SensorMount(pin.utils.rotate("z", np.pi / 6), np.array([0.0, 0.0, -0.12])),
         workspace_margin=0.15, watchdog_periods=10, stale_periods=5,
         retract_distance=0.008, retract_speed=0.04)
 

@@ -475,12 +475,12 @@ class SafetyLayer:
         return self._retract is not None
 
     def _log_tick(self, tick: Tick, T_tip: np.ndarray, w: np.ndarray) -> None:
-        """The tick's joints, tip pose and calibrated wrench, queued as plain values (the
-        log's writer thread encodes them)."""
+        """The tick's joints, tip pose and calibrated wrench, queued as plain values and the
+        cached (never modified) pose array; the log's writer thread encodes them."""
         topics, t, frame = self._topics, tick.t, self._frame_id
         self.log.write_many([
             (topics["measured_js"], "palpate.JointState", t,
              (self.robot.joint_names, tick.q.tolist(), tick.qd.tolist())),
-            (topics["measured_cp"], "foxglove.PoseInFrame", t, (frame, T_tip.tolist())),
+            (topics["measured_cp"], "foxglove.PoseInFrame", t, (frame, T_tip)),
             (topics["measured_cf"], "palpate.Wrench", t,
              (frame, w.tolist(), tick.wrench.tolist()))])

@@ -2,11 +2,11 @@
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from hw_interfaces import (BACKENDS, Backend, CRTKArm, SensorMount, SetupError, SimBackend,
                            SimClock, SimParams, ToolCalibration, connect, register_backend)
-from hw_interfaces.calibration import rot_z
 from robots.load import load_robot
 from robots.scene import Scene
 
@@ -102,7 +102,7 @@ def test_calibration_recovers_the_contact_wrench():
         R *= np.sign(np.linalg.det(R))
         T = np.eye(4)
         T[:3, :3], T[:3, 3] = R, rng.normal(size=3)
-        mount = SensorMount(rot_z(rng.uniform(-3, 3)), rng.normal(scale=0.1, size=3))
+        mount = SensorMount(pin.exp3(rng.uniform(-1.8, 1.8, 3)), rng.normal(scale=0.1, size=3))
         bias = rng.normal(size=6)
         f = rng.normal(size=3)
         c = T[:3, 3] + rng.normal(scale=0.01, size=3)  # contact point near the tip

@@ -152,8 +152,8 @@ def test_write_values_encodes_what_write_encodes(tmp_path):
     T[:3, :3] = np.linalg.qr(rng.normal(size=(3, 3)))[0] * [1, 1, -1]
     T[:3, :3] *= np.sign(np.linalg.det(T[:3, :3]))
     T[:3, 3] = rng.normal(size=3)
-    from hw_interfaces.log import quat_xyzw
-    qx, qy, qz, qw = quat_xyzw(T)
+    from hw_interfaces.log import pose_xyzquat
+    qx, qy, qz, qw = pose_xyzquat(T)[3:]
     names = ["j1", "j2", "j3", "j4", "j5", "j6"]
     paths = {"dict": tmp_path / "dict.mcap", "values": tmp_path / "values.mcap"}
     for kind, path in paths.items():
@@ -174,7 +174,7 @@ def test_write_values_encodes_what_write_encodes(tmp_path):
                           {"position": q, "source": "user"})
             else:
                 log.write_values("/A/measured_js", "palpate.JointState", t, tuple(names), q, qd)
-                log.write_values("/A/measured_cp", "foxglove.PoseInFrame", t, "A_base", T.tolist())
+                log.write_values("/A/measured_cp", "foxglove.PoseInFrame", t, "A_base", T)
                 log.write_values("/A/measured_cf", "palpate.Wrench", t, "A_base", w, raw)
                 log.write_values("/A/servo_jp", "palpate.JointCommand", t, q, "user")
         log.close()
@@ -189,3 +189,40 @@ def test_write_values_encodes_what_write_encodes(tmp_path):
             np.testing.assert_array_equal(b[topic][field], col)
     with open(paths["values"], "rb") as f:  # a valid, indexed file for mcap's own reader
         assert sum(1 for _ in make_reader(f).iter_messages(topics=["/A/measured_cf"])) == 3
+
+
+def _rotation_of_quaternion(x: float, y: float, z: float, w: float) -> np.ndarray:
+    """The textbook rotation matrix of a unit quaternion (Hamilton, scalar last):
+    R = I + 2 w [v]x + 2 [v]x^2, v = (x, y, z)."""
+    K = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    return np.eye(3) + 2.0 * w * K + 2.0 * K @ K
+
+
+def _half_turn(axis) -> np.ndarray:
+    """Rotation by exactly pi about `axis`: 2 n n^T - I (no trigonometry, no rounding of pi)."""
+    n = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+    return 2.0 * np.outer(n, n) - np.eye(3)
+
+
+@pytest.mark.parametrize("R", [
+    np.eye(3), _half_turn([1, 0, 0]), _half_turn([0, 1, 0]), _half_turn([0, 0, 1]),
+    _half_turn([1, -1, 0]), _half_turn([1, -2, 3]), _half_turn([-3, 1, 2]),
+], ids=["identity", "pi_x", "pi_y", "pi_z", "pi_xy_skew", "pi_skew", "pi_skew2"])
+def test_logged_quaternion_maps_back_to_the_rotation(R, tmp_path):
+    """The measured_cp orientation is a unit quaternion of R itself, also at half turns,
+    where the rotation's antisymmetric part vanishes and carries no sign."""
+    from hw_interfaces.log import pose_xyzquat
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = [0.1, -0.2, 0.3]
+    xyzquat = pose_xyzquat(T)
+    assert xyzquat[:3] == [0.1, -0.2, 0.3]
+    q = np.array(xyzquat[3:])
+    assert abs(np.linalg.norm(q) - 1.0) < 1e-12
+    np.testing.assert_allclose(_rotation_of_quaternion(*q), R, atol=1e-12)
+    log = McapLog(tmp_path / "pose.mcap")
+    log.write_values("/A/measured_cp", "foxglove.PoseInFrame", 0.0, "A_base", T)
+    log.close()
+    o = read_log(tmp_path / "pose.mcap")["/A/measured_cp"]
+    q = [float(o[f"pose.orientation.{k}"][0]) for k in "xyzw"]
+    np.testing.assert_allclose(_rotation_of_quaternion(*q), R, atol=1e-12)

@@ -15,6 +15,14 @@ from hwkit import UniformTissue
 from robots import Scene, load_robot, lift_path
 
 
+def _rodrigues(rotvec: np.ndarray) -> np.ndarray:
+    """Rotation matrix of a rotation vector (UR's axis-angle): I + sin th K + (1 - cos th) K^2."""
+    th = np.linalg.norm(rotvec)
+    x, y, z = rotvec / th
+    K = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    return np.eye(3) + np.sin(th) * K + (1.0 - np.cos(th)) * K @ K
+
+
 @pytest.fixture
 def rig():
     robot = load_robot("ur5")
@@ -55,7 +63,9 @@ def test_servoj_mapping_and_lifted_dry_run(rig, tmp_path):
         assert 1.0 < rep.max_force < r.force_cap
         assert be.netft.n_received > rep.n_ticks
         pose = be.tcp_pose()
-        np.testing.assert_allclose(pose[:3], r.fk(arm.measured_js()[0])[:3, 3], atol=1e-4)
+        T = r.fk(arm.measured_js()[0])
+        np.testing.assert_allclose(pose[:3], T[:3, 3], atol=1e-4)
+        np.testing.assert_allclose(_rodrigues(pose[3:]), T[:3, :3], atol=1e-4)  # axis-angle
     names = [n for n, _ in fake.calls]
     assert names[-4:] == ["servoStop", "stopScript", "disconnect_control", "disconnect_receive"]
     assert read_log(tmp_path / "log.mcap").complete

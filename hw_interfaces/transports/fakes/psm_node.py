@@ -35,7 +35,7 @@ def main(argv=None) -> None:
 
     from hw_interfaces.clock import WallClock
     from hw_interfaces.platforms import PsmArm
-    from hw_interfaces.log import quat_xyzw
+    from hw_interfaces.log import pose_xyzquat
     from hw_interfaces.sim import SimBackend
     from hw_interfaces.transports.irep_server import UniformStiffness
 
@@ -109,9 +109,8 @@ def main(argv=None) -> None:
             T = robot.fk(js.q)
             p = PoseStamped()
             p.header.stamp = stamp
-            p.pose.position.x, p.pose.position.y, p.pose.position.z = T[:3, 3].tolist()
-            (p.pose.orientation.x, p.pose.orientation.y, p.pose.orientation.z,
-             p.pose.orientation.w) = quat_xyzw(T[:3, :3])
+            (p.pose.position.x, p.pose.position.y, p.pose.position.z, p.pose.orientation.x,
+             p.pose.orientation.y, p.pose.orientation.z, p.pose.orientation.w) = pose_xyzquat(T)
             pub_cp.publish(p)
         if k % 100 == 0:
             pub_st.publish(String(state["s"]))  # 10 Hz, besides each change

@@ -18,19 +18,11 @@ from typing import Any
 import threading
 
 import numpy as np
+import pinocchio as pin
 
 from ...calibration import SensorMount
 from ...clock import WallClock
 from ...sim import SimBackend, SimParams
-
-
-def _axis_angle(R: np.ndarray) -> np.ndarray:
-    c = np.clip((np.trace(R) - 1) / 2, -1.0, 1.0)
-    th = np.arccos(c)
-    if th < 1e-12:
-        return np.zeros(3)
-    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / (2 * np.sin(th))
-    return th * w
 
 
 class FakeRtde:
@@ -117,7 +109,7 @@ class FakeRtde:
 
             def getActualTCPPose(self) -> list:
                 T = fake.robot.fk(self._reading().q)
-                return T[:3, 3].tolist() + _axis_angle(T[:3, :3]).tolist()
+                return T[:3, 3].tolist() + pin.log3(T[:3, :3]).tolist()  # rotation vector
 
             def getActualTCPForce(self) -> list:
                 return [0.0] * 6
