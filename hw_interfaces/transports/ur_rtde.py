@@ -18,7 +18,7 @@ makes a tick (timestamps mapped by `timebase.PeerClock`; a frozen timestamp make
 tick, which the safety layer's stale-data checks catch). Reconnect: a receive or control
 interface that reports `isConnected() == False` is reconnected (`reconnect()`), at most
 once per `reconnect_interval` s. Real RTDE is untested here (it needs a robot or URSim);
-the mapping is tested against a fake of the ur_rtde Python API (`fakes.rtde`).
+the mapping is tested against a fake of the ur_rtde Python API (tests/fakes/rtde.py).
 
 Registered as `connect("ur5", backend="ur_rtde", host=..., netft_host=...)`.
 """

@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 
 from conformance import wait_until
+from fakes import FakeNetFT
 from hw_interfaces import BackendTimeout
 from hw_interfaces.transports import NetFTClient, ProtocolError, StaleReadingError
 from hw_interfaces.transports.ati_netft import (CMD_BIAS, CMD_START, CMD_STOP, pack_request,
                                                 pack_response, seq_newer, unpack_request,
                                                 unpack_response)
-from hw_interfaces.transports.fakes import FakeNetFT
 
 W = np.array([1.5, -2.25, 10.0, 0.125, -0.0625, 0.03125])
 

@@ -1,5 +1,5 @@
 """dVRK over CRTK / ROS 1: a real roscore on 127.0.0.1 (a free port) and our fake PSM node
-(hw_interfaces.transports.fakes.psm_node, the simulated PSM) as subprocesses.
+(tests/fakes/psm_node.py, the simulated PSM) as subprocesses.
 
 ROS 1 comes from Debian's packages; when rospy is missing the session fixture runs
 scripts/install-ros.sh if CI or PALPATE_INSTALL_SYSTEM=1 is set, and skips otherwise."""
@@ -60,7 +60,8 @@ class Ros:
         self.port = _free_port()
         self.env = dict(os.environ, ROS_MASTER_URI=f"http://127.0.0.1:{self.port}",
                         ROS_IP="127.0.0.1", ROS_HOME=str(tmp), ROS_LOG_DIR=str(tmp),
-                        PYTHONPATH=str(ROOT), OPENBLAS_NUM_THREADS="1")
+                        PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "tests")]),
+                        OPENBLAS_NUM_THREADS="1")
         self.core = subprocess.Popen(["roscore", "-p", str(self.port)], env=self.env,
                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         master = xmlrpc.client.ServerProxy(self.env["ROS_MASTER_URI"])
@@ -79,7 +80,7 @@ class Ros:
 
     def start_node(self) -> None:
         self.node = subprocess.Popen(
-            [sys.executable, "-m", "hw_interfaces.transports.fakes.psm_node", "--duration", "60"],
+            [sys.executable, "-m", "fakes.psm_node", "--duration", "60"],
             env=self.env, cwd=str(ROOT), stdout=subprocess.PIPE, text=True)
         if not self.node.stdout.readline().startswith("READY"):
             raise RuntimeError("fake PSM node did not start")

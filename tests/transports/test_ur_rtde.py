@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 import conformance as C
+from fakes import FakeNetFT, FakeRtde
 from wirekit import tolerant
 from hw_interfaces import (OperatingState, SetupError, StaleDataStop, StateError, connect,
                            dry_run, read_log)
 from hw_interfaces.platforms import IndustrialArm
-from hw_interfaces.transports.fakes import FakeNetFT, FakeRtde
 from hwkit import UniformTissue
 from robots import Scene, load_robot, lift_path
 

@@ -21,8 +21,9 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from ..ati_netft import (CMD_BIAS, CMD_START, CMD_STOP, pack_response, unpack_request)
-from ..errors import ProtocolError
+from hw_interfaces.transports.ati_netft import (CMD_BIAS, CMD_START, CMD_STOP, pack_response,
+                                                unpack_request)
+from hw_interfaces.transports.errors import ProtocolError
 
 
 class FakeNetFT:

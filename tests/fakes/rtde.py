@@ -12,17 +12,16 @@ Fault knobs: `frozen = True` (the controller's samples stop updating),
 """
 from __future__ import annotations
 
+import threading
 from types import SimpleNamespace
 from typing import Any
-
-import threading
 
 import numpy as np
 import pinocchio as pin
 
-from ...calibration import SensorMount
-from ...clock import WallClock
-from ...sim import SimBackend, SimParams
+from hw_interfaces.calibration import SensorMount
+from hw_interfaces.clock import WallClock
+from hw_interfaces.sim import SimBackend, SimParams
 
 
 class FakeRtde:

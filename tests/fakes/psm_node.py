@@ -1,6 +1,6 @@
 """A fake dVRK PSM: a ROS 1 node speaking the CRTK topics, backed by the simulated PSM.
 
-    python -m hw_interfaces.transports.fakes.psm_node [--arm PSM1] [--stiffness 0]
+    PYTHONPATH=<repo>:<repo>/tests python -m fakes.psm_node [--arm PSM1] [--stiffness 0]
         [--rate 1000] [--duration 60]
 
 Publishes /ARM/measured_js (JointState), /ARM/measured_cf (WrenchStamped: the raw
