@@ -10,7 +10,9 @@ Per step, for the joint step dq (robot joint units)::
 
 Tasks (``robots.tasks``): tip position, tool z axis along a target direction
 (-surface normal for palpation), roll about it free (or lightly weighted when a
-full 4x4 target is given), posture towards ``robot.q_home``.
+full 4x4 target is given), posture towards ``robot.q_home``, and damping. Their rows
+sqrt(w_k) (A_k, b_k) are stacked into one (A, b), as mink stacks task Jacobians and
+errors, so H = A^T A and f = -A^T b (the damping task adds damping * I to H).
 
 Solver: DAQP (dual active set, dense) by default, OSQP as the option the design
 card names. ``benchmarks/ik_step.py`` measured both kept alive on the UR5 step
@@ -38,7 +40,7 @@ from .collision import CollisionBarrier, DistanceModel
 from .errors import CollisionError, UnreachableError
 from .limits import ConfigLimit, JointPositionLimit, JointVelocityLimit, StepBox
 from .robot import Robot
-from .tasks import AxisTask, PositionTask, PostureTask, RollTask
+from .tasks import AxisTask, DampingTask, PositionTask, PostureTask, RollTask
 
 __all__ = ["DiffIK", "solve_ik", "as_target", "DaqpSolver", "OsqpSolver"]
 
@@ -159,9 +161,13 @@ class DiffIK:
     collision_gain : damper gain in (0, 1].
 
     The QP arrays are allocated once and filled in place every step: the cost as the
-    stacked least-squares rows ``A dq ~ b`` (tip position, tool axis, posture), so
-    ``H = A^T A`` and ``f = -A^T b``; the bounds as one (2, n + m) array whose rows are
-    the lower and upper bounds of [dq; G dq].
+    stacked rows ``A dq ~ b`` of the tasks (``robots.tasks``), each writing
+    ``sqrt(weight) * (A_k, b_k)`` into its slice: the tip tasks (position, axis, roll;
+    roll's rows stay zero unless a 4x4 target uses it) through one product ``W J`` of
+    their stacked factors, then posture and damping; ``H = A^T A`` and ``f = -A^T b``
+    (the tasks return the residuals ``r = -b``, so ``f = A^T r``).
+    The bounds are one (2, n + m) array whose rows are the lower and upper bounds of
+    [dq; G dq].
     """
 
     def __init__(self, robot: Robot, scene=None, *, dt: float | None = None, solver: str = "daqp",
@@ -176,7 +182,7 @@ class DiffIK:
         self.axis = AxisTask(weight=axis_weight, gain=gain)
         self.roll = RollTask(weight=roll_weight, gain=gain)
         self.posture = PostureTask(robot.q_home, weight=posture_weight, gain=gain)
-        self.damping = float(damping)
+        self.damping = DampingTask(n, weight=damping)
         self.position_limit = JointPositionLimit(robot, margin=limit_margin)
         self.velocity_limit = JointVelocityLimit(robot, self.dt)
         self.step_box = StepBox(self.position_limit, self.velocity_limit)
@@ -194,16 +200,15 @@ class DiffIK:
         else:
             raise ValueError(f"unknown QP solver {solver!r}: use 'daqp' or 'osqp'")
         self.solver_name = solver
-        self.extra_tasks: list = []
         self._n = n
-        # Cost rows: [position (3); tool axis (3); posture (n)] and -b, filled in place.
-        self._A = np.zeros((6 + n, n))
-        self._A_task, self._A_post = self._A[:6], self._A[6:]
-        self._minus_b = np.zeros(6 + n)
-        self._W = np.zeros((6, 6))                # task weights: sqrt(w_p) I, sqrt(w_a) (I - z z^T)
-        self._sqrt_wp = math.sqrt(position_weight)
-        self._W[:3, :3] = self._sqrt_wp * np.eye(3)
-        self._W_axis = self._W[3:, 3:]
+        # Cost rows [position 3; axis 3; roll 1 | posture n; damping n] and their residuals
+        # r = -b, filled in place; the tip tasks' rows are W J with W their stacked (7, 6) factors.
+        self._W = np.zeros((7, 6))
+        self._W_rows = (self._W[:3], self._W[3:6], self._W[6:])
+        self._A = np.zeros((7 + 2 * n, n))
+        self._A_tip, self._A_post, self._A_damp = self._A[:7], self._A[7:7 + n], self._A[7 + n:]
+        self._A_T = self._A.T
+        self._r = np.zeros(len(self._A))
         self._H = np.zeros((n, n))
         self._f = np.zeros(n)
         # Constraints: config rows, then one damper row per collision pair.
@@ -215,8 +220,6 @@ class DiffIK:
         self._lo, self._hi = self._bounds[0], self._bounds[1]
         self._box = self._bounds[:, :n]
         self._G_barrier, self._h_barrier = self._G[r:], self._hi[n + r:]
-        self.set_posture_weight(posture_weight)
-        self._z_target = (0.0, 0.0, -1.0)
         # Rigid robots (q = Pinocchio q): one kinematics pass serves the tip and the dampers.
         self._fast = (type(robot).fk is Robot.fk and type(robot).jacobian is Robot.jacobian
                       and type(robot).pin_q is Robot.pin_q and robot.model.nq == robot.nq)
@@ -227,10 +230,6 @@ class DiffIK:
     def set_posture_weight(self, weight: float) -> None:
         """Posture-task weight (rad^-2); 0 removes its bias on the task solution."""
         self.posture.weight = float(weight)
-        # Rows s I dq ~ (w g / s)(q_ref - q) with s^2 = w + damping: w |dq - g (q_ref - q)|^2 + damping |dq|^2.
-        s = math.sqrt(self.posture.weight + self.damping)
-        self._A_post[:] = s * np.eye(self._n)
-        self._post_k = self.posture.weight * self.posture.gain / s if s > 0 else 0.0
 
     # ------------------------------------------------------------------ targets
     def set_target(self, target) -> None:
@@ -238,10 +237,12 @@ class DiffIK:
         p, z, x = _parse_target(target)
         self.position.target = p
         self.axis.target = np.array(z)
-        self._z_target = z
-        self._use_roll = x is not None and self.roll.weight > 0
+        use_roll = x is not None and self.roll.weight > 0
         if x is not None:
             self.roll.target = x
+        if self._use_roll and not use_roll:
+            self._W_rows[2][:] = 0.0         # an unused roll task keeps a zero row
+        self._use_roll = use_roll
 
     def errors(self, q: np.ndarray) -> tuple[float, float]:
         """(tip position error (m), tool-axis angle error (rad)) at q."""
@@ -262,49 +263,20 @@ class DiffIK:
             self.barrier.distance_model.kinematics(q)
         return rob.fk(q).copy(), rob.jacobian(q)
 
-    def _fill_cost(self, q: np.ndarray, ql: list[float], T: np.ndarray, Tl: list[list[float]],
-                   J: np.ndarray) -> None:
-        """H = A^T A and f = -A^T b of the tasks at q (tip pose T, Jacobian J; ``ql``, ``Tl``:
-        q and T as lists), in place."""
-        (_, _, z0, p0), (_, _, z1, p1), (_, _, z2, p2), _ = Tl
-        # Tool axis: rotate z towards z* by the angle between them, about unit(z x z*).
-        t0, t1, t2 = self._z_target
-        c0, c1, c2 = z1 * t2 - z2 * t1, z2 * t0 - z0 * t2, z0 * t1 - z1 * t0
-        sn = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
-        cs = z0 * t0 + z1 * t1 + z2 * t2
-        ga = self.axis.gain
-        if sn > 1e-12:
-            k = ga * math.atan2(sn, cs) / sn
-            e3, e4, e5 = k * c0, k * c1, k * c2
-        elif cs > 0:
-            e3 = e4 = e5 = 0.0
-        else:                            # opposite: any axis orthogonal to z
-            h0, h1, h2 = (0.0, -z2, z1) if abs(z0) < 0.9 else (z2, 0.0, -z0)
-            k = ga * math.pi / math.sqrt(h0 * h0 + h1 * h1 + h2 * h2)
-            e3, e4, e5 = k * h0, k * h1, k * h2
-        sp, sa = self._sqrt_wp, math.sqrt(self.axis.weight)
-        # Rows [sqrt(w_p) J_lin; sqrt(w_a) (I - z z^T) J_ang] = W J: the axis rows keep only the
-        # angular velocity orthogonal to z (roll free).
-        self._W_axis[:] = ((sa - sa * z0 * z0, -sa * z0 * z1, -sa * z0 * z2),
-                           (-sa * z1 * z0, sa - sa * z1 * z1, -sa * z1 * z2),
-                           (-sa * z2 * z0, -sa * z2 * z1, sa - sa * z2 * z2))
-        np.dot(self._W, J, out=self._A_task)
-        x0, x1, x2 = self.position.target.tolist()
-        kp, ka, kq = -sp * self.position.gain, -sa, self._post_k
-        self._minus_b[:] = (kp * (x0 - p0), kp * (x1 - p1), kp * (x2 - p2), ka * e3, ka * e4, ka * e5,
-                            *[kq * (a - b) for a, b in zip(ql, self.posture.target.tolist())])
-        H, f = self._H, self._f
-        np.dot(self._A.T, self._A, out=H)          # np.dot: less call overhead than matmul at this size
-        np.dot(self._minus_b, self._A, out=f)
-        if self._use_roll:
-            A, b = self.roll.rows(q, T, J)
-            w = self.roll.weight
-            H += w * (A.T @ A)
-            f -= w * (b @ A)
-        for task in self.extra_tasks:
-            A, b = task.rows(q, T, J)
-            H += task.weight * (A.T @ A)
-            f -= task.weight * (b @ A)
+    def _fill_cost(self, ql: list[float], Tl: list[list[float]], J: np.ndarray) -> None:
+        """H = A^T A and f = A^T r (r = -b) of the stacked task rows at q (``ql``: q as a list; ``Tl``:
+        the tip pose as nested lists; J the tip Jacobian), in place."""
+        sqrt = math.sqrt
+        W_p, W_a, W_r = self._W_rows
+        pos, axis, roll, post, damp = self.position, self.axis, self.roll, self.posture, self.damping
+        r = (pos.factor(Tl, W_p, sqrt(pos.weight)) + axis.factor(Tl, W_a, sqrt(axis.weight))
+             + (roll.factor(Tl, W_r, sqrt(roll.weight)) if self._use_roll else [0.0]))
+        np.dot(self._W, J, out=self._A_tip)
+        r += post.fill(ql, Tl, J, self._A_post, sqrt(post.weight))
+        r += damp.fill(ql, Tl, J, self._A_damp, sqrt(damp.weight))
+        self._r[:] = r
+        np.dot(self._A_T, self._A, out=self._H)      # np.dot: less call overhead than matmul here
+        np.dot(self._r, self._A, out=self._f)
 
     def step(self, q: np.ndarray) -> np.ndarray:
         """Joint step dq (nq,) from q towards the target within all limits (q + dq is the next q).
@@ -317,7 +289,7 @@ class DiffIK:
         T, J = self._pose_jacobian(q)
         self.T = T
         Tl = T.tolist()
-        self._fill_cost(q, ql, T, Tl, J)
+        self._fill_cost(ql, Tl, J)
         self.step_box.fill(q, ql, self._box)
         n, r = self._n, self.config_limit.n_rows
         G, lo, hi = self._G, self._lo, self._hi
