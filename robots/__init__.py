@@ -9,10 +9,11 @@ from .errors import (CollisionError, JointLimitError, ModelError, PathError, Rob
                      UnreachableError)
 from .lift import JointTrajectory, lift_path
 from .load import KNOWN_ROBOTS, load_robot
+from .reachability import Reachability, probe_reachability
 from .robot import Robot
 from .scene import Obstacle, Scene
 from .surface import DomeSurface, FlatSurface, Surface
 
 __all__ = ["CollisionError", "DomeSurface", "FlatSurface", "JointLimitError", "JointTrajectory",
-           "KNOWN_ROBOTS", "ModelError", "Obstacle", "PathError", "Robot", "RobotError", "Scene",
-           "Surface", "UnreachableError", "lift_path", "load_robot"]
+           "KNOWN_ROBOTS", "ModelError", "Obstacle", "PathError", "Reachability", "Robot", "RobotError",
+           "Scene", "Surface", "UnreachableError", "lift_path", "load_robot", "probe_reachability"]
