@@ -32,7 +32,8 @@ against the organ by the scene).
 Limits: positions from the DH table. Velocity / acceleration / jerk caps are our
 conservative palpation choices: yaw, pitch 1.0 rad/s, 5 rad/s^2, 50 rad/s^3;
 insertion 0.10 m/s, 0.5 m/s^2, 5 m/s^3; roll and wrist 2.0 rad/s, 10 rad/s^2,
-100 rad/s^3. Servo rate 1 kHz, force cap 3 N, tip radius 2.5 mm.
+100 rad/s^3. Servo rate 1 kHz, force cap 3 N, tip radius 2.5 mm. Palpation: tip
+10 mm/s along the organ, probes at 10 mm/s, indentation at most 3 mm.
 """
 from __future__ import annotations
 
@@ -151,7 +152,8 @@ def load_dvrk_psm(tip_radius: float = 0.0025, urdf_path: str | Path | None = Non
     robot = Robot(name="dvrk_psm", model=model, collision_model=geom, visual_model=copy_geometry(geom),
                   tip_frame="tip", joint_names=JOINT_NAMES, q_min=q_min, q_max=q_max,
                   v_max=V_MAX.copy(), a_max=A_MAX.copy(), j_max=J_MAX.copy(), q_home=Q_HOME.copy(),
-                  servo_rate=1000.0, tip_radius=float(tip_radius), force_cap=3.0)
+                  servo_rate=1000.0, tip_radius=float(tip_radius), force_cap=3.0,
+                  palpation_speed=0.010, probe_speed=0.01, max_depth=0.003)
     return check_robot(robot)
 
 

@@ -40,6 +40,8 @@ Dimensions: the published IREP dimensions were not at hand. `IrepParams` holds a
 documented, configurable set of assumptions (defaults: segment lengths 25 and 20 mm,
 4 backbones per segment on a 1.8 mm pitch radius, 6 mm arm diameter, 0-60 mm
 insertion, |phi| <= 1.4 rad per segment, 2 mm tip sphere 6 mm past segment 2).
+Palpation: tip 5 mm/s along the organ, probes at 4 mm/s, indentation at most 3 mm
+(slower than the rigid arms: the 2 N force cap and the segments' compliance).
 """
 from __future__ import annotations
 
@@ -448,5 +450,6 @@ def load_irep(params: IrepParams | None = None) -> IrepRobot:
         q_max=np.array([p.insertion_range[1], p.roll_range[1], pm, pm, pm, pm]),
         v_max=np.array(p.v_max, dtype=float), a_max=np.array(p.a_max, dtype=float),
         j_max=np.array(p.j_max, dtype=float), q_home=np.array(p.q_home, dtype=float),
-        servo_rate=p.servo_rate, tip_radius=p.tip_radius, force_cap=p.force_cap, params=p)
+        servo_rate=p.servo_rate, tip_radius=p.tip_radius, force_cap=p.force_cap,
+        palpation_speed=0.005, probe_speed=0.004, max_depth=0.003, params=p)
     return check_robot(robot)

@@ -190,6 +190,11 @@ def check_robot(robot: Robot) -> Robot:
         raise ModelError(f"robot {robot.name}: q_min must be < q_max")
     if np.any(robot.v_max <= 0) or np.any(robot.a_max <= 0) or np.any(robot.j_max <= 0):
         raise ModelError(f"robot {robot.name}: v_max, a_max, j_max must be positive")
+    for fld, unit in (("servo_rate", "Hz"), ("tip_radius", "m"), ("force_cap", "N"),
+                      ("palpation_speed", "m/s"), ("probe_speed", "m/s"), ("max_depth", "m")):
+        val = getattr(robot, fld)
+        if not (np.isfinite(val) and val > 0):
+            raise ModelError(f"robot {robot.name}: {fld} must be a positive number of {unit}, got {val}")
     if not robot.within_limits(robot.q_home):
         raise ModelError(f"robot {robot.name}: q_home {robot.q_home} is outside the joint limits")
     if robot.tip_id >= robot.model.nframes:

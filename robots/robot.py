@@ -22,6 +22,11 @@ class Robot:
 
     Units: metres, radians, seconds. Limits are per joint of `q`:
     q_min, q_max (rad or m), v_max (/s), a_max (/s^2), j_max (/s^3).
+
+    Per-robot palpation facts: `palpation_speed` (m/s) is the tip speed along the organ
+    for continuous palpation, `probe_speed` (m/s) the approach and retract speed of a
+    discrete probe, `max_depth` (m) the deepest indentation the planner asks for;
+    `tip_radius` (m) the palpation sphere's radius, `force_cap` (N) the contact-force cap.
     """
 
     name: str
@@ -39,6 +44,9 @@ class Robot:
     servo_rate: float = 500.0      # Hz
     tip_radius: float = 0.003      # m, radius of the palpation sphere
     force_cap: float = 10.0        # N, safety cap on the contact force
+    palpation_speed: float = 0.005  # m/s, tip speed along the organ (continuous palpation)
+    probe_speed: float = 0.005     # m/s, approach and retract speed of a discrete probe
+    max_depth: float = 0.003       # m, deepest indentation the planner asks for
     data: pin.Data = field(init=False, repr=False)
     collision_data: pin.GeometryData = field(init=False, repr=False)
 

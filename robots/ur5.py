@@ -29,6 +29,8 @@ Limits (documented choices)
   allows 3.15 rad/s).
 - acceleration 3.0 rad/s^2, jerk 30 rad/s^3 (full acceleration in 0.1 s).
 - servo rate 500 Hz (ur_rtde servoJ), force cap 10 N.
+- palpation: tip 15 mm/s along the organ, probes approached and retracted at
+  10 mm/s, indentation at most 3 mm.
 """
 from __future__ import annotations
 
@@ -209,6 +211,7 @@ def load_ur5(tool: PalpationTool | None = None, urdf_path: str | Path | None = N
     robot = Robot(name="ur5", model=model, collision_model=geom, visual_model=visual,
                   tip_frame="tip", joint_names=JOINT_NAMES, q_min=Q_MIN.copy(), q_max=Q_MAX.copy(),
                   v_max=V_MAX.copy(), a_max=A_MAX.copy(), j_max=J_MAX.copy(), q_home=Q_HOME.copy(),
-                  servo_rate=500.0, tip_radius=t.tip_radius, force_cap=10.0)
+                  servo_rate=500.0, tip_radius=t.tip_radius, force_cap=10.0,
+                  palpation_speed=0.015, probe_speed=0.01, max_depth=0.003)
     return check_robot(robot)
 
