@@ -21,7 +21,10 @@ rotation vector w = (b, a, 0) (the axis Rz(-d) e_y times phi), and
 
 where c0, c1 (and c2 = (phi - sin phi)/phi^3) are even in phi, hence smooth
 functions of s = phi^2 = a^2 + b^2; below a small s they are evaluated by their
-Taylor series, so nothing divides by zero.
+Taylor series, so nothing divides by zero. The rotation and its left Jacobian are this
+closed form rather than pin.exp3 / pin.Jexp3 because the positions need c0, c1 anyway
+and the IREP's fk runs in the servo tick (tests compare them with Pinocchio at 0, small
+angles and pi).
 
 Actuation: backbone i of a segment sits at angle sigma_i = offset + (i-1) 2 pi / n on
 the pitch circle of radius r; its length change is
@@ -45,6 +48,7 @@ from dataclasses import dataclass
 import math
 
 import numpy as np
+import pinocchio as pin
 
 from robots.errors import JointLimitError, ModelError
 
@@ -57,11 +61,6 @@ _S_SERIES = 1e-3  # below this s = phi^2 the coefficient functions use their ser
 
 
 # --------------------------------------------------------------------------- helpers
-def _hat(w: np.ndarray) -> np.ndarray:
-    """Skew matrix of a 3-vector: hat(w) @ x = w x x."""
-    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-
-
 def _coeffs(s: float) -> tuple[float, float, float, float, float]:
     """(c0, c1, c2, dc0/ds, dc1/ds) at s = phi^2 (phi in rad), smooth at s = 0.
 
@@ -326,9 +325,7 @@ class ContinuumChain:
         for j in range(len(self.segments)):
             # a segment's rotation also swings everything beyond its end disk:
             # omega x (p_tip - p_end) = hat(p_end - p_tip) @ omega
-            d = ends[j] - p_tip
-            H = np.array([[0.0, -d[2], d[1]], [d[2], 0.0, -d[0]], [-d[1], d[0], 0.0]])
-            J[:3, 2 * j:2 * j + 2] = cols_p[j] + H @ cols_w[j]
+            J[:3, 2 * j:2 * j + 2] = cols_p[j] + pin.skew(ends[j] - p_tip) @ cols_w[j]
             J[3:, 2 * j:2 * j + 2] = cols_w[j]
         return T_tip, J
 
@@ -356,5 +353,5 @@ def _reframe(J_lwa: np.ndarray, T: np.ndarray, frame: str) -> np.ndarray:
     if frame == "local":
         return np.vstack([R.T @ J_lwa[:3], R.T @ J_lwa[3:]])
     if frame == "world":
-        return np.vstack([J_lwa[:3] + _hat(p) @ J_lwa[3:], J_lwa[3:]])
+        return np.vstack([J_lwa[:3] + pin.skew(p) @ J_lwa[3:], J_lwa[3:]])
     raise ValueError(f"frame must be one of {FRAMES}; got {frame!r}")

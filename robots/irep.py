@@ -171,23 +171,13 @@ def _tz(z: float) -> np.ndarray:
     return T
 
 
-def _quat_xyzw(x: float, y: float) -> list[float]:
-    """Unit quaternion (x, y, z, w) of the rotation vector (x, y, 0) [rad], smooth at 0."""
-    s = (x * x + y * y) / 4.0  # (angle / 2)^2
-    k = _coeffs(s)[0] / 2.0    # sin(angle/2) / angle
-    return [k * x, k * y, 0.0, math.cos(math.sqrt(s))]
-
-
 def _right_jacobian_dab(a: float, b: float, scale: float) -> np.ndarray:
     """(3, 2) local angular velocity of exp(hat(scale (b, a, 0))) per unit (a, b) rate.
 
-    Jr(w) dw / d(a, b) with Jr = I - c1 K + c2 K^2 the right Jacobian of SO(3).
+    Jr(w) dw / d(a, b) with Jr Pinocchio's right Jacobian of exp on SO(3) (``pin.Jexp3``)
+    and dw / d(a, b) = scale [[0, 1], [1, 0], [0, 0]].
     """
-    a, b = scale * a, scale * b
-    _, c1, c2, _, _ = _coeffs(a * a + b * b)
-    return scale * np.array([[c2 * a * b, 1.0 - c2 * a * a],
-                             [1.0 - c2 * b * b, c2 * a * b],
-                             [-c1 * b, c1 * a]])
+    return scale * pin.Jexp3(np.array([scale * b, scale * a, 0.0]))[:, 1::-1]
 
 
 @dataclass
@@ -232,9 +222,10 @@ class IrepRobot(Robot):
 
         The closed form Tz(insertion) Rz(roll) T1 T2 Tz(stub) evaluated on Python floats
         (each segment: R = I + c0 K + c1 K^2, p = L (c1 a, -c1 b, c0), see
-        `robots.continuum`), one array built at the end: a few microseconds, where
-        chaining 4x4 numpy products costs several times more (the servo loop calls this
-        about three times per control tick).
+        `robots.continuum`), one array built at the end: about 5 us, where chaining 4x4
+        numpy products costs several times more and pin.exp3 with SE3 products 17 us (the
+        servo loop calls this about three times per control tick). Tested against the
+        Pinocchio composition at 0, small angles and pi.
         """
         ins, roll, a1, b1, a2, b2 = self._values(q)
         (L1, L2), stub = self.params.segment_lengths, self.params.stub_length
@@ -299,8 +290,9 @@ class IrepRobot(Robot):
         N = self.params.units_per_segment
         for j, seg in enumerate(self.chain.segments):
             a, b = float(q[2 + 2 * j]), float(q[3 + 2 * j])
-            out[L["half_q"][j]] = _quat_xyzw(b / (2 * N), a / (2 * N))
-            out[L["full_q"][j]] = _quat_xyzw(b / N, a / N)
+            # spherical joints: unit quaternions (x, y, z, w) of the rotation vectors (b, a, 0) / 2N, / N
+            out[L["half_q"][j]] = pin.exp3_quat(np.array([b / (2 * N), a / (2 * N), 0.0]))
+            out[L["full_q"][j]] = pin.exp3_quat(np.array([b / N, a / N, 0.0]))
             out[L["chord_q"][j]] = seg.length / N * _coeffs((a * a + b * b) / (4 * N * N))[0]
         return out
 

@@ -99,7 +99,8 @@ class AxisTask(TipTask):
 
     Rows: the angular velocity orthogonal to the current z axis,
     ``(I - z z^T) J_ang dq = gain * angle * unit(z x target)``; the right-hand side is the
-    rotation vector (``pin.log3``) of the smallest rotation taking z onto the target.
+    rotation vector (``pin.log3``) of the smallest rotation taking z onto the target, in
+    closed form on floats (this runs every IK step; tests check it against Pinocchio).
     """
 
     n_rows = 3

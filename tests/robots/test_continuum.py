@@ -87,6 +87,27 @@ def test_pose_is_the_exponential_of_a_constant_twist():
         np.testing.assert_allclose(cc.segment_pose(ab, L), M.homogeneous, atol=1e-15)
 
 
+#: Bending angles phi for the closed forms vs Pinocchio: 0, small (series branch, both sides of
+#: its switch at phi^2 = 1e-3), large, and pi (a half turn).
+PHI_CASES = [0.0, 1e-12, 1e-8, 1e-4, np.sqrt(cc._S_SERIES) * (1 - 1e-6), np.sqrt(cc._S_SERIES) * (1 + 1e-6),
+             0.5, 1.4, np.pi - 1e-6, np.pi]
+
+
+@pytest.mark.parametrize("phi", PHI_CASES)
+@pytest.mark.parametrize("delta", [0.0, 0.9, -2.4])
+def test_rotation_closed_form_matches_pin_exp3_and_jexp3(phi, delta):
+    """The hand-written exp (R = I + c0 K + c1 K^2, kept: irep fk runs in the servo tick, 5 us
+    against 17 us through pin.exp3 and SE3 products) and its left Jacobian (angular rows of the
+    segment Jacobian, base axes) against Pinocchio's exp3 and Jexp3 at 0, small angles and pi."""
+    a, b = phi * np.cos(delta), phi * np.sin(delta)
+    w = np.array([b, a, 0.0])
+    T = cc.segment_pose(np.array([a, b]), L)
+    np.testing.assert_allclose(T[:3, :3], pin.exp3(w), atol=1e-15)
+    dw = np.array([[0.0, 1.0], [1.0, 0.0], [0.0, 0.0]])          # d w / d(a, b)
+    J_left = pin.Jexp3(-w)                                         # left Jacobian Jl(w) = Jr(-w)
+    np.testing.assert_allclose(cc.segment_jacobian(np.array([a, b]), L)[3:], J_left @ dw, atol=1e-12)
+
+
 @pytest.mark.parametrize("delta", [0.0, 0.7, -2.1])
 def test_quarter_turn_arc_by_integrating_the_tangent(delta):
     """A 90 degree bend: tip = integral of the unit tangent of a circle of radius rho."""

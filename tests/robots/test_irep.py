@@ -108,6 +108,37 @@ def test_exact_fk_is_base_roll_then_the_two_arcs(robot):
         np.testing.assert_allclose(robot.fk(q), T, atol=1e-14)
 
 
+@pytest.mark.parametrize("phi", [0.0, 1e-12, 1e-8, 1e-4, 0.0316, 0.0317, 0.8, np.pi - 1e-6, np.pi])
+def test_fk_closed_form_matches_pinocchio_at_zero_small_angles_and_pi(robot, phi):
+    """fk's inline closed form (kept for the servo tick) against a Pinocchio composition:
+    SE3(Rz(roll), insertion) exp6(segment 1 twist) exp6(segment 2 twist) SE3(I, stub), the
+    segment twists (v = L e_z, w = (b, a, 0)); bends of phi (0 to pi) in two planes."""
+    p = robot.params
+    for d1, d2 in [(0.3, -1.2), (2.0, 0.0)]:
+        a1, b1, a2, b2 = phi * np.cos(d1), phi * np.sin(d1), 0.7 * phi * np.cos(d2), 0.7 * phi * np.sin(d2)
+        q = np.array([0.02, 0.6, a1, b1, a2, b2])
+        M = (pin.SE3(pin.exp3(np.array([0.0, 0.0, 0.6])), np.array([0.0, 0.0, 0.02]))
+             * pin.exp6(pin.Motion(np.array([0.0, 0.0, p.segment_lengths[0]]), np.array([b1, a1, 0.0])))
+             * pin.exp6(pin.Motion(np.array([0.0, 0.0, p.segment_lengths[1]]), np.array([b2, a2, 0.0])))
+             * pin.SE3(np.eye(3), np.array([0.0, 0.0, p.stub_length])))
+        np.testing.assert_allclose(robot.fk(q), M.homogeneous, atol=1e-15)
+
+
+def test_surrogate_spherical_joints_are_pin_quaternions(robot):
+    """pin_q writes each spherical joint as pin.exp3_quat of its rotation vector: unit, and the
+    rotation of (b, a, 0) / 2N at the end joints, / N in between."""
+    q = np.array([0.03, 0.2, 0.9, -0.4, -0.3, 1.1])
+    x = robot.pin_q(q)
+    N = robot.params.units_per_segment
+    for j, (a, b) in enumerate([(0.9, -0.4), (-0.3, 1.1)], start=1):
+        for k in range(N + 1):
+            jm = robot.model.joints[robot.model.getJointId(f"seg{j}_bend{k}")]
+            quat = pin.Quaternion(x[jm.idx_q + 3], *x[jm.idx_q:jm.idx_q + 3])   # (w, x, y, z)
+            scale = 1.0 / (2 * N) if k in (0, N) else 1.0 / N
+            assert quat.norm() == pytest.approx(1.0, abs=1e-15)
+            np.testing.assert_allclose(quat.toRotationMatrix(), pin.exp3(scale * np.array([b, a, 0.0])), atol=1e-15)
+
+
 def test_exact_jacobian_vs_finite_differences(robot):
     for q in random_qs(robot, 40, seed=1):
         np.testing.assert_allclose(robot.jacobian(q), fd_pose_jacobian(robot.fk, q), atol=1e-8)

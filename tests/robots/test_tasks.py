@@ -37,7 +37,8 @@ def test_position_rows_are_the_linear_jacobian_and_the_position_error(robot):
 
 def test_axis_residual_is_log3_of_the_smallest_rotation_onto_the_target():
     """b = gain * log3(R) with R the smallest rotation taking z onto the target (Pinocchio's
-    FromTwoVectors); opposite axes: a rotation by pi about an axis orthogonal to z; aligned: 0."""
+    FromTwoVectors, and exp3 of known small to near-pi rotations about an axis orthogonal to
+    z); opposite axes: a rotation by pi about an axis orthogonal to z; aligned: 0."""
     rng = np.random.default_rng(2)
     task = AxisTask(gain=0.5)
     J = rng.normal(size=(6, 4))
@@ -52,6 +53,11 @@ def test_axis_residual_is_log3_of_the_smallest_rotation_onto_the_target():
         np.testing.assert_allclose(b, 0.5 * pin.log3(R_min), atol=1e-12)
         np.testing.assert_allclose(pin.exp3(b / 0.5) @ z, task.target, atol=1e-12)
         assert task.angle(T) == pytest.approx(np.linalg.norm(pin.log3(R_min)), abs=1e-12)
+    u = _unit(np.cross(z, rng.normal(size=3)))                       # an axis orthogonal to z
+    for angle in (1e-9, 1e-6, 1e-3, 1.0, np.pi - 1e-6):            # small angles up to a half turn
+        task.target = pin.exp3(angle * u) @ z
+        _, b = task.rows(np.zeros(4), T, J)
+        np.testing.assert_allclose(b, 0.5 * pin.log3(pin.exp3(angle * u)), atol=1e-9 * angle + 1e-15)
     task.target = -z
     _, b = task.rows(np.zeros(4), T, J)
     assert np.linalg.norm(b) == pytest.approx(0.5 * np.pi) and abs(b @ z) < 1e-12
