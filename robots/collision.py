@@ -299,7 +299,7 @@ class CollisionBarrier:
 
     def fill(self, q: np.ndarray, G: np.ndarray, h: np.ndarray, kinematics: bool = True,
              inf: float = np.inf, tip_pose: np.ndarray | Sequence[Sequence[float]] | None = None,
-             tip_jacobian: np.ndarray | None = None) -> int:
+             tip_jacobian: np.ndarray | None = None, ql: list[float] | None = None) -> int:
         """Write the rows into G (m, nq) and h (m,) in place (h = ``inf`` for inactive pairs);
         returns the number of pairs with a row.
 
@@ -308,12 +308,13 @@ class CollisionBarrier:
         ``tip_pose`` (4x4, an array or its ``tolist()``) and ``tip_jacobian`` (6, nq)
         [linear; angular] at q serve the pairs on the tip's body (broad phase, activation
         distances). G and h left without rows by the previous call are not rewritten when
-        passed again without rows (the caller must not change them in between).
+        passed again without rows (the caller must not change them in between). ``ql``: q as
+        a list of floats, when the caller has it.
         """
         dm = self.distance_model
         if kinematics:
             dm.kinematics(q)
-        need, act = self._broad_phase(q.tolist(), tip_pose, tip_jacobian)
+        need, act = self._broad_phase(q.tolist() if ql is None else ql, tip_pose, tip_jacobian)
         m, d = self.n_rows, self._d
         if len(need) > m // 2:              # coal once for all pairs, else pair by pair
             need = range(m)
@@ -363,7 +364,7 @@ class CollisionBarrier:
         # for x = p + R c since their last evaluation (when the tip pose is known throughout).
         tip = np.inf
         if tip_jacobian is not None and self._step:
-            jx, jy, jz, *_ = tip_jacobian.tolist()
+            jx, jy, jz = tip_jacobian[:3].tolist()
             tip = sum(map(mul, self._step, map(math.hypot, jx, jy, jz))) / self.gain
         known = False
         if tip_pose is not None:

@@ -297,7 +297,7 @@ class DiffIK:
             G[:r], hi[n:n + r] = self.config_limit.rows(q)
         if self.barrier is not None:
             self.barrier.fill(q, self._G_barrier, self._h_barrier, kinematics=False, inf=_INF,
-                              tip_pose=Tl, tip_jacobian=J)
+                              tip_pose=Tl, tip_jacobian=J, ql=ql)
         dq = self.solver.solve(self._H, self._f, G, lo, hi)
         if dq is None and self.barrier is not None:
             # Inside the margin and cannot recover at once: only forbid getting closer.
