@@ -23,7 +23,8 @@ are created once and updated per step.
 
 Per-step cost (the UR5 step is ~100 us, most of it Python-to-C calls): one kinematics
 pass serves the tip task and the dampers; the QP arrays are preallocated and refilled
-in place; coal evaluates only the pairs the broad phase cannot rule out, and only pairs
+in place (each task writes its slice; the tip tasks' rows come from one W J product and
+constant rows are written once); coal evaluates only the pairs the broad phase cannot rule out, and only pairs
 whose row could bind within v_max dt get one (``robots.collision.CollisionBarrier``);
 none of this changes the QP's solution.
 

@@ -57,8 +57,8 @@ class TipTask(Task):
     def factor(self, Tl: list[list[float]], W: np.ndarray, scale: float) -> list[float]:
         """Write ``scale * W`` into W (n_rows, 6) and return ``-scale * b`` at tip pose ``Tl``.
 
-        The caller passes W zeroed on the first call and the same W for this task after
-        that: entries that are always zero, or constant for a given scale, are written once.
+        A new W must be zeroed: entries that are always zero, or constant for a given scale,
+        are written only the first time a W (and scale) is seen.
         """
         raise NotImplementedError
 
