@@ -7,7 +7,7 @@
 """
 from .errors import (CollisionError, JointLimitError, ModelError, PathError, RobotError,
                      UnreachableError)
-from .lift import JointTrajectory, lift_path
+from .lift import JointTrajectory, lift_path, lift_retract
 from .load import KNOWN_ROBOTS, load_robot
 from .reachability import Reachability, probe_reachability
 from .robot import Robot
@@ -16,4 +16,4 @@ from .surface import DomeSurface, FlatSurface, Surface
 
 __all__ = ["CollisionError", "DomeSurface", "FlatSurface", "JointLimitError", "JointTrajectory",
            "KNOWN_ROBOTS", "ModelError", "Obstacle", "PathError", "Reachability", "Robot", "RobotError",
-           "Scene", "Surface", "UnreachableError", "lift_path", "load_robot", "probe_reachability"]
+           "Scene", "Surface", "UnreachableError", "lift_path", "lift_retract", "load_robot", "probe_reachability"]

@@ -28,7 +28,7 @@ from .ik import DiffIK, solve_ik
 from .robot import Robot
 from .timing import time_waypoints
 
-__all__ = ["JointTrajectory", "lift_path", "PHASES"]
+__all__ = ["JointTrajectory", "lift_path", "lift_retract", "PHASES"]
 
 PHASES = ("approach", "palpate", "retract")
 
@@ -151,6 +151,56 @@ def lift_path(robot: Robot, scene, path_uv: np.ndarray, depth: float = 0.003,
                     f"uv={np.round(chart[i], 5)} m)")
         return f"{PHASES[phase_of[i]]} waypoint {i if phase_of[i] == 0 else i - i_top}"
 
+    if i_top > i_bottom:
+        stops, caps = (i_bottom, i_top), [a_speed, speed, a_speed]
+    else:
+        stops, caps = (i_bottom,), [a_speed, a_speed]
+
+    def phases(section: np.ndarray) -> np.ndarray:     # sections of the timing are the phases
+        return section.copy() if i_top > i_bottom else np.where(section == 0, 0, 2)
+
+    return _lift_tips(robot, scene, tips, axes, chart, where, q0, stops, caps, phases, float(depth),
+                      tol_pos, tol_ang, clearance, check_spacing)
+
+
+def lift_retract(robot: Robot, scene, q0: np.ndarray, height: float = 0.005, speed: float = 0.005,
+                 spacing: float = 0.001, tol_pos: float = 2e-5, tol_ang: float = float(np.deg2rad(0.5)),
+                 clearance: float = 0.0005, check_spacing: float = 2e-4) -> JointTrajectory:
+    """Timed trajectory that moves the tip ``height`` (m) back along its tool axis from ``q0``.
+
+    The arm is at rest at ``q0`` (after a stop, held); the tip centre moves along -z of
+    the tool frame (away from the tissue the tool points at) at ``speed`` (m/s), tool
+    axis kept, joint waypoints by the IK with the collision dampers, timed from rest to
+    rest and verified like :func:`lift_path` (joint and configuration limits at every
+    sample, the scene margin along the path). All samples are in phase "retract".
+    Raises UnreachableError / CollisionError / JointLimitError naming the waypoint.
+    """
+    q0 = np.asarray(q0, dtype=float)
+    if q0.shape != (robot.nq,) or not np.all(np.isfinite(q0)):
+        raise PathError(f"q0 must be {robot.nq} finite joint values, got {q0}")
+    for name, val in (("height", height), ("speed", speed), ("spacing", spacing)):
+        if not (np.isfinite(val) and val > 0):
+            raise PathError(f"{name} must be a positive finite number (SI units), got {val}")
+    T = robot.fk(q0)
+    z = T[:3, 2].copy()
+    h = np.linspace(0.0, height, max(2, int(np.ceil(height / spacing)) + 1))[:, None]
+    tips = T[:3, 3] - z * h
+    axes = np.repeat(z[None], len(tips), 0)
+    surf = scene.surface
+    chart = np.clip(surf.project(tips)[0], 0.0, surf.extent)
+
+    def where(i: int) -> str:
+        return f"retract waypoint {i} ({float(h[i, 0]) * 1e3:.1f} mm up the tool axis)"
+
+    return _lift_tips(robot, scene, tips, axes, chart, where, q0, (), [speed],
+                      lambda section: np.full(len(section), 2), 0.0, tol_pos, tol_ang, clearance, check_spacing)
+
+
+def _lift_tips(robot: Robot, scene, tips: np.ndarray, axes: np.ndarray, chart: np.ndarray, where,
+               q0: np.ndarray | None, stops: tuple[int, ...], caps: list[float], phases, depth: float,
+               tol_pos: float, tol_ang: float, clearance: float, check_spacing: float) -> JointTrajectory:
+    """Tip centres (K, 3) and tool axes (K, 3) (base frame) over chart points (K, 2) ->
+    IK waypoints, timed through `stops` at the speed `caps` per section, verified."""
     # --- joint waypoints by the IK
     margin = scene.margin
     dm = DistanceModel.from_scene(robot, scene)
@@ -185,18 +235,15 @@ def lift_path(robot: Robot, scene, path_uv: np.ndarray, depth: float = 0.003,
         raise CollisionError(f"{where(i)}: distance {d_min[0] * 1e3:.2f} mm below the margin "
                              f"{margin * 1e3:.2f} mm ({dm.pair_names[d_min[2]]})")
 
-    # --- timing: rest at the start, bottom of the approach, end of palpation and end
+    # --- timing: rest at the start, at the stops and at the end
     seg = np.linalg.norm(np.diff(tips, axis=0), axis=1)
     s = np.concatenate([[0.0], np.cumsum(seg)])
-    stops = (i_bottom, i_top) if i_top > i_bottom else (i_bottom,)
-    caps = [a_speed, speed, a_speed] if i_top > i_bottom else [a_speed, a_speed]
     tp = time_waypoints(Q, robot.v_max, robot.a_max, robot.j_max, robot.servo_rate, s=s,
                         speed=caps, stops=stops)
     # Planned tip / chart point at each sample (interpolated along the tip polyline by s).
     tip = np.column_stack([np.interp(tp.s, s, tips[:, c]) for c in range(3)])
     uv_t = np.column_stack([np.interp(tp.s, s, chart[:, c]) for c in range(2)])
-    # Sections of the timing are the phases (rest between them).
-    phase = tp.section.copy() if i_top > i_bottom else np.where(tp.section == 0, 0, 2)
+    phase = phases(tp.section)
 
     # --- verify the samples: joint limits and collision margin
     lo, hi = robot.q_min - 1e-9, robot.q_max + 1e-9
@@ -218,7 +265,7 @@ def lift_path(robot: Robot, scene, path_uv: np.ndarray, depth: float = 0.003,
                              f"below the margin {margin * 1e3:.2f} mm ({dm.pair_names[d_min[2]]}); "
                              f"increase `clearance` or move the path away from the obstacle")
     return JointTrajectory(t=tp.t, q=tp.q, qd=tp.qd, qdd=tp.qdd, tip=tip, uv=uv_t, phase=phase,
-                           robot_name=robot.name, dt=1.0 / robot.servo_rate, depth=float(depth),
+                           robot_name=robot.name, dt=1.0 / robot.servo_rate, depth=depth,
                            waypoints=Q)
 
 

@@ -123,3 +123,31 @@ def test_unreachable_surface_is_an_unreachable_error():
     scene = Scene(FlatSurface(T, (0.02, 0.02)), [])
     with pytest.raises(UnreachableError, match="approach waypoint 0"):
         lift_path(robot, scene, np.array([[0.01, 0.01]]))
+
+
+@pytest.mark.parametrize("name", ["ur5", "dvrk_psm", "irep"])
+def test_lift_retract_moves_the_tip_back_along_its_tool_axis(name):
+    """From a configuration pressed into the tissue: every sample's tip lies on the line
+    up the tool axis (IK tolerance), the axis is kept, the end is `height` up, the arm is
+    at rest at both ends, within its limits and clear of the scene by its margin."""
+    from robots import lift_retract
+
+    robot = load_robot(name)
+    scene = Scene.default(robot)
+    press = lift_path(robot, scene, np.array(scene.surface.extent)[None] * 0.5, depth=0.001)
+    q0 = press.q[np.argmax(press.mask("approach") * np.arange(len(press.q)))]   # the bottom
+    height = 0.004
+    tr = lift_retract(robot, scene, q0, height=height, speed=0.004)
+    T0 = robot.fk(q0)
+    p0, z = T0[:3, 3], T0[:3, 2]
+    tips = np.array([robot.fk(q)[:3, 3] for q in tr.q])
+    along = (p0 - tips) @ z
+    off_line = np.linalg.norm((p0 - tips) - along[:, None] * z, axis=1)
+    assert off_line.max() < 5e-5 and along[0] == pytest.approx(0.0, abs=2e-5)
+    assert along[-1] == pytest.approx(height, abs=2e-5) and np.all(np.diff(along) > -1e-6)
+    axes = np.array([robot.fk(q)[:3, 2] for q in tr.q])
+    assert np.min(axes @ z) > np.cos(np.deg2rad(1.0))
+    assert np.all(tr.qd[0] == 0) and np.allclose(tr.qd[-1], 0, atol=1e-9)
+    assert np.all((tr.q >= robot.q_min - 1e-9) & (tr.q <= robot.q_max + 1e-9))
+    assert min(scene.min_distance(robot, q) for q in tr.q[::20]) >= scene.margin
+    assert np.all(tr.phase == tr.phases.index("retract"))
