@@ -42,8 +42,10 @@ class Measurements:
     t: (k,) robot time (s, since the search began) of each value.
     duration: robot time (s) the whole action took.
     status: "ok"; "unreachable" (the action could not be planned or lifted, nothing
-        moved); "stopped" (a safety stop ended it early; what was measured before
-        is kept).
+        moved); "missed" (it ran but measured nothing, e.g. no contact); "stopped" (a
+        safety stop ended it early, the executor recovered; what was measured before
+        is kept); "aborted" (the executor cannot go on, e.g. re-arming failed: the
+        loop ends, the search keeps what it measured).
     reason: what went wrong, for the log (empty when ok).
     """
 

@@ -20,7 +20,8 @@ random one is redrawn until it does. The start heading is random; when no plan e
 from a pose, 16 evenly spaced headings are tried before giving up. An action the
 executor reports "unreachable" marks its probe point as tried (discrete) or resets
 the planner's warm start and re-plans (continuous); after `MAX_UNREACHABLE` such
-actions in a search the loop gives up with InfeasiblePlanError.
+actions in a search the loop gives up with InfeasiblePlanError. An action reported
+"aborted" (the executor cannot go on) ends the loop; what was measured stays.
 """
 from __future__ import annotations
 
@@ -171,7 +172,7 @@ def _discrete(state: SearchState, ex: Executor, start: np.ndarray, allowed: Opti
             fails = _unreachable(state, fails, m)
         if state.record(m) == 0:
             tried[_nearest(pts, target)] = True
-        if state.done(ex.time):
+        if state.done(ex.time) or m.status == "aborted":
             break
         sc = state.acquisition.scores()
         if allowed is not None or tried.any():
@@ -220,7 +221,10 @@ def _continuous(state: SearchState, ex: Executor, start: np.ndarray) -> None:
     every = state.options.planner.replan_every
     start = _free_start(state, planner, start)
     state.path.append(start.copy())
-    state.record(ex.probe(start))
+    m = ex.probe(start)
+    state.record(m)
+    if m.status == "aborted":
+        return
     pose: Optional[np.ndarray] = None
     t, fails = 0.0, 0
     while not state.done(ex.time):
@@ -239,6 +243,8 @@ def _continuous(state: SearchState, ex: Executor, start: np.ndarray) -> None:
             state.record(m)
             continue
         state.record(m)
+        if m.status == "aborted":
+            return
         state.path.extend(plan.dense[1:])
         state.plans.append(plan)
         pose = plan.end_pose

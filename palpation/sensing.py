@@ -12,12 +12,13 @@ import numpy as np
 from .errors import ConfigError
 
 
-def estimate_stiffness(indentation: np.ndarray, force: np.ndarray, threshold: float = 0.08) -> float:
-    """k (N/m) from indentation (m) and normal force (N) samples of one press.
+def stiffness_fit(indentation: np.ndarray, force: np.ndarray, threshold: float = 0.08) -> tuple[float, float]:
+    """(k, se) in N/m from indentation (m) and normal force (N) samples of one press.
 
-    Least-squares line through the samples with force above `threshold` (N); with
+    k: the least-squares line through the samples with force above `threshold` (N); with
     fewer than two such samples, the zero-intercept slope of all samples with positive
     indentation (sum delta f / sum delta^2); 0 when there was no indentation at all.
+    se: the slope's standard error from the residuals (inf with too few samples to tell).
     """
     d = np.asarray(indentation, dtype=float).ravel()
     f = np.asarray(force, dtype=float).ravel()
@@ -27,9 +28,25 @@ def estimate_stiffness(indentation: np.ndarray, force: np.ndarray, threshold: fl
     if contact.sum() >= 2 and np.ptp(d[contact]) > 0:
         dc, fc = d[contact], f[contact]
         dm = dc - dc.mean()
-        return float(dm @ (fc - fc.mean()) / (dm @ dm))
+        sxx = dm @ dm
+        k = float(dm @ (fc - fc.mean()) / sxx)
+        res = fc - fc.mean() - k * dm
+        dof = len(dc) - 2
+        return k, float(np.sqrt(res @ res / dof / sxx)) if dof > 0 else float("inf")
     pos = d > 0
-    return float(d[pos] @ f[pos] / (d[pos] @ d[pos])) if pos.any() else 0.0
+    if not pos.any():
+        return 0.0, float("inf")
+    dp, fp = d[pos], f[pos]
+    sxx = dp @ dp
+    k = float(dp @ fp / sxx)
+    res = fp - k * dp
+    dof = len(dp) - 1
+    return k, float(np.sqrt(res @ res / dof / sxx)) if dof > 0 else float("inf")
+
+
+def estimate_stiffness(indentation: np.ndarray, force: np.ndarray, threshold: float = 0.08) -> float:
+    """k (N/m) of :func:`stiffness_fit`."""
+    return stiffness_fit(indentation, force, threshold)[0]
 
 
 @dataclass(frozen=True)

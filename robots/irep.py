@@ -443,5 +443,7 @@ def load_irep(params: IrepParams | None = None) -> IrepRobot:
         v_max=np.array(p.v_max, dtype=float), a_max=np.array(p.a_max, dtype=float),
         j_max=np.array(p.j_max, dtype=float), q_home=np.array(p.q_home, dtype=float),
         servo_rate=p.servo_rate, tip_radius=p.tip_radius, force_cap=p.force_cap,
-        palpation_speed=0.005, probe_speed=0.004, max_depth=0.003, params=p)
+        # max_depth 2 mm: pressed 3 mm the distal segment (it ends 6 mm behind the tip)
+        # comes within the scene's 2 mm margin of the organ and the press is blocked
+        palpation_speed=0.005, probe_speed=0.004, max_depth=0.002, params=p)
     return check_robot(robot)

@@ -112,8 +112,9 @@ def write_run(res: SearchResult, phantom: Phantom, out: Path, extra: dict | None
     plot_search(res, phantom, out / "stiffness_map.png", restricted=restricted, title=title)
     path_len = float(np.linalg.norm(np.diff(res.path, axis=0), axis=1).sum()) if res.path is not None else 0.0
     summary = {"algorithm": res.algorithm, "mode": res.mode, "phantom": phantom.name,
-               "measurements": int(len(res.values)), "recall": float(res.recall[-1]),
-               "precision": float(res.precision[-1]), "f1": res.f1,
+               "measurements": int(len(res.values)),
+               "recall": float(res.recall[-1]) if len(res.recall) else 0.0,
+               "precision": float(res.precision[-1]) if len(res.precision) else 0.0, "f1": res.f1,
                "true_regions": int(res.truth.sum()), "found_regions": int(res.found.sum()),
                "path_length_m": path_len} | (extra or {})
     (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2))

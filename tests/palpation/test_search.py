@@ -213,3 +213,46 @@ def test_time_budget_continuous_uses_the_palpation_speed():
     # between successive samples of a plan the tool travels at least the chord at speed v
     chord = np.linalg.norm(np.diff(res.points, axis=0), axis=1)
     assert np.all(np.diff(res.t) >= chord / v - 1e-9)
+
+
+class _Scripted:
+    """An executor whose k-th action has a scripted status (else the simulated tissue)."""
+
+    def __init__(self, inner, script):
+        self.inner, self.script, self.k = inner, script, 0
+
+    @property
+    def time(self):
+        return self.inner.time
+
+    def _do(self, fn, arg):
+        st = self.script.get(self.k, "ok")
+        self.k += 1
+        if st == "ok":
+            return fn(arg)
+        return pp.Measurements.empty(self.time, st, f"scripted {st}")
+
+    def probe(self, point):
+        return self._do(self.inner.probe, point)
+
+    def palpate(self, plan):
+        return self._do(self.inner.palpate, plan)
+
+
+@pytest.mark.parametrize("mode", ["discrete", "continuous"])
+def test_failed_actions_are_kept_and_an_abort_ends_the_search_with_its_data(mode):
+    from palpation.cem import CEMOptions
+    from palpation.loop import run_loop
+    from palpation.search import phantom_executor, prepare_search, search_result
+
+    ph = pp.Phantom.load("2tumors")
+    kw = {"planner": {"cem": CEMOptions(n_samples=100, n_iterations=3)}} if mode == "continuous" else {}
+    state, start = prepare_search(ph, "aas", mode, 40, 0, **kw)
+    ex = _Scripted(phantom_executor(state), {1: "stopped", 2: "unreachable", 3: "missed", 5: "aborted"})
+    run_loop(state, ex, start)
+    res = search_result(state, ex.time)
+    n_ok = 2 if mode == "discrete" else 1 + 5        # actions 0 and 4 measured (a plan has 5 samples)
+    assert len(res.values) == n_ok < 40
+    assert [e[1] for e in res.extra["events"]] == ["stopped", "unreachable", "missed", "aborted"]
+    if mode == "discrete":                            # a failed probe point is not asked for again
+        assert len({tuple(p) for p in res.points}) == len(res.points)

@@ -85,3 +85,17 @@ def test_mismatched_lengths():
 def test_bad_indenter(kw):
     with pytest.raises(ConfigError, match="Indenter needs"):
         Indenter(**kw)
+
+
+def test_stiffness_fit_standard_error_matches_the_spread_over_repeated_presses():
+    """se of the slope against the sd of k over 2000 noisy presses (same design)."""
+    from palpation.sensing import stiffness_fit
+
+    rng = np.random.default_rng(5)
+    d = np.linspace(2e-4, 3e-3, 12)
+    fits = np.array([stiffness_fit(d, 800.0 * d + 0.05 + 0.03 * rng.standard_normal(d.size), 0.0)
+                     for _ in range(2000)])
+    assert abs(fits[:, 0].mean() - 800.0) < 3 * fits[:, 0].std() / np.sqrt(2000)
+    assert fits[:, 1].mean() == pytest.approx(fits[:, 0].std(), rel=0.05)
+    k, se = stiffness_fit(d, 800.0 * d, 0.0)           # exact data: no spread
+    assert k == pytest.approx(800.0) and se < 1e-9
