@@ -15,8 +15,8 @@ from .dryrun import DryRunReport, dry_run
 from .errors import (SAFETY_STOPS, AccelerationLimitStop, BackendTimeout, CommandError,
                      ConfigLimitStop, EStopStop, ForceCapStop, HardwareError,
                      JointLimitStop, LogFormatError, MotionCancelled, MotionTimeout,
-                     NonFiniteCommandStop, SafetyStop, SensorFaultStop, SetupError,
-                     StaleDataStop, StateError, VelocityLimitStop, WatchdogStop,
+                     NonFiniteCommandStop, RecoveryStop, SafetyStop, SensorFaultStop,
+                     SetupError, StaleDataStop, StateError, VelocityLimitStop, WatchdogStop,
                      WorkspaceStop)
 from .faults import FaultConfig, FaultInjector
 from .log import Log, McapLog, read_log
@@ -37,6 +37,6 @@ __all__ = [
     "HardwareError", "SetupError", "CommandError", "StateError", "BackendTimeout",
     "MotionTimeout", "MotionCancelled", "LogFormatError", "SafetyStop", "SAFETY_STOPS",
     "JointLimitStop", "VelocityLimitStop", "AccelerationLimitStop", "ConfigLimitStop",
-    "NonFiniteCommandStop", "WorkspaceStop", "ForceCapStop", "WatchdogStop",
+    "NonFiniteCommandStop", "WorkspaceStop", "ForceCapStop", "RecoveryStop", "WatchdogStop",
     "StaleDataStop", "SensorFaultStop", "EStopStop",
 ]

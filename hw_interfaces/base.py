@@ -74,8 +74,6 @@ class PlatformSpec:
     workspace_margin: float = 0.1
     watchdog_periods: int = 10
     stale_periods: int = 5
-    retract_distance: float = 0.005
-    retract_speed: float = 0.02
     settle_tol: float = 2e-4
     bias_samples: int = 50
 
@@ -121,9 +119,7 @@ class Adapter:
             ws = workspace or default_workspace(robot, scene, spec.workspace_margin)
             safety = SafetyConfig(force_cap=robot.force_cap, workspace=ws,
                                   watchdog_periods=spec.watchdog_periods,
-                                  stale_periods=spec.stale_periods,
-                                  retract_distance=spec.retract_distance,
-                                  retract_speed=spec.retract_speed)
+                                  stale_periods=spec.stale_periods)
         if isinstance(log, (str, Path)):
             log = McapLog(log)
         self.log: Optional[McapLog] = log
@@ -173,6 +169,12 @@ class Adapter:
         return self._homed
 
     @property
+    def recovering(self) -> bool:
+        """True while re-armed with the contact force above the cap: commands may not
+        move the tip into the force (see hw_interfaces.safety)."""
+        return self.safety.recovering
+
+    @property
     def is_busy(self) -> bool:
         return self._move is not None and self._move.is_busy
 
@@ -184,7 +186,10 @@ class Adapter:
                                               "is_homed": self._homed, "is_busy": self.is_busy})
 
     def enable(self, timeout: float = 1.0) -> None:
-        """Power the arm (brakes off) and re-arm the safety layer after a FAULT."""
+        """Power the arm (brakes off) and re-arm the safety layer after a FAULT. With the
+        contact force still above the cap it re-arms into recovery (`recovering`):
+        retract along the force with a planned trajectory. Raises StateError (the arm
+        stays held) when recovery is impossible (see SafetyLayer.reset)."""
         self._check_open()
         self.safety.reset()
         self.safety.set_enabled(True, timeout)

@@ -136,8 +136,7 @@ def dry_run(adapter: Adapter, trajectory: Any, *, approach: bool = True,
         stop = exc
     finally:
         try:
-            if stop is None or not adapter.safety.retracting:
-                adapter.hold()
+            adapter.hold()
         except Exception:  # noqa: BLE001 - the arm must be left held whatever failed
             pass
     if stop is not None and raise_on_stop:

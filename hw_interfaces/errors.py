@@ -13,8 +13,8 @@ Hierarchy::
       LogFormatError       a file that is not an MCAP log                (ValueError)
       SafetyStop           the safety layer stopped the arm; `cause` names why
         JointLimitStop, VelocityLimitStop, AccelerationLimitStop, ConfigLimitStop,
-        NonFiniteCommandStop, WorkspaceStop, ForceCapStop, WatchdogStop,
-        StaleDataStop, SensorFaultStop, EStopStop
+        NonFiniteCommandStop, WorkspaceStop, ForceCapStop, RecoveryStop,
+        WatchdogStop, StaleDataStop, SensorFaultStop, EStopStop
 
 Every class here derives from `HardwareError` (and builtin exception types) only: a
 hardware stop is not a `robots` error. Catch `JointLimitStop` (or `SafetyStop`) for a
@@ -111,9 +111,17 @@ class WorkspaceStop(SafetyStop):
 
 
 class ForceCapStop(SafetyStop):
-    """The measured contact force exceeded the platform's force cap; the arm retracted."""
+    """The measured contact force exceeded the platform's force cap (or the recovery cap
+    while recovering); the arm is held where it is. `enable()` re-arms into recovery."""
 
     cause = "force_cap"
+
+
+class RecoveryStop(SafetyStop):
+    """While recovering from an over-force, a command that moves the tip into the
+    measured contact force; refused and held."""
+
+    cause = "force_recovery"
 
 
 class WatchdogStop(SafetyStop):
@@ -142,6 +150,6 @@ class EStopStop(SafetyStop):
 
 SAFETY_STOPS: tuple[type[SafetyStop], ...] = (
     JointLimitStop, VelocityLimitStop, AccelerationLimitStop, ConfigLimitStop,
-    NonFiniteCommandStop, WorkspaceStop, ForceCapStop, WatchdogStop, StaleDataStop,
-    SensorFaultStop, EStopStop,
+    NonFiniteCommandStop, WorkspaceStop, ForceCapStop, RecoveryStop, WatchdogStop,
+    StaleDataStop, SensorFaultStop, EStopStop,
 )

@@ -39,8 +39,7 @@ class IndustrialArm(Adapter):
         sim=SimParams(delay_periods=2, tau=0.008, encoder_sd=2e-6, ft_noise_sd=0.03,
                       ft_torque_noise_sd=2e-3, ft_bias_sd=0.8),
         mount=SensorMount(pin.utils.rotate("z", np.pi / 6), np.array([0.0, 0.0, -0.12])),
-        workspace_margin=0.15, watchdog_periods=10, stale_periods=5,
-        retract_distance=0.008, retract_speed=0.04)
+        workspace_margin=0.15, watchdog_periods=10, stale_periods=5)
 
 
 class PsmArm(Adapter):
@@ -51,8 +50,7 @@ class PsmArm(Adapter):
         sim=SimParams(delay_periods=1, tau=0.003, encoder_sd=1e-6, ft_noise_sd=0.03,
                       ft_torque_noise_sd=5e-4, ft_bias_sd=0.2),
         mount=SensorMount(np.eye(3), np.array([0.0, 0.0, -0.01])),
-        workspace_margin=0.04, watchdog_periods=20, stale_periods=10,
-        retract_distance=0.005, retract_speed=0.02)
+        workspace_margin=0.04, watchdog_periods=20, stale_periods=10)
 
 
 class IrepArm(Adapter):
@@ -63,8 +61,7 @@ class IrepArm(Adapter):
         sim=SimParams(delay_periods=2, tau=0.010, encoder_sd=1e-7, ft_noise_sd=0.03,
                       ft_torque_noise_sd=2e-4, ft_bias_sd=0.1),
         mount=SensorMount(np.eye(3), np.array([0.0, 0.0, -0.005])),
-        workspace_margin=0.02, watchdog_periods=20, stale_periods=10,
-        retract_distance=0.003, retract_speed=0.01)
+        workspace_margin=0.02, watchdog_periods=20, stale_periods=10)
 
 
 PLATFORMS: dict[str, type[Adapter]] = {

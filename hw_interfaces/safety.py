@@ -9,18 +9,34 @@ commands (`send_joint_command`, refused with a SafetyStop, the arm held):
   v_max), acceleration limits (finite difference of those velocities, a_max), the
   robot's configuration constraints (`robot.config_constraints`), the workspace box of
   the tip (base frame).
+  A command is also refused (StaleDataStop) when the latest reading is older than
+  `stale_periods` periods: nothing is forwarded on readings that stopped coming.
 every control tick (the backend's tick callback; `stop within one control period`):
   non-finite readings -> SensorFaultStop; a gap in the ticks or a reading older than
   `stale_periods` periods -> StaleDataStop; the calibrated contact force above
-  `force_cap` -> ForceCapStop and a retraction of `retract_distance` along the tool
-  axis (-z of the tip frame); no fresh command for `watchdog_periods` while streaming
+  `force_cap` -> ForceCapStop; no fresh command for `watchdog_periods` while streaming
   -> WatchdogStop.
 e-stop (`estop()`): held and disabled.
 
-A stop holds the arm, logs a /arm/safety event, flushes the log and puts the layer in
-FAULT. A stop found by a command is raised at once; one found on a tick is raised by
-the next command. Commands in FAULT raise StateError until `reset()` (the adapter's
-`enable()`) re-arms the layer.
+The layer only checks: it never generates motion. A stop (every cause, the force cap
+included) holds the arm where it is, logs a /arm/safety event, flushes the log and puts
+the layer in FAULT. A stop found by a command is raised at once; one found on a tick is
+raised by the next command. Commands in FAULT raise StateError until `reset()` (the
+adapter's `enable()`) re-arms the layer.
+
+Recovery from an over-force. Re-arming while the contact force is still above
+`force_cap` (after a ForceCapStop, or any stop in contact; above the cap less
+`recovery_hysteresis`, so that sensor noise does not trip it again at once) enters a
+logged RECOVERING state instead of failing: every command must then not move the tip
+into the force (the commanded tip displacement from the measured tip, projected on the
+measured force direction, must be >= -`recovery_tolerance`, else RecoveryStop, the arm
+held); a force above `recovery_cap` (default 1.5 x force_cap) is a ForceCapStop again;
+every other check applies as usual. The state ends (logged) on the first tick with the force back
+under the cap (by `recovery_hysteresis`, 10 %, so that noise at the cap does not stop the
+retraction). The retraction itself is the caller's: a planned trajectory streamed
+through these checks. Re-arming is refused (StateError, the arm stays held) only when
+recovery is impossible: a force above `recovery_cap`, a non-finite force reading, or no
+reading for more than `stale_periods` periods.
 
 The per-joint limits (robot.q_min/q_max/v_max/a_max/j_max) are read when the layer is
 built. The checks of one command or tick run on Python floats where that is cheaper
@@ -43,8 +59,8 @@ from .backend import Backend, JointReading, Tick, WrenchReading
 from .calibration import ToolCalibration
 from .errors import (AccelerationLimitStop, CommandError, ConfigLimitStop, EStopStop,
                      ForceCapStop, HardwareError, JointLimitStop, NonFiniteCommandStop,
-                     SafetyStop, SensorFaultStop, StaleDataStop, StateError,
-                     VelocityLimitStop, WatchdogStop, WorkspaceStop)
+                     RecoveryStop, SafetyStop, SensorFaultStop, SetupError, StaleDataStop,
+                     StateError, VelocityLimitStop, WatchdogStop, WorkspaceStop)
 from .log import McapLog
 
 
@@ -57,6 +73,12 @@ class SafetyConfig:
     a_max (finite differences of a sampled trajectory overshoot the continuous peak).
     `rest_deadband` (rad or m): a first step from rest is measured from the (noisy)
     measured position; steps below this size are not counted as acceleration.
+    `recovery_cap` (N): while recovering from an over-force, the force that stops the
+    arm again (default 1.5 x force_cap). `recovery_tolerance` (m): how far a command
+    may move the tip into the measured force while recovering (encoder noise, rounding).
+    `recovery_hysteresis`: the recovering state ends when the force is under
+    (1 - recovery_hysteresis) x force_cap, so that sensor noise while the force passes
+    the cap does not stop a retraction in progress.
     """
 
     force_cap: float
@@ -65,9 +87,26 @@ class SafetyConfig:
     stale_periods: int = 5
     velocity_margin: float = 1.05
     acceleration_margin: float = 1.25
-    retract_distance: float = 0.005
-    retract_speed: float = 0.02
     rest_deadband: float = 1e-5
+    recovery_cap: Optional[float] = None
+    recovery_tolerance: float = 1e-4
+    recovery_hysteresis: float = 0.1
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.force_cap) and self.force_cap > 0):
+            raise SetupError(f"SafetyConfig: force_cap must be a positive number of newtons, "
+                             f"got {self.force_cap}")
+        if self.recovery_cap is None:
+            object.__setattr__(self, "recovery_cap", 1.5 * float(self.force_cap))
+        elif not self.recovery_cap >= self.force_cap:
+            raise SetupError(f"SafetyConfig: recovery_cap {self.recovery_cap} N must be at least "
+                             f"force_cap {self.force_cap} N (default 1.5 x force_cap)")
+        if not (math.isfinite(self.recovery_tolerance) and self.recovery_tolerance >= 0):
+            raise SetupError(f"SafetyConfig: recovery_tolerance must be >= 0 m, got "
+                             f"{self.recovery_tolerance}")
+        if not 0.0 <= self.recovery_hysteresis < 1.0:
+            raise SetupError(f"SafetyConfig: recovery_hysteresis must be in [0, 1), got "
+                             f"{self.recovery_hysteresis}")
 
 
 def all_finite(x: np.ndarray) -> bool:
@@ -104,6 +143,7 @@ class SafetyLayer:
         self.clock = backend.clock
         self.n_joints = robot.nq
         self.events: list[SafetyStop] = []
+        self.transitions: list[tuple[float, str, str]] = []  # (t, cause, state) as logged
         self.fault: Optional[SafetyStop] = None
         self._pending: Optional[SafetyStop] = None
         self._lock = threading.RLock()
@@ -111,7 +151,10 @@ class SafetyLayer:
         self._v_cmd = [0.0] * self.n_joints
         self._t_cmd = -np.inf
         self._streaming = False
-        self._retract: Optional[tuple[float, np.ndarray, np.ndarray, float]] = None
+        self._recovering = False
+        self._rec_p = (0.0, 0.0, 0.0)     # measured tip (base, m) while recovering
+        self._rec_dir = (0.0, 0.0, 1.0)   # measured force direction (unit) while recovering
+        self._rec_force = 0.0
         self._last_tick_t: Optional[float] = None
         self._last_tick: Optional[Tick] = None
         self.max_force = 0.0
@@ -179,17 +222,33 @@ class SafetyLayer:
                     self._pending = exc
             self.events.append(exc)
             self._streaming = False
-            if not isinstance(exc, ForceCapStop):
-                self._retract = None
+            self._recovering = False
             try:
                 self._backend.hold()
             except HardwareError:
                 pass  # a dead backend cannot be held; the stop is still recorded
-            if self.log is not None:
-                self.log.write(self._topics["safety"], "palpate.SafetyEvent", exc.t,
-                               {"cause": exc.cause, "message": exc.message, "state": "FAULT"})
-                self.log.flush()
+            self._log_event(exc.t, exc.cause, exc.message, "FAULT")
             return exc
+
+    def _log_event(self, t: float, cause: str, message: str, state: str) -> None:
+        self.transitions.append((t, cause, state))
+        if self.log is not None:
+            self.log.write(self._topics["safety"], "palpate.SafetyEvent", t,
+                           {"cause": cause, "message": message, "state": state})
+            self.log.flush()
+
+    @property
+    def recovering(self) -> bool:
+        """True while re-armed with the contact force above the cap (see the module
+        docstring): commands may not move the tip into the force."""
+        return self._recovering
+
+    @property
+    def state(self) -> str:
+        """"FAULT", "RECOVERING" or "ARMED"."""
+        if self.fault is not None:
+            return "FAULT"
+        return "RECOVERING" if self._recovering else "ARMED"
 
     def raise_if_stopped(self) -> None:
         """Raise the stop found on a tick (once), then StateError while in FAULT."""
@@ -212,21 +271,69 @@ class SafetyLayer:
             pass
 
     def reset(self) -> None:
-        """Clear a FAULT (the adapter's enable()); refuses while the force is over the cap."""
+        """Clear a FAULT (the adapter's enable()). With the contact force still above the
+        cap, re-arm into RECOVERING (logged). Refused (StateError, the arm stays held)
+        when recovery is impossible: a force above the recovery cap, a non-finite force
+        reading, or readings that stopped coming."""
         with self._lock:
-            if self.fault is not None and self._last_tick is not None:
-                f = self._tip_wrench(self._last_tick.q, self._last_tick.wrench)
-                if np.linalg.norm(f[:3]) > self.config.force_cap:
-                    raise StateError(f"cannot re-arm: contact force {np.linalg.norm(f[:3]):.2f} N "
-                                     f"is still above the cap {self.config.force_cap:.2f} N; "
-                                     "move the tissue away or retract by hand")
+            cfg = self.config
+            if self.fault is not None:
+                self._backend.read_state()  # a lazy backend delivers its ticks up to now
+            # a clean enable() (no fault, not recovering) re-arms as it always did
+            tick = self._last_tick if (self.fault is not None or self._recovering) else None
+            fn, fdir = 0.0, None
+            if tick is not None:
+                now = self.clock.now()
+                age = now - tick.t
+                if self.fault is not None:
+                    raw = self._backend.read_wrench()
+                    if not all_finite(raw.wrench):
+                        raise StateError(
+                            "cannot re-arm: the force sensor reads NaN/Inf, so the contact "
+                            "force is unknown; the arm stays held in FAULT: check the sensor "
+                            "and its cable, then call enable() again")
+                    if age > cfg.stale_periods * self.period + 1e-9:
+                        raise StateError(
+                            f"cannot re-arm: no reading from the backend for {age * 1e3:.1f} ms "
+                            f"(> {cfg.stale_periods} periods); the arm stays held in FAULT: "
+                            "check the connection and the robot controller, then enable()")
+                f = self._tip_wrench(tick.q, tick.wrench)
+                fx, fy, fz = f[:3].tolist()
+                fn = math.sqrt(fx * fx + fy * fy + fz * fz)
+                if fn > 0.0:
+                    fdir = (fx / fn, fy / fn, fz / fn)
+                if fn > cfg.recovery_cap:
+                    raise StateError(
+                        f"cannot re-arm: contact force {fn:.2f} N is above the recovery cap "
+                        f"{cfg.recovery_cap:.2f} N (force cap {cfg.force_cap:.2f} N); the arm "
+                        "stays held in FAULT and cannot be retracted safely under power: "
+                        "unload it by hand (move the tissue away), then call enable() again")
+            was_recovering = self._recovering
             self.fault = None
             self._pending = None
-            self._retract = None
             self._streaming = False
             self._q_cmd = None
             self._v_cmd = [0.0] * self.n_joints
             self._last_tick_t = None
+            # within the hysteresis band under the cap too: the noise would trip it at once
+            if tick is not None and fn > (1.0 - cfg.recovery_hysteresis) * cfg.force_cap:
+                self._recovering = True
+                self._rec_force = fn
+                self._rec_dir = fdir
+                self._rec_p = tuple(self.fk(tick.q)[:3, 3].tolist())
+                if not was_recovering:
+                    self._log_event(tick.t, "recovering", (
+                        f"re-armed with the contact force {fn:.2f} N above the cap "
+                        f"{cfg.force_cap:.2f} N: recovering; commands may not move the tip into "
+                        f"the force (more than {cfg.recovery_tolerance * 1e3:.2f} mm), a force "
+                        f"above {cfg.recovery_cap:.2f} N stops again; retract along the force"),
+                        "RECOVERING")
+            else:
+                self._recovering = False
+                if was_recovering:
+                    self._log_event(self.clock.now(), "recovered", (
+                        f"contact force {fn:.2f} N back under the cap {cfg.force_cap:.2f} N at "
+                        "re-arming: recovered, normal checks"), "ENABLED")
 
     # ---- commands ----------------------------------------------------------------
     def check_shape(self, q: object, what: str = "servo_jp") -> np.ndarray:
@@ -271,6 +378,18 @@ class SafetyLayer:
             raise self._trip(WorkspaceStop(
                 f"command puts the tip at {[round(x, 4), round(y, 4), round(z, 4)]} m, outside "
                 f"the workspace box {box}; refused and held", t, tip=[x, y, z]), pending=False)
+        if self._recovering:
+            (px, py, pz), (ux, uy, uz) = self._rec_p, self._rec_dir
+            d = (x - px) * ux + (y - py) * uy + (z - pz) * uz
+            if d < -self.config.recovery_tolerance:
+                cfg = self.config
+                raise self._trip(RecoveryStop(
+                    f"command moves the tip {-d * 1e3:.2f} mm into the contact force "
+                    f"({self._rec_force:.2f} N, above the cap {cfg.force_cap:.2f} N) while "
+                    f"recovering (allowed {cfg.recovery_tolerance * 1e3:.2f} mm); refused and "
+                    "held: call enable() and retract along the measured force (away from the "
+                    "tissue) until it is back under the cap", t, displacement=d,
+                    force=self._rec_force), pending=False)
 
     def check_command(self, q: np.ndarray, t: float) -> None:
         """Raise (after tripping) if `q` may not be sent now (static checks, then velocity,
@@ -316,6 +435,13 @@ class SafetyLayer:
             self.raise_if_stopped()
             arr = self.check_shape(q)
             t = self.clock.now()
+            lt = self._last_tick
+            if lt is not None and t - lt.t > self.config.stale_periods * self.period + 1e-9:
+                raise self._trip(StaleDataStop(
+                    f"no reading from the backend for {(t - lt.t) * 1e3:.1f} ms (> "
+                    f"{self.config.stale_periods} periods of {self.period * 1e3:.2f} ms): command "
+                    "refused and held; check the connection and the robot controller",
+                    t, age=t - lt.t), pending=False)
             self.check_command(arr, t)
             self._backend.send_joint_command(arr)
             self._q_cmd = arr
@@ -346,8 +472,7 @@ class SafetyLayer:
             self._backend.hold()
             self._streaming = False
             self._v_cmd = [0.0] * self.n_joints
-            if self._retract is None:
-                self._q_cmd = None
+            self._q_cmd = None
 
     def idle(self) -> None:
         """Stop streaming but keep the last setpoint (the arm settles on it): the end of
@@ -432,47 +557,42 @@ class SafetyLayer:
             self.max_force = max(self.max_force, fn)
             if self.log is not None:
                 self._log_tick(tick, T_tip, w)
-            if self._retract is not None:
-                self._step_retract(tick.t)
-            elif (self._streaming and self.fault is None
-                  and tick.t - self._t_cmd > cfg.watchdog_periods * self.period + 1e-9):
+            if (self._streaming and self.fault is None
+                    and tick.t - self._t_cmd > cfg.watchdog_periods * self.period + 1e-9):
                 self._trip(WatchdogStop(
                     f"no fresh command for {(tick.t - self._t_cmd) * 1e3:.1f} ms (> "
                     f"{cfg.watchdog_periods} periods): planner stalled; held", tick.t),
                     pending=True)
-            if fn > cfg.force_cap and not isinstance(self.fault, ForceCapStop):
+            if self._recovering:
+                self._recovery_tick(tick, T_tip, fx, fy, fz, fn)
+            elif fn > cfg.force_cap and self.fault is None:
                 self._trip(ForceCapStop(
                     f"contact force {fn:.2f} N > cap {cfg.force_cap:.2f} N at t={tick.t:.4f} s; "
-                    f"stopped and retracting {cfg.retract_distance * 1e3:.1f} mm along the tool "
-                    "axis", tick.t, force=fn), pending=True)
-                self._start_retract(tick, T_tip)
+                    "held where it is (FAULT): call enable() to re-arm into recovery, then "
+                    "retract with a planned trajectory along the force (away from the tissue)",
+                    tick.t, force=fn), pending=True)
 
-    def _start_retract(self, tick: Tick, T_tip: np.ndarray) -> None:
-        r, cfg = self.robot, self.config
-        z = T_tip[:3, 2]
-        J = r.jacobian(tick.q)[:3]
-        dq = np.linalg.lstsq(J, -z * cfg.retract_distance, rcond=None)[0]
-        q0 = np.array(tick.q, dtype=float)
-        dq = np.clip(q0 + dq, r.q_min, r.q_max) - q0
-        dur = max(cfg.retract_distance / cfg.retract_speed,
-                  float(np.max(np.abs(dq) / (0.5 * r.v_max))), 2 * self.period)
-        self._retract = (tick.t, q0, dq, dur)
-
-    def _step_retract(self, t: float) -> None:
-        t0, q0, dq, dur = self._retract
-        s = min(1.0, (t - t0) / dur)
-        s = s * s * (3.0 - 2.0 * s)  # smoothstep: zero velocity at both ends
-        q = q0 + s * dq
-        self._backend.send_joint_command(q)
-        self._q_cmd = q
-        self._log_command(t, q, "retract")
-        if s >= 1.0:
-            self._retract = None
-
-    @property
-    def retracting(self) -> bool:
-        """True while the force-cap retraction is running."""
-        return self._retract is not None
+    def _recovery_tick(self, tick: Tick, T_tip: np.ndarray, fx: float, fy: float,
+                       fz: float, fn: float) -> None:
+        """While recovering: end the state under the cap, stop above the recovery cap,
+        else remember the measured tip and force direction for the command check."""
+        cfg = self.config
+        if fn <= (1.0 - cfg.recovery_hysteresis) * cfg.force_cap:
+            self._recovering = False
+            self._log_event(tick.t, "recovered", (
+                f"contact force {fn:.2f} N back under the cap {cfg.force_cap:.2f} N (by "
+                f"{cfg.recovery_hysteresis:.0%}): recovered, normal checks"), "ENABLED")
+        elif fn > cfg.recovery_cap:
+            self._trip(ForceCapStop(
+                f"contact force {fn:.2f} N > recovery cap {cfg.recovery_cap:.2f} N while "
+                f"recovering at t={tick.t:.4f} s; held where it is (FAULT): the tissue "
+                "pushes harder than it did at the stop; call enable() and retract along "
+                "the force, or unload the arm by hand if enable() refuses", tick.t,
+                force=fn), pending=True)
+        else:
+            self._rec_force = fn
+            self._rec_dir = (fx / fn, fy / fn, fz / fn)
+            self._rec_p = tuple(T_tip[:3, 3].tolist())
 
     def _log_tick(self, tick: Tick, T_tip: np.ndarray, w: np.ndarray) -> None:
         """The tick's joints, tip pose and calibrated wrench, queued as plain values and the

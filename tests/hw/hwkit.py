@@ -69,3 +69,18 @@ def press_config(arm, depth: float) -> np.ndarray:
     uv, h = surf.project(T[:3, 3][None])
     p = surf.point(uv)[0] + surf.normal(uv)[0] * (r.tip_radius - depth)
     return ik_position(r, r.q_home, p)
+
+
+def count_commands(arm) -> list:
+    """Clock times of every command the (innermost) backend receives from now on: wraps
+    its send_joint_command (through a FaultInjector, the one it forwards to)."""
+    be = arm.safety._backend
+    inner = getattr(be, "inner", be)
+    times: list = []
+    send = inner.send_joint_command
+
+    def counting(q):
+        times.append(inner.clock.now())
+        send(q)
+    inner.send_joint_command = counting
+    return times

@@ -225,7 +225,7 @@ def test_workspace_stop(platform, tmp_path):
         _assert_stopped_and_logged(arm, tmp_path / "log.mcap", WorkspaceStop)
 
 
-def test_force_cap_stops_within_one_period_and_retracts(platform, tmp_path):
+def test_force_cap_stops_within_one_period_and_holds(platform, tmp_path):
     # an inclusion far too stiff for the commanded depth: cap / k << depth
     probe = connect(platform)
     cap = probe.robot.force_cap
@@ -233,20 +233,29 @@ def test_force_cap_stops_within_one_period_and_retracts(platform, tmp_path):
     depth = 0.002
     k = 20 * cap / depth
     with _arm(platform, tmp_path, tissue=UniformTissue(k)) as arm:
+        r = arm.robot
         q_press = press_config(arm, depth)
-        traj = quintic_trajectory(arm.robot.q_home, q_press, arm.robot, arm.period, 0.6)
+        traj = quintic_trajectory(r.q_home, q_press, r, arm.period, 0.6)
         rep = dry_run(arm, traj)
         assert isinstance(rep.stop, ForceCapStop) and rep.stop.cause == "force_cap"
         t_stop = rep.stop.t
-        # let the retraction finish
-        arm.clock.sleep(arm.safety.config.retract_distance / arm.safety.config.retract_speed
-                        + 0.1)
-        w, _ = arm.measured_cf()
-        assert np.linalg.norm(w[:3]) < 0.2  # out of contact again
+        sim = arm.safety._backend
+        q_held = sim.true_q
+        arm.clock.sleep(0.3)
+        sim.read_state()
+        np.testing.assert_array_equal(sim.true_q, q_held)  # held: no motion of its own
         assert arm.operating_state is OperatingState.FAULT
         with pytest.raises(StateError):
             arm.servo_jp(arm.measured_js()[0])
-        arm.enable()  # force is back under the cap: re-arm allowed
+        w, _ = arm.measured_cf()
+        f = np.linalg.norm(w[:3])
+        arm.enable()  # re-arms, into recovery while the force is still over the cap
+        if f > cap:
+            assert arm.recovering
+        arm.move_jp(r.q_home).wait()  # a planned retraction, through every check
+        assert not arm.recovering and arm.operating_state is OperatingState.ENABLED
+        w, _ = arm.measured_cf()
+        assert np.linalg.norm(w[:3]) < 0.2  # out of contact again
     log = read_log(tmp_path / "log.mcap")
     a = arm.spec.arm_name
     cf = log[f"/{a}/measured_cf"]
@@ -254,14 +263,8 @@ def test_force_cap_stops_within_one_period_and_retracts(platform, tmp_path):
     t_first = cf["t"][np.argmax(f > cap)]
     assert t_stop - t_first <= arm.period + 1e-9  # stopped within one control period
     cmd = log[f"/{a}/servo_jp"]
-    assert "retract" in cmd["source"].tolist()
-    # the retraction moved the tip back along the tool axis
-    cp = log[f"/{a}/measured_cp"]
-    z_tip = np.c_[cp["pose.position.x"], cp["pose.position.y"], cp["pose.position.z"]]
-    n = arm.scene.surface.normal(arm.scene.surface.project(z_tip[-1:])[0])[0]
-    i_stop = np.argmin(np.abs(cp["t"] - t_stop))
-    rise = (z_tip[-1] - z_tip[i_stop]) @ n
-    assert rise > 0.5 * arm.safety.config.retract_distance
+    assert set(cmd["source"].tolist()) <= {"user", "move"}  # nothing of the layer's own
+    assert not np.any((cmd["t"] > t_stop) & (cmd["t"] < t_stop + 0.3))
     # the peak force stayed bounded: the arm stopped before going much deeper
     assert f.max() < 3 * cap
 

@@ -26,7 +26,7 @@ def _run(platform, tmp_path, faults=None, tissue=None, depth=None, fraction=0.3)
             goal = press_config(arm, depth)
         rep = dry_run(arm, quintic_trajectory(r.q_home, goal, r, arm.period, fraction))
         sim = arm.safety._backend.inner
-        arm.clock.sleep(0.6)  # long enough for any retraction to finish
+        arm.clock.sleep(0.6)  # the arm is held (or settles)
         sim.read_state()
         q1 = sim.true_q
         arm.clock.sleep(0.1)
@@ -82,12 +82,12 @@ def test_late_packets(platform, tmp_path):
     _assert_log_intact(log, arm, "stale_data")
 
 
-def test_sensor_spike_trips_the_force_cap_and_retracts(tmp_path):
+def test_sensor_spike_trips_the_force_cap_and_holds(tmp_path):
     rep, state, drift, log, arm = _run("dvrk_psm", tmp_path,
                                        FaultConfig(spikes=(0.02,), spike_force=50.0))
     assert isinstance(rep.stop, ForceCapStop) and state is OperatingState.FAULT
     assert rep.stop.t == pytest.approx(arm.safety.events[0].t)
-    assert drift < 1e-4  # the retraction is over and the arm holds
+    assert drift < 1e-4  # the arm holds (the layer moves nothing of its own)
     raw_z = log["/PSM1/measured_cf"]["raw"][:, 2]
     assert raw_z.max() > 40.0  # the spike is in the log
     _assert_log_intact(log, arm, "force_cap")

@@ -140,8 +140,15 @@ def check_force_cap(arm, stiffness: float) -> None:
     traj = quintic_trajectory(arm.robot.q_home, q_press, arm.robot, arm.period, 0.3)
     rep = dry_run(arm, traj)
     assert isinstance(rep.stop, ForceCapStop)
-    arm.clock.sleep(arm.safety.config.retract_distance / arm.safety.config.retract_speed + 0.15)
-    w, _ = arm.measured_cf()
-    assert np.linalg.norm(w[:3]) < 0.3  # retracted out of contact
-    assert arm.operating_state is OperatingState.FAULT
+    arm.clock.sleep(0.15)
+    assert arm.operating_state is OperatingState.FAULT  # held: the layer does not retract
     assert arm.safety.max_force < 3 * cap
+    w, _ = arm.measured_cf()
+    f = np.linalg.norm(w[:3])
+    arm.enable()  # re-arms, into recovery while the force is still over the cap
+    if f > cap:
+        assert arm.recovering
+    arm.move_jp(arm.robot.q_home).wait()  # a planned retraction, through every check
+    assert not arm.recovering and arm.operating_state is OperatingState.ENABLED
+    w, _ = arm.measured_cf()
+    assert np.linalg.norm(w[:3]) < 0.3  # out of contact
