@@ -4,7 +4,7 @@
     with connect("dvrk_psm", backend="sim", tissue=phantom, log="run.mcap") as arm:
         q, t = arm.measured_js(); pose, t = arm.measured_cp(); wrench, t = arm.measured_cf()
         arm.servo_jp(q); arm.move_jp(q_goal).wait()
-        report = dry_run(arm, trajectory)
+        report = dry_run(arm, trajectory)                  # or guard=ForceGuard(...)
     log = read_log("run.mcap")   # {topic: {field: np.ndarray}}
 """
 from .backend import Backend, BackendWrapper, JointReading, Tick, WrenchReading
@@ -19,6 +19,7 @@ from .errors import (SAFETY_STOPS, AccelerationLimitStop, BackendTimeout, Comman
                      SetupError, StaleDataStop, StateError, VelocityLimitStop, WatchdogStop,
                      WorkspaceStop)
 from .faults import FaultConfig, FaultInjector
+from .guards import DepthAdmittance, ForceGuard, TickGuard
 from .log import Log, McapLog, read_log
 from .motion import MoveHandle
 from .platforms import (BACKENDS, PLATFORMS, IndustrialArm, IrepArm, PsmArm, connect,
@@ -28,6 +29,7 @@ from .sim import SimBackend, SimParams
 
 __all__ = [
     "connect", "dry_run", "read_log", "register_backend",
+    "TickGuard", "ForceGuard", "DepthAdmittance",
     "Adapter", "IndustrialArm", "PsmArm", "IrepArm", "CRTKArm", "OperatingState",
     "PlatformSpec", "PLATFORMS", "BACKENDS",
     "Backend", "BackendWrapper", "JointReading", "WrenchReading", "Tick",

@@ -5,7 +5,14 @@ uses, and report how well the loop kept time and tracked.
 The loop is paced on the adapter's clock: a `WallClock` (connect(..., realtime=True))
 sleeps until 0.3 ms before each deadline and then spins; the garbage collector is
 paused during the loop (`clock.servo_section`). Each tick: wait for the deadline, read
-the tick time, send the setpoint (`servo_jp`), read the joints and the calibrated wrench.
+the tick time, read the joints and the calibrated wrench, ask the guard (if any) for the
+command, send it (`servo_jp`).
+
+A guard (`hw_interfaces.guards`: `ForceGuard`, `DepthAdmittance`, any `TickGuard`) turns
+the planned sample q[k] and the wrench just read into the command, or None: the stream
+ends there and the arm holds its last setpoint (the commands already sent are carried
+out, as on a real arm: see docs/hardware.md, "Force guard and recovery"). Whatever the
+guard commands goes through every check of the safety layer.
 """
 from __future__ import annotations
 
@@ -19,6 +26,7 @@ import numpy as np
 from .base import Adapter
 from .clock import servo_section
 from .errors import CommandError, SafetyStop
+from .guards import TickGuard
 
 
 @dataclass
@@ -28,8 +36,12 @@ class DryRunReport:
     `period_error_p50/p99/max`: |actual tick period - nominal| statistics.
     `max_tracking_error`: max over ticks and joints of |q_measured - q_commanded|
     (includes the platform's delay and lag). `max_tip_error`: the same in tip position.
-    Arrays per tick: `t` (tick times), `q_cmd`, `q`, `wrench` (calibrated, base), `tip`.
-    `stop`: the SafetyStop that ended the run early, or None.
+    Arrays per tick (the ticks where a command was sent): `t` (tick times), `q_cmd` (the
+    commands actually sent: the guard's, else the plan's), `q_plan` (the planned samples),
+    `q` (measured before the tick's command), `wrench` (calibrated, base, read with `q`),
+    `tip` (measured tip centre). `stop`: the SafetyStop that ended the run early, or None.
+    `guard_tripped`: a guard ended the stream (at tick `k_trip`, no command sent there;
+    the arm holds its last setpoint). A guard trip is not a failure: `ok` stays True.
     """
 
     platform: str
@@ -45,22 +57,27 @@ class DryRunReport:
     max_force: float
     completed: bool
     stop: Optional[SafetyStop] = None
+    guard_tripped: bool = False
+    k_trip: Optional[int] = None
     t: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
     q_cmd: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)), repr=False)
+    q_plan: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)), repr=False)
     q: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)), repr=False)
     wrench: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)), repr=False)
     tip: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)), repr=False)
 
     @property
     def ok(self) -> bool:
-        """True when the whole trajectory ran without a safety stop."""
-        return self.completed and self.stop is None
+        """True when the trajectory ran without a safety stop, to its end or until its
+        guard ended it."""
+        return (self.completed or self.guard_tripped) and self.stop is None
 
     def as_dict(self) -> dict[str, Any]:
         """The scalar figures (JSON-ready)."""
         keys = ("platform", "nominal_rate", "n_ticks", "duration", "achieved_rate",
                 "period_error_p50", "period_error_p99", "period_error_max",
-                "max_tracking_error", "max_tip_error", "max_force", "completed")
+                "max_tracking_error", "max_tip_error", "max_force", "completed",
+                "guard_tripped", "k_trip")
         d = {k: getattr(self, k) for k in keys}
         d["stop"] = None if self.stop is None else self.stop.cause
         return d
@@ -77,7 +94,7 @@ def resample(t: np.ndarray, q: np.ndarray, period: float) -> np.ndarray:
 
 
 def dry_run(adapter: Adapter, trajectory: Any, *, approach: bool = True,
-            raise_on_stop: bool = False) -> DryRunReport:
+            raise_on_stop: bool = False, guard: Optional[TickGuard] = None) -> DryRunReport:
     """Execute `trajectory` (with `t` (M,) s and `q` (M, nq)) through `adapter`.
 
     The adapter must be enabled. If the arm's setpoint is further from q[0] than the
@@ -85,6 +102,12 @@ def dry_run(adapter: Adapter, trajectory: Any, *, approach: bool = True,
     or raises CommandError. Samples are resampled to the servo rate when needed. A SafetyStop
     ends the run: the report records it (`stop`, `completed=False`), or it is raised
     when `raise_on_stop`. The arm is held at the end and on any exception.
+
+    `guard` (a TickGuard, e.g. ForceGuard or DepthAdmittance, built for the trajectory
+    at the servo rate): asked every tick, before servo_jp, for the command given k, q[k]
+    and the wrench just read (`measured_cf`); None ends the stream (`guard_tripped`,
+    `k_trip`) and the arm holds its last setpoint: it is not held where it stands, so
+    the commands already sent are carried out (a real arm's delay and lag).
     """
     try:
         t = np.asarray(trajectory.t, dtype=float).reshape(-1)
@@ -101,18 +124,34 @@ def dry_run(adapter: Adapter, trajectory: Any, *, approach: bool = True,
     T = adapter.period
     if np.max(np.abs(np.diff(t) - T)) > 1e-6 * T:
         q = resample(t, q, T)
+    m = len(q)
+    if guard is not None:
+        if not callable(getattr(guard, "command", None)):
+            raise CommandError(f"dry_run: guard {type(guard).__name__} has no "
+                               "command(k, q_k, wrench) method (see hw_interfaces.guards)")
+        n_g = getattr(guard, "n_ticks", None)
+        if n_g is not None and n_g != m:
+            raise CommandError(f"dry_run: the guard was built for {n_g} ticks but the "
+                               f"trajectory streams {m} at {adapter.servo_rate:.0f} Hz; build "
+                               "it on the trajectory sampled at the servo rate "
+                               "(hw_interfaces.dryrun.resample)")
+        p_g = getattr(guard, "period", None)
+        if p_g is not None and abs(p_g - T) > 1e-9 * T:
+            raise CommandError(f"dry_run: the guard's period {p_g * 1e3:.3f} ms is not the "
+                               f"arm's {T * 1e3:.3f} ms; build it with period=arm.period")
     q_now, _ = adapter.setpoint_js()
     gap = float(np.max(np.abs(q_now - q[0])))
     if gap > adapter.safety.config.rest_deadband and not approach:
         raise CommandError(f"dry_run: the arm's setpoint is {gap:.3g} from the "
                            "trajectory start; move there first or pass approach=True")
-    m = len(q)
     ticks = np.full(m, np.nan)
     q_meas = np.full((m, n), np.nan)
+    q_sent = np.full((m, n), np.nan)
     wrench = np.full((m, 6), np.nan)
     stop: Optional[SafetyStop] = None
     clock = adapter.clock
     k_done = 0
+    k_trip: Optional[int] = None
     # Real-time hygiene for the whole streamed part (approach included), after a full
     # collection now, while nothing streams yet.
     gc.collect()
@@ -122,13 +161,23 @@ def dry_run(adapter: Adapter, trajectory: Any, *, approach: bool = True,
             if gap > adapter.safety.config.rest_deadband:
                 adapter.move_jp(q[0]).wait()      # a stop here propagates, as before streaming
             approached = True
+            if guard is not None and hasattr(guard, "reset"):
+                guard.reset()
             t0 = clock.now() + T
             for k in range(m):
                 clock.sleep_until(t0 + k * T)
                 ticks[k] = clock.now()
-                adapter.servo_jp(q[k])
                 q_meas[k], _ = adapter.measured_js()
                 wrench[k], _ = adapter.measured_cf()
+                if guard is None:
+                    cmd = q[k]
+                else:
+                    cmd = guard.command(k, q[k], wrench[k])
+                    if cmd is None:
+                        k_trip = k
+                        break
+                adapter.servo_jp(cmd)
+                q_sent[k] = cmd
                 k_done = k + 1
     except SafetyStop as exc:
         if not approached:
@@ -136,12 +185,16 @@ def dry_run(adapter: Adapter, trajectory: Any, *, approach: bool = True,
         stop = exc
     finally:
         try:
-            adapter.hold()
+            if k_trip is not None and stop is None:
+                adapter.safety.idle()  # the stream ended: the arm settles on its last setpoint
+            else:
+                adapter.hold()
         except Exception:  # noqa: BLE001 - the arm must be left held whatever failed
             pass
     if stop is not None and raise_on_stop:
         raise stop
-    ticks, q_meas, wrench, q_cmd = ticks[:k_done], q_meas[:k_done], wrench[:k_done], q[:k_done]
+    ticks, q_meas, wrench = ticks[:k_done], q_meas[:k_done], wrench[:k_done]
+    q_cmd, q_plan = q_sent[:k_done], q[:k_done]
     periods = np.diff(ticks)
     err = np.abs(periods - T) if periods.size else np.zeros(1)
     tip_meas = np.array([adapter.robot.fk(x)[:3, 3] for x in q_meas]).reshape(-1, 3)
@@ -157,4 +210,5 @@ def dry_run(adapter: Adapter, trajectory: Any, *, approach: bool = True,
         max_tip_error=float(np.max(np.linalg.norm(tip_meas - tip_cmd, axis=1))) if k_done else 0.0,
         max_force=float(np.max(np.linalg.norm(wrench[:, :3], axis=1))) if k_done else 0.0,
         completed=stop is None and k_done == m, stop=stop,
-        t=ticks, q_cmd=q_cmd, q=q_meas, wrench=wrench, tip=tip_meas)
+        guard_tripped=k_trip is not None, k_trip=k_trip,
+        t=ticks, q_cmd=q_cmd, q_plan=q_plan, q=q_meas, wrench=wrench, tip=tip_meas)

@@ -71,6 +71,25 @@ def press_config(arm, depth: float) -> np.ndarray:
     return ik_position(r, r.q_home, p)
 
 
+class PatchTissue:
+    """Host stiffness `k0` (N/m) with a stiffer patch `k1`: a disc of centre `c` (chart, m)
+    and radius `rad` (m) at k1, blending to k0 over `ramp` (m) with a smoothstep, so that the
+    force along a path rises over a distance, not in one tick."""
+
+    def __init__(self, k0: float, k1: float, c: np.ndarray, rad: float, ramp: float) -> None:
+        self.k0, self.k1, self.c = float(k0), float(k1), np.asarray(c, float)
+        self.rad, self.ramp = float(rad), float(ramp)
+
+    def blend(self, uv: np.ndarray) -> np.ndarray:
+        """0 on the host, 1 on the patch's plateau."""
+        d = np.linalg.norm(np.atleast_2d(uv) - self.c, axis=1)
+        s = np.clip((self.rad + self.ramp - d) / self.ramp, 0.0, 1.0)
+        return s * s * (3.0 - 2.0 * s)
+
+    def stiffness_at(self, uv: np.ndarray) -> np.ndarray:
+        return self.k0 + (self.k1 - self.k0) * self.blend(uv)
+
+
 def count_commands(arm) -> list:
     """Clock times of every command the (innermost) backend receives from now on: wraps
     its send_joint_command (through a FaultInjector, the one it forwards to)."""
@@ -84,3 +103,29 @@ def count_commands(arm) -> list:
         send(q)
     inner.send_joint_command = counting
     return times
+
+
+def press_trajectory(arm, depth: float, speed: float, approach_height: float = 0.01):
+    """A straight press along the normal at the chart centre at tip speed `speed` (m/s), down
+    to `depth` (m) and back: robots.lift_path on one chart point (phases approach, retract)."""
+    from robots import lift_path
+    surf = arm.scene.surface
+    uv = np.array(surf.extent) / 2
+    return lift_path(arm.robot, arm.scene, uv[None], depth=depth,
+                     approach_height=approach_height, speed=speed, approach_speed=speed)
+
+
+def normal_forces(arm, seconds: float) -> np.ndarray:
+    """Measured force along the outward normal (N) once a period for `seconds` (the arm
+    is not commanded)."""
+    surf = arm.scene.surface
+    out = []
+    t_next = arm.clock.now()
+    for _ in range(int(round(seconds / arm.period))):
+        t_next += arm.period
+        arm.clock.sleep_until(t_next)
+        w, _ = arm.measured_cf()
+        T, _ = arm.measured_cp()
+        uv, _ = surf.project(T[:3, 3][None])
+        out.append(float(w[:3] @ surf.normal(uv)[0]))
+    return np.array(out)
