@@ -12,7 +12,9 @@ Beside the jitter (which other load on the machine moves), the CPU cost of one t
 measured directly: the loop body of the dry run (servo_jp, measured_js, measured_cf, one
 simulated control tick with the safety monitor and the log) on a simulated clock, so
 nothing waits; the median over the ticks of the servo thread's CPU time, and the log
-writer thread's CPU time per tick (the two share the interpreter lock).
+writer thread's CPU time per tick (the two share the interpreter lock). The per-tick
+cost of the tick guards (hw_interfaces.guards: ForceGuard, DepthAdmittance with a nonzero
+offset) is timed apart with timeit on the same trajectory (best of 5).
 
     .venv/bin/python benchmarks/servo_loop.py [--quick] [--runs N] [--seconds S]
 """
@@ -32,7 +34,8 @@ from types import SimpleNamespace  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from hw_interfaces import HardwareError, SimClock, WallClock, connect, dry_run  # noqa: E402
+from hw_interfaces import (DepthAdmittance, ForceGuard, HardwareError, SimClock,  # noqa: E402
+                           WallClock, connect, dry_run)
 from hw_interfaces.clock import request_realtime_priority  # noqa: E402
 from hw_interfaces.dryrun import resample  # noqa: E402
 
@@ -122,6 +125,36 @@ def tick_cost(platform: str, traj, log_dir: str, n_max: int = 3000) -> tuple[flo
     return float(np.median(cpu)), writer
 
 
+def guard_cost(platform: str, traj, n: int = 20000) -> tuple[float, float]:
+    """(ForceGuard.command s, DepthAdmittance.command s) per tick, best of 5 timeit runs
+    over the trajectory's ticks, the force above the admittance's target (offset > 0)."""
+    import timeit
+    arm = connect(platform)
+    try:
+        r, T = arm.robot, arm.period
+        q = traj.q[: min(len(traj.q), 2000)]
+        nrm = np.tile(-r.fk(q[0])[:3, 2], (len(q), 1))
+    finally:
+        arm.close()
+    fg = ForceGuard(nrm, 1e9, active=np.ones(len(q), bool))
+    adm = DepthAdmittance(r, q, nrm, 1.0, max_offset=0.002, max_rate=0.002, period=T)
+    w = np.r_[1.5 * nrm[0], 0.0, 0.0, 0.0]
+    m = len(q)
+
+    def run_fg():
+        for k in range(m):
+            fg.command(k, q[k], w)
+
+    def run_adm():
+        adm.reset()
+        for k in range(m):
+            adm.command(k, q[k], w)
+    reps = max(1, n // m)
+    t_fg = min(timeit.repeat(run_fg, number=reps, repeat=5)) / (reps * m)
+    t_adm = min(timeit.repeat(run_adm, number=reps, repeat=5)) / (reps * m)
+    return t_fg, t_adm
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="short smoke run")
@@ -145,6 +178,7 @@ def main() -> None:
                 anchor.append(one_run(platform, traj, WallClock(spin_margin=0.0,
                                                                 max_sleep=math.inf), d))
             tick_cpu, log_cpu = tick_cost(platform, traj, d)
+            fg_cpu, adm_cpu = guard_cost(platform, traj)
             n_failed = sum(x is None for x in ours)
             ours = [x for x in ours if x is not None]
             anchor = [x for x in anchor if x is not None]
@@ -165,6 +199,7 @@ def main() -> None:
             fig["completed"] = all(x.ok for x in ours) and n_failed == 0
             fig["trajectory"] = src
             fig["tick_cpu"], fig["log_cpu"] = tick_cpu, log_cpu
+            fig["force_guard_cpu"], fig["admittance_cpu"] = fg_cpu, adm_cpu
             fig["pass"] = bool(fig["completed"]
                                and abs(fig["achieved_rate"] / fig["nominal_rate"] - 1) < 0.01
                                and fig["period_error_p99"] < 5e-4)
@@ -175,7 +210,8 @@ def main() -> None:
                   f"{fig['period_error_p50'] * 1e6:6.1f} us, p99 {fig['period_error_p99'] * 1e6:6.1f} us, "
                   f"max {fig['period_error_max'] * 1e6:7.1f} us | anchor (sleep only) p99 "
                   f"{fig['anchor_period_error_p99'] * 1e6:6.1f} us, ratio {fig['ratio']:.1f} | "
-                  f"tick CPU {tick_cpu * 1e6:5.1f} us + log writer {log_cpu * 1e6:5.1f} us | "
+                  f"tick CPU {tick_cpu * 1e6:5.1f} us + log writer {log_cpu * 1e6:5.1f} us "
+                  f"(guards: force {fg_cpu * 1e6:.2f} us, admittance {adm_cpu * 1e6:.2f} us) | "
                   f"tracking {fig['max_tracking_error']:.2e}, tip {fig['max_tip_error'] * 1e3:.3f} mm, "
                   f"force {fig['max_force']:.2f} N [{src}] {'PASS' if fig['pass'] else 'FAIL'}")
     worst = max(out.values(), key=lambda f: f["period_error_p99"])
@@ -189,6 +225,8 @@ def main() -> None:
                           "p99_s": f["period_error_p99"], "max_s": f["period_error_max"],
                           "anchor_p99_s": f["anchor_period_error_p99"],
                           "tick_cpu_s": f.get("tick_cpu"), "log_cpu_s": f.get("log_cpu"),
+                          "force_guard_cpu_s": f.get("force_guard_cpu"),
+                          "admittance_cpu_s": f.get("admittance_cpu"),
                           "pass": f["pass"]}
                       for p, f in out.items()}}))
 
