@@ -19,7 +19,7 @@ from robots.errors import RobotError
 
 from ..errors import PalpationError
 from .replay import render_replay, replay_summary
-from .session import run_session
+from .session import SessionInterrupted, run_session
 from .settings import Settings
 from .study import register as _register_study
 from .viewer import write_scene_html
@@ -138,6 +138,9 @@ def main(argv: list[str] | None = None) -> int:
         msg = " ".join(str(e).split())
         print(f"palpate {args.command}: error: {msg}", file=sys.stderr)
         return 2
+    except SessionInterrupted as e:
+        print(f"palpate {args.command}: interrupted; what was measured is in {e.result.run_dir}", file=sys.stderr)
+        return 130
     except KeyboardInterrupt:
         print(f"palpate {args.command}: interrupted", file=sys.stderr)
         return 130

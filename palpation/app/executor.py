@@ -2,25 +2,34 @@
 
 A probe or a plan arrives in the phantom chart (m). It is mapped to the scene chart
 (uv_scene = uv / scale, see `palpation.app.session`), lifted to a timed joint
-trajectory (`robots.lift_path`): a discrete probe is approach -> press to `depth`
--> retract over one point, a continuous plan is the planner's dense path pressed at
-`depth` (approach and retract by the indentation only, so the tip stays on the
-surface between plans). It is then streamed through the adapter (`hw_interfaces`,
+trajectory (`robots.lift_path`) and streamed through the adapter (`hw_interfaces`,
 any backend) at the servo rate on the adapter's clock.
 
-Stiffness comes from what the robot MEASURED: the indentation is r - height of the
-measured tip centre above the surface (r = tip radius) and the force is the
-calibrated `measured_cf` along the surface normal. A discrete press gives the
-least-squares line through force against indentation
-(:func:`palpation.sensing.estimate_stiffness`); a continuous measurement is the
+Guarded probe (discrete): approach from `approach_height`, press along the surface
+normal towards `depth_limit` at `press_speed`, until the measured normal force reaches
+`force_target` (a `hw_interfaces.guards.ForceGuard`: the stream ends, the arm holds)
+or the depth limit, whichever comes first; then a planned retraction up the tool axis
+(`robots.lift_retract`). Stiffness: the least-squares line through force against
+indentation over the loading curve (:func:`palpation.sensing.stiffness_fit`, with its
+standard error), the indentation being r - height of the MEASURED tip centre above the
+surface (r = tip radius) and the force the calibrated `measured_cf` along the normal.
+`press_speed` is sized so that the guard's bound (docs/hardware.md, "Force guard and
+recovery") keeps the force under the cap for tissue up to `k_max` N/m.
+
+Continuous: the planner's dense path pressed at `depth` (approach and retract by the
+indentation only, so the tip stays on the surface between plans), with a depth
+admittance (`hw_interfaces.guards.DepthAdmittance`, 0.1 (m/s)/N) that eases the tip
+off along the normal where the force exceeds `force_target`. A measurement is the
 zero-intercept slope sum(delta f) / sum(delta^2) over `window` seconds of contact
 around the tick where the executed path reaches the planner's sample (matched by arc
-length), the indentation being nearly constant there. Points are reported where the
-tip measured them, times on the adapter's clock since the executor was made.
+length). Points are reported where the tip measured them, times on the adapter's clock.
 
-A plan the IK cannot lift is reported "unreachable" (nothing moved); a safety stop
-ends the action ("stopped"), the arm is re-enabled, and after `max_stops` stops the
-session is ended (SessionError).
+Stops: a plan the IK cannot lift is "unreachable" (nothing moved). A safety stop ends
+the action, never the search: the arm is re-armed (`enable()`, into recovery while
+the force is still over the cap), retracts up the tool axis by a planned, checked
+trajectory, and the action is reported "stopped" with what it measured before the
+stop. When re-arming or the retraction fails, or after `max_stops` stops, the action
+is "aborted": the loop ends, the search keeps its data.
 """
 from __future__ import annotations
 
@@ -30,13 +39,14 @@ from typing import Any, Optional
 import numpy as np
 
 from hw_interfaces import dry_run
-from hw_interfaces.errors import SafetyStop
-from robots import lift_path
+from hw_interfaces.errors import HardwareError, SafetyStop
+from hw_interfaces.guards import DepthAdmittance, ForceGuard
+from robots import lift_path, lift_retract
 from robots.errors import RobotError
 
 from ..errors import PalpationError
 from ..executor import Measurements
-from ..sensing import estimate_stiffness
+from ..sensing import stiffness_fit
 from ..trajectory import PlannedPath
 
 __all__ = ["RobotExecutor", "ExecutorSettings", "SessionError"]
@@ -50,22 +60,43 @@ class SessionError(PalpationError):
 class ExecutorSettings:
     """How a robot carries out the loop's actions. Lengths m, speeds m/s, times s, forces N.
 
-    depth: indentation. probe_speed: approach and retract speed of a probe.
-    palpation_speed: tip speed along the organ on a continuous plan.
-    approach_height: height above the surface where a probe starts and ends.
-    window: averaging window of one continuous measurement. force_threshold: contact
-    threshold of the stiffness fit. position_sd: sd of a measured point (the GP's
-    input noise). max_stops: safety stops after which the session ends.
+    depth: indentation of continuous palpation (and of an unguarded probe).
+    depth_limit: the deepest a guarded probe presses. force_target: the guard's target
+    (a probe stops there, a path eases off above it). guarded: False is the fixed-depth
+    probe (press to `depth`, no guard), kept as the reference of the guarded one.
+    probe_speed: approach and retract of a probe. press_speed: the guarded press.
+    palpation_speed: tip speed along the organ on a continuous plan. admittance: (m/s)/N
+    of the depth admittance. approach_height: above the surface, where a probe starts
+    and ends and how far a recovery retracts. window: averaging window of one continuous
+    measurement. force_threshold: contact threshold of the stiffness fit. position_sd:
+    sd of a measured point (the GP's input noise). max_stops: safety stops after which
+    the search ends.
     """
 
     depth: float
+    depth_limit: float
+    force_target: float
     probe_speed: float
+    press_speed: float
     palpation_speed: float
+    guarded: bool = True
+    admittance: float = 0.1
     approach_height: float = 0.005
     window: float = 0.3
     force_threshold: float = 0.08
     position_sd: float = 1e-4
-    max_stops: int = 3
+    max_stops: int = 10
+
+
+def press_speed(force_cap: float, force_target: float, k_max: float, period: float, lag: float,
+                sensor_sd: float, v_max: float) -> float:
+    """The fastest press (m/s, at most v_max) for which the guard's bound
+    f_target + k_max v (period + lag) + 4 sensor_sd stays at or under the force cap."""
+    room = force_cap - force_target - 4.0 * sensor_sd
+    if room <= 0:
+        raise SessionError(f"force target {force_target:.2f} N plus 4 sd of sensor noise ({sensor_sd:.3f} N) "
+                           f"leaves no room under the cap {force_cap:.2f} N; lower the target")
+    return float(min(v_max, room / (k_max * (period + lag))))
 
 
 class RobotExecutor:
@@ -87,6 +118,7 @@ class RobotExecutor:
         self.tip_chunks: list[np.ndarray] = []    # measured tip centres in contact (base)
         self.transfer_q: list[np.ndarray] = []    # move_jp setpoints between trajectories
         self.stops: list[str] = []
+        self.fit_se: list[float] = []             # standard errors of the probes' stiffness fits (N/m)
         self.missed = 0
 
     @property
@@ -98,37 +130,51 @@ class RobotExecutor:
     def probe(self, point: np.ndarray) -> Measurements:
         uv_scene = np.asarray(point, dtype=float).reshape(2) / self.scale
         s = self.settings
+        depth = s.depth_limit if s.guarded else s.depth
         try:
-            traj = lift_path(self.robot, self.scene, uv_scene[None], depth=s.depth,
-                             approach_height=s.approach_height, speed=s.probe_speed, q0=self.q)
+            traj = _trim_final_rest(lift_path(
+                self.robot, self.scene, uv_scene[None], depth=depth, approach_height=s.approach_height,
+                speed=s.probe_speed, approach_speed=s.press_speed if s.guarded else s.probe_speed, q0=self.q))
         except RobotError as e:
             return Measurements.empty(self.time, "unreachable", str(e))
-        rep, stop = self._execute(traj)
-        if rep is None:
-            return Measurements.empty(self.time, "stopped", stop)
+        guard = None
+        if s.guarded:
+            n = self.scene.surface.normal(uv_scene[None])[0]
+            guard = ForceGuard(n, s.force_target, active=traj.mask("approach"))
+        rep, status, reason = self._execute(traj, guard)
+        if status == "ok" and rep.guard_tripped:
+            status, reason = self._retract(s.approach_height + depth)
+        if rep is None or rep.n_ticks == 0:
+            return Measurements.empty(self.time, status if status != "ok" else "missed", reason)
         uv, delta, f_n = self._contact(rep.tip, rep.wrench)
-        c = delta > 0
+        i = int(np.argmax(delta))
+        load = np.arange(len(delta)) <= i          # the loading curve: up to the deepest sample
+        c = load & (delta > 0)
         if c.sum() < 3:
             self.missed += 1
-            return Measurements.empty(self.time, "missed", "no contact during the press")
-        k = estimate_stiffness(delta[c], f_n[c], s.force_threshold)
-        i = int(np.argmax(np.where(c, delta, -np.inf)))
-        self.q = rep.q[-1]
+            return Measurements.empty(self.time, status if status != "ok" else "missed",
+                                      reason or "no contact during the press")
+        k, se = stiffness_fit(delta[c], f_n[c], s.force_threshold)
+        self.fit_se.append(se)
         return Measurements(uv[i][None] * self.scale, np.array([k / self.stiffness_scale]),
-                            np.array([s.position_sd]), np.array([rep.t[i] - self._t0]), self._duration(rep))
+                            np.array([s.position_sd]), np.array([rep.t[i] - self._t0]),
+                            self._duration(rep), status, reason)
 
     def palpate(self, plan: PlannedPath) -> Measurements:
         s = self.settings
         surf = self.scene.surface
         path = np.clip(plan.dense / self.scale, 0.0, surf.extent)
         try:
-            traj = lift_path(self.robot, self.scene, path, depth=s.depth, approach_height=0.0,
-                             speed=s.palpation_speed, q0=self.q)
-        except RobotError as e:
+            traj = _trim_final_rest(lift_path(self.robot, self.scene, path, depth=s.depth, approach_height=0.0,
+                                              speed=s.palpation_speed, q0=self.q))
+            guard = DepthAdmittance(self.robot, traj.q, surf.normal(np.clip(traj.uv, 0.0, surf.extent)),
+                                    s.force_target, s.admittance, max_offset=s.depth,
+                                    max_rate=s.palpation_speed)
+        except (RobotError, HardwareError) as e:
             return Measurements.empty(self.time, "unreachable", str(e))
-        rep, stop = self._execute(traj)
-        if rep is None:
-            return Measurements.empty(self.time, "stopped", stop)
+        rep, status, reason = self._execute(traj, guard)
+        if rep is None or rep.n_ticks == 0:
+            return Measurements.empty(self.time, status, reason)
         # planned chart point and phase of each executed tick (tick k <-> traj time t0 + k T)
         tt = traj.t[0] + np.arange(rep.n_ticks) * self.arm.period
         phase = np.interp(tt, traj.t, traj.phase.astype(float))
@@ -142,7 +188,9 @@ class RobotExecutor:
         pts, vals, ts = [], [], []
         idx_on = np.flatnonzero(on)
         for sv in s_samp:
-            j = idx_on[min(np.searchsorted(s_tick[idx_on], sv - 1e-12), len(idx_on) - 1)] if idx_on.size else 0
+            if not idx_on.size or sv > s_tick[idx_on[-1]] + 1e-9 and not rep.completed:
+                break                                  # the stream ended (a stop) before this sample
+            j = idx_on[min(np.searchsorted(s_tick[idx_on], sv - 1e-12), len(idx_on) - 1)]
             w = on & (np.abs(tt - tt[j]) <= half) & (delta > 0)
             if w.sum() < 2:
                 self.missed += 1
@@ -151,10 +199,9 @@ class RobotExecutor:
             pts.append(uv[w].mean(axis=0) * self.scale)
             vals.append(float(d @ f / (d @ d)) / self.stiffness_scale)
             ts.append(rep.t[j] - self._t0)
-        self.q = rep.q[-1]
         n = len(vals)
         return Measurements(np.array(pts).reshape(n, 2), np.array(vals), np.full(n, s.position_sd),
-                            np.array(ts), self._duration(rep))
+                            np.array(ts), self._duration(rep), status, reason)
 
     # -- execution
     def _duration(self, rep: Any) -> float:
@@ -169,35 +216,55 @@ class RobotExecutor:
         inside = np.asarray(surf.contains(uv, tol=0.0))
         return uv, np.where(inside, delta, -1.0), f_n
 
-    def _execute(self, traj: Any) -> tuple[Optional[Any], str]:
-        """Move to the trajectory's start (move_jp), stream it, keep the data.
-        Returns (DryRunReport, "") or (None, cause) after a safety stop (the arm re-enabled)."""
+    def _execute(self, traj: Any, guard: Any = None) -> tuple[Optional[Any], str, str]:
+        """Move to the trajectory's start (move_jp), stream it (with `guard`), keep the data.
+        Returns (DryRunReport or None, status, reason): "ok", or after a safety stop the
+        recovery's "stopped" / "aborted" (the report then holds what ran before the stop)."""
         arm = self.arm
-        traj = _trim_final_rest(traj)
+        rep = None
         try:
             q_now, _ = arm.setpoint_js()
             if np.max(np.abs(q_now - traj.q[0])) > arm.safety.config.rest_deadband:
                 h = arm.move_jp(traj.q[0])
                 self.transfer_q.append(h.setpoints[::10])
                 h.wait()
-            rep = dry_run(arm, traj)
+            rep = dry_run(arm, traj, guard=guard)
         except SafetyStop as e:
-            cause = str(getattr(e, "cause", "safety"))
-            self._stop(cause)
-            return None, cause
+            return None, *self._recover(str(getattr(e, "cause", "safety")))
+        self._keep(rep)
+        if rep.n_ticks:
+            self.q = np.array(rep.q_cmd[-1])
+        if rep.stop is not None:
+            return rep, *self._recover(str(rep.stop.cause))
+        return rep, "ok", ""
+
+    def _recover(self, cause: str) -> tuple[str, str]:
+        """After a safety stop: re-arm, retract up the tool axis by a planned trajectory."""
+        self.stops.append(cause)
+        if len(self.stops) > self.settings.max_stops:
+            return "aborted", (f"{len(self.stops)} safety stops (last: {cause}); the search ends: check "
+                               "the depth, speed and force cap settings")
+        try:
+            self.arm.clock.sleep(0.2)
+            self.arm.enable()
+        except HardwareError as e:
+            return "aborted", f"safety stop ({cause}) and re-arming failed: {e}; the arm holds"
+        status, reason = self._retract(self.settings.approach_height)
+        return ("stopped", f"safety stop: {cause}; retracted and re-armed") if status == "ok" else (status, reason)
+
+    def _retract(self, height: float) -> tuple[str, str]:
+        """A planned retraction of `height` (m) up the tool axis from the held setpoint."""
+        try:
+            q_hold, _ = self.arm.setpoint_js()
+            tr = lift_retract(self.robot, self.scene, q_hold, height=height, speed=self.settings.probe_speed)
+            rep = dry_run(self.arm, tr)
+        except (RobotError, HardwareError) as e:
+            return "aborted", f"no safe retraction ({' '.join(str(e).split())}); the arm holds where it stopped"
         self._keep(rep)
         if rep.stop is not None:
-            self._stop(rep.stop.cause)
-            return None, str(rep.stop.cause)
-        return rep, ""
-
-    def _stop(self, cause: str) -> None:
-        self.stops.append(cause)
-        if len(self.stops) >= self.settings.max_stops:
-            raise SessionError(f"{len(self.stops)} safety stops ({', '.join(self.stops)}): the loop is "
-                               "stopped; check the depth, speed and force cap settings")
-        self.arm.clock.sleep(0.5)
-        self.arm.enable()
+            return "aborted", f"the retraction was stopped too ({rep.stop.cause}); the arm holds"
+        self.q = np.array(rep.q_cmd[-1])
+        return "ok", ""
 
     def _keep(self, rep: Any) -> None:
         if rep.n_ticks == 0:

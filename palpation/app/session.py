@@ -59,6 +59,8 @@ import numpy as np
 from tqdm import tqdm
 
 from hw_interfaces import connect
+from hw_interfaces.errors import HardwareError
+from hw_interfaces.faults import FaultConfig
 from robots import FlatSurface, Scene, load_robot
 from robots.reachability import probe_reachability
 
@@ -66,11 +68,12 @@ from ..errors import ConfigError, InfeasiblePlanError
 from ..loop import SearchState, run_loop
 from ..phantom import BUNDLED, Phantom
 from ..search import SearchResult, prepare_search, search_result
-from .executor import ExecutorSettings, RobotExecutor, SessionError
+from .executor import ExecutorSettings, RobotExecutor, SessionError, press_speed
 from .reachability import reach_mask
+from .report import new_run_dir, write_session
 from .settings import SESSION_PLANNER, Settings
 
-__all__ = ["SessionError", "SessionResult", "ScaledTissue", "run_session", "load_phantom",
+__all__ = ["SessionError", "SessionInterrupted", "SessionResult", "ScaledTissue", "run_session", "load_phantom",
            "build_scene", "default_depth"]
 
 #: Search defaults of a robot session: GP noise sd (relative units) for measured values.
@@ -87,6 +90,15 @@ class ScaledTissue:
 
     def stiffness_at(self, uv: np.ndarray) -> np.ndarray:
         return self.phantom.stiffness_at(np.atleast_2d(uv) * self.scale)
+
+
+class SessionInterrupted(KeyboardInterrupt):
+    """Ctrl-C during a session: the run directory was written with what was measured
+    (`result`), then the interrupt goes on."""
+
+    def __init__(self, result: "SessionResult") -> None:
+        super().__init__(f"interrupted; what was measured is in {result.run_dir}")
+        self.result = result
 
 
 @dataclass
@@ -113,7 +125,8 @@ class SessionResult:
                 f"{s['duration_s']:.0f} s robot time ({s['wall_time_s']:.0f} s here)\n"
                 f"max force {s['max_force_N']:.2f} N (cap {s['force_cap_N']:.0f} N), depth "
                 f"{s['depth_m'] * 1e3:.2f} mm, safety events: {s['n_safety_events']}, joint-limit "
-                f"violations: {s['joint_limit_violations']}, collision violations: {s['collision_violations']}")
+                f"violations: {s['joint_limit_violations']}, collision violations: {s['collision_violations']}"
+                + (f"\nthe search ended early: {s['ended_early']}" if s.get("ended_early") else ""))
 
 
 # ---------------------------------------------------------------------- set-up
@@ -159,12 +172,14 @@ def build_scene(robot, phantom_extent: tuple[float, float], organ_offset=(0.0, 0
 # ---------------------------------------------------------------------- the loop
 def run_session(settings: Settings | None = None, phantom: Phantom | None = None,
                 out: str | Path | None = None, progress: bool = False,
-                callback: Callable[[SearchState], None] | None = None, **kw: Any) -> SessionResult:
+                callback: Callable[[SearchState], None] | None = None,
+                faults: FaultConfig | None = None, **kw: Any) -> SessionResult:
     """Run the closed loop (module docstring) and, if `out` is given, write the run
     directory out/<id>/ (palpation.app.report.write_session).
 
     settings: a Settings, or keyword settings (robot=, algorithm=, mode=, budget=, ...).
-    phantom: the phantom to touch (default: settings.phantom).
+    phantom: the phantom to touch (default: settings.phantom). faults: inject faults
+    between the safety layer and the backend (hw_interfaces.FaultConfig; a drill).
     Raises SessionError (out of reach, repeated safety stops), ConfigError (settings),
     robots / hw_interfaces errors for model or hardware faults.
     """
@@ -195,22 +210,21 @@ def run_session(settings: Settings | None = None, phantom: Phantom | None = None
     state, start = prepare_search(ph, settings.algorithm, settings.mode, settings.budget, settings.seed, **opts)
     allowed = None if mask is None or settings.mode == "continuous" \
         else mask.signed_distance(state.belief.grid.points) > 0
-    ex_settings = ExecutorSettings(
-        depth=depth, probe_speed=settings.speed or robot.probe_speed,
-        palpation_speed=settings.speed or robot.palpation_speed, approach_height=settings.approach_height,
-        window=settings.window, force_threshold=settings.force_threshold, position_sd=state.position_sd)
     run_dir = None
     if out is not None:
-        from .report import new_run_dir
         run_dir = new_run_dir(out, f"{robot.name}-{settings.algorithm}-{settings.mode}")
     log = None if run_dir is None else run_dir / "log.mcap"
+    ended, interrupted = None, False
     with connect(robot.name, backend=settings.backend, tissue=ScaledTissue(ph, scale), scene=scene,
-                 robot=robot, seed=settings.seed, log=log) as arm:
-        ex = RobotExecutor(arm, robot, scene, scale, ph.stiffness_scale, ex_settings)
+                 robot=robot, seed=settings.seed, log=log, faults=faults) as arm:
+        ex = RobotExecutor(arm, robot, scene, scale, ph.stiffness_scale,
+                           executor_settings(settings, robot, arm, depth, state.position_sd))
         try:
             run_loop(state, ex, start, allowed)
-        except InfeasiblePlanError as e:
-            raise SessionError(str(e)) from None
+        except (InfeasiblePlanError, SessionError, HardwareError) as e:
+            ended = f"{type(e).__name__}: {' '.join(str(e).split())}"     # the search ends; its data stays
+        except KeyboardInterrupt:
+            ended, interrupted = "interrupted by the user (Ctrl-C)", True
         finally:
             robot_time = ex.time
             sim_time = arm.clock.now()
@@ -220,17 +234,22 @@ def run_session(settings: Settings | None = None, phantom: Phantom | None = None
     res = search_result(state, robot_time, path=path)
     viol = ex.violations()
     on_organ = [np.linalg.norm(np.diff(p, axis=0), axis=1).sum() for p in ex.path_chunks if len(p) > 1]
+    last = (lambda a: float(a[-1]) if len(a) else 0.0)
     summary = {
         "robot": robot.name, "backend": settings.backend, "algorithm": settings.algorithm,
         "mode": settings.mode, "phantom": ph.name, "measurements": int(state.n),
-        "recall": float(res.recall[-1]), "precision": float(res.precision[-1]), "f1": float(res.f1),
+        "recall": last(res.recall), "precision": last(res.precision), "f1": float(res.f1),
         "true_regions": int(res.truth.sum()), "found_regions": int(res.found.sum()),
         "path_length_m": float(np.sum(on_organ)) if settings.mode == "continuous" else 0.0,
         "chart_scale": scale, "depth_m": depth, "duration_s": float(sim_time),
         "wall_time_s": float(time.perf_counter() - wall0),
         "max_force_N": max_force, "force_cap_N": float(robot.force_cap),
         "safety_events": events, "n_safety_events": len(events),
-        "reachable_fraction": reach.fraction, "missed_measurements": ex.missed, **viol,
+        "failed_actions": [{"t_s": t, "status": st, "reason": r} for t, st, r in state.events],
+        "ended_early": ended,
+        "reachable_fraction": reach.fraction, "missed_measurements": ex.missed,
+        "stops": list(ex.stops), "fit_se_median_N_per_m": float(np.median(ex.fit_se)) if ex.fit_se else None,
+        **viol,
     }
     executed = {
         "t": np.concatenate(ex.t_chunks) if ex.t_chunks else np.zeros(0),
@@ -241,9 +260,28 @@ def run_session(settings: Settings | None = None, phantom: Phantom | None = None
     }
     result = SessionResult(res, summary, settings, executed, reach.ok, scale, run_dir)
     if run_dir is not None:
-        from .report import write_session
         result.files = write_session(result, ph, robot, scene, run_dir)
+    if interrupted:
+        raise SessionInterrupted(result)
     return result
+
+
+def executor_settings(settings: Settings, robot: Any, arm: Any, depth: float,
+                      position_sd: float) -> ExecutorSettings:
+    """How the robot carries out the actions: speeds from the robot model (or
+    settings.speed), the guard's target and press speed from the force cap, the
+    platform's response (servo period, delay and lag, force-sensor noise) and the
+    stiffest tissue it is sized for (settings.k_max)."""
+    sim = arm.spec.sim
+    target = settings.force_target * robot.force_cap
+    probe = settings.speed or robot.probe_speed
+    return ExecutorSettings(
+        depth=depth, depth_limit=robot.max_depth, force_target=target, probe_speed=probe,
+        press_speed=press_speed(robot.force_cap, target, settings.k_max, arm.period,
+                                sim.delay_periods * arm.period + sim.tau, sim.ft_noise_sd, probe),
+        palpation_speed=settings.speed or robot.palpation_speed, guarded=settings.guarded,
+        approach_height=settings.approach_height, window=settings.window,
+        force_threshold=settings.force_threshold, position_sd=position_sd)
 
 
 def _callbacks(*cbs: Optional[Callable]) -> Callable:

@@ -80,6 +80,11 @@ class Settings:
     approach_height: height (m) above the surface where a probe or a plan starts / ends.
     window: averaging window (s) of one continuous measurement.
     force_threshold: contact threshold (N) of the stiffness estimate.
+    guarded: discrete probes press under a force guard (until force_target x the
+    robot's force cap or robot.max_depth, whichever first); False presses to `depth`.
+    force_target: the guard's target as a fraction of the force cap (a probe stops
+    there; continuous palpation eases off above it). k_max: N/m, the stiffest tissue
+    the guarded press speed is sized for (the force stays under the cap up to it).
     search, planner: the [search] and [planner] tables.
     """
 
@@ -99,6 +104,9 @@ class Settings:
     approach_height: float = 0.003
     window: float = 0.04
     force_threshold: float = 0.08
+    guarded: bool = True
+    force_target: float = 0.5
+    k_max: float = 20000.0
     search: dict = field(default_factory=dict)
     planner: dict = field(default_factory=dict)
 
@@ -130,6 +138,10 @@ class Settings:
         self.approach_height = _float("approach_height", self.approach_height, 0.0, 0.05)
         self.window = _float("window", self.window, 1e-3, 1.0)
         self.force_threshold = _float("force_threshold", self.force_threshold, 0.0, 10.0)
+        if not isinstance(self.guarded, bool):
+            raise ConfigError(f"settings key 'guarded' must be true or false, got {self.guarded!r}")
+        self.force_target = _float("force_target", self.force_target, 0.05, 0.9)
+        self.k_max = _float("k_max", self.k_max, 1.0, 1e7)
         self.organ_offset = _vector("organ_offset", self.organ_offset, 3)
         rg = _vector("reach_grid", self.reach_grid, 2)
         if any(int(n) != n or n < 2 or n > 101 for n in rg):

@@ -7,8 +7,9 @@ import pytest
 import palpation as pp
 from hw_interfaces import connect
 from hw_interfaces.sim import SimParams
-from palpation.app.executor import ExecutorSettings, RobotExecutor
-from palpation.app.session import SESSION_SEARCH, ScaledTissue, build_scene, default_depth
+from palpation.app.executor import RobotExecutor
+from palpation.app.session import SESSION_SEARCH, ScaledTissue, build_scene, default_depth, executor_settings
+from palpation.app.settings import Settings
 from palpation.loop import run_loop
 from palpation.search import prepare_search, search_result
 from robots import load_robot
@@ -30,10 +31,10 @@ def _both(mode: str, budget: int):
                 tip_radius=robot.tip_radius, planner=FAST_PLAN)
     ref = pp.run_search(ph, "aas", mode, budget, seed=4, **opts)
     state, start = prepare_search(ph, "aas", mode, budget, 4, **opts)
-    settings = ExecutorSettings(depth=depth, probe_speed=robot.probe_speed,
-                                palpation_speed=robot.palpation_speed, position_sd=0.0, window=0.04)
     with connect("ur5", backend="sim", tissue=ScaledTissue(ph, scale), scene=scene, robot=robot,
                  sim_params=PERFECT) as arm:
+        settings = executor_settings(Settings(robot="ur5"), robot, arm, depth, 0.0)   # the session's
+        assert settings.guarded
         ex = RobotExecutor(arm, robot, scene, scale, ph.stiffness_scale, settings)
         run_loop(state, ex, start)
         robot_time = ex.time

@@ -1,0 +1,49 @@
+"""A stop the search survives: a safety stop ends an action, never the search or its
+data; and what the guarded probe guarantees on every robot."""
+import json
+
+import numpy as np
+import pytest
+
+from hw_interfaces.faults import FaultConfig
+from palpation.app.session import run_session
+
+
+@pytest.mark.parametrize("mode, budget", [("discrete", 8), ("continuous", 12)])
+def test_a_force_spike_mid_search_stops_one_action_and_the_search_goes_on(tmp_path, mode, budget):
+    """Two sensor spikes of 50 N (one sample each) at 6 s and 9 s of robot time: each is a
+    ForceCapStop; the session re-arms, retracts by a planned trajectory, goes on to its
+    full budget, and the run directory is complete and names the stops."""
+    res = run_session(robot="dvrk_psm", mode=mode, budget=budget, seed=1, out=tmp_path,
+                      faults=FaultConfig(spikes=(6.0, 9.0), spike_force=50.0))
+    s = res.summary
+    assert s["measurements"] == budget and s["ended_early"] is None
+    assert len(s["stops"]) == 2 and all("force" in c.lower() for c in s["stops"])
+    assert [a["status"] for a in s["failed_actions"]].count("stopped") == 2
+    assert s["joint_limit_violations"] == 0 and s["collision_violations"] == 0
+    for name in ("summary.json", "settings.json", "recall.csv", "stiffness_map.png", "executed.npz",
+                 "scene.html", "report.html", "log.mcap"):
+        assert (res.run_dir / name).is_file(), name
+    assert json.loads((res.run_dir / "summary.json").read_text())["stops"] == s["stops"]
+
+
+def test_a_search_that_cannot_go_on_ends_cleanly_with_its_data(tmp_path):
+    """The backend stops answering at 8 s: the action fails, the search ends with what it
+    measured, the run directory is written and says why."""
+    res = run_session(robot="ur5", mode="discrete", budget=30, seed=0, out=tmp_path,
+                      faults=FaultConfig(unresponsive_after=8.0))
+    s = res.summary
+    assert 0 < s["measurements"] < 30 and s["ended_early"]
+    assert (res.run_dir / "summary.json").is_file() and (res.run_dir / "report.html").is_file()
+    assert len(res.search.values) == s["measurements"]
+
+
+@pytest.mark.parametrize("robot", ["ur5", "dvrk_psm", "irep"])
+def test_guarded_probes_keep_the_force_under_the_target_bound(robot):
+    """Every discrete probe stops at the force target (or the depth limit): the largest
+    force of the run is under the cap, within the guard's bound above the target."""
+    res = run_session(robot=robot, mode="discrete", budget=6, seed=3)
+    s = res.summary
+    assert s["measurements"] == 6 and not s["stops"]
+    assert s["max_force_N"] < s["force_cap_N"]
+    assert s["max_force_N"] <= 0.5 * s["force_cap_N"] + 0.5
