@@ -132,7 +132,7 @@ class RobotExecutor:
         s = self.settings
         depth = s.depth_limit if s.guarded else s.depth
         try:
-            traj = _trim_final_rest(lift_path(
+            traj = trim_final_rest(lift_path(
                 self.robot, self.scene, uv_scene[None], depth=depth, approach_height=s.approach_height,
                 speed=s.probe_speed, approach_speed=s.press_speed if s.guarded else s.probe_speed, q0=self.q))
         except RobotError as e:
@@ -165,7 +165,7 @@ class RobotExecutor:
         surf = self.scene.surface
         path = np.clip(plan.dense / self.scale, 0.0, surf.extent)
         try:
-            traj = _trim_final_rest(lift_path(self.robot, self.scene, path, depth=s.depth, approach_height=0.0,
+            traj = trim_final_rest(lift_path(self.robot, self.scene, path, depth=s.depth, approach_height=0.0,
                                               speed=s.palpation_speed, q0=self.q))
             guard = DepthAdmittance(self.robot, traj.q, surf.normal(np.clip(traj.uv, 0.0, surf.extent)),
                                     s.force_target, s.admittance, max_offset=s.depth,
@@ -294,7 +294,7 @@ class RobotExecutor:
                 "checked_samples": int(len(sub))}
 
 
-def _trim_final_rest(traj: Any, keep: int = 5) -> Any:
+def trim_final_rest(traj: Any, keep: int = 5) -> Any:
     """The trajectory without its trailing samples at rest (lift_path ends with up to
     ~2 s standing still at the final configuration), `keep` samples kept."""
     moving = np.flatnonzero(np.max(np.abs(traj.q - traj.q[-1]), axis=1) > 1e-12)

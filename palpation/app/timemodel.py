@@ -1,0 +1,49 @@
+"""The robot time of the loop's actions, from the same code that moves the robot.
+
+`robot_time_model(robot, scene, settings)` gives the
+:class:`~palpation.options.TimeModel` a simulated search (`run_search(...,
+time_model=...)`) uses to count a robot's time:
+
+- probe_cycle: the duration of the guarded probe's own trajectory, lifted by
+  `robots.lift_path` exactly as :class:`~palpation.app.executor.RobotExecutor` lifts it
+  (approach at the press speed from `approach_height` down to the depth limit, the
+  rest at the bottom, the retraction), trimmed as it is streamed; the press to the
+  depth limit is the longest a guarded press can take (it stops earlier on tissue stiff
+  enough to reach the force target first);
+- transfer_speed: the tip distance over the duration of the `move_jp` between two probe
+  tops 20 mm apart on the chart (`hw_interfaces.motion.plan_move`, the planner move_jp
+  runs), plus the settling it waits for;
+- palpation_speed: the executor's tip speed along the organ.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from hw_interfaces.motion import plan_move
+from robots import lift_path
+
+from ..options import TimeModel
+from .executor import ExecutorSettings, trim_final_rest
+
+__all__ = ["robot_time_model"]
+
+
+def robot_time_model(robot, scene, settings: ExecutorSettings, transfer: float = 0.02) -> TimeModel:
+    """TimeModel of `robot` in `scene` carrying out actions with `settings` (module
+    docstring); `transfer`: chart distance (m, scene chart) of the sample transfer."""
+    surf = scene.surface
+    c = np.asarray(surf.extent, dtype=float) / 2.0
+    a = np.clip(c - [transfer / 2, 0.0], 0.0, surf.extent)
+    b = np.clip(c + [transfer / 2, 0.0], 0.0, surf.extent)
+    depth = settings.depth_limit if settings.guarded else settings.depth
+    speed = settings.press_speed if settings.guarded else settings.probe_speed
+    probes = [trim_final_rest(lift_path(robot, scene, p[None], depth=depth,
+                                        approach_height=settings.approach_height,
+                                        speed=settings.probe_speed, approach_speed=speed))
+              for p in (a, b)]
+    cycle = float(np.mean([p.t[-1] - p.t[0] for p in probes]))
+    period = 1.0 / robot.servo_rate
+    move = plan_move(probes[0].q[-1], probes[1].q[0], robot.v_max, robot.a_max, robot.j_max, period)
+    tip = np.linalg.norm(probes[0].tip[-1] - probes[1].tip[0])
+    return TimeModel(probe_cycle=cycle, transfer_speed=float(tip / (len(move) * period)),
+                     palpation_speed=settings.palpation_speed)

@@ -1,0 +1,29 @@
+"""The time model of a probe comes out of the code that moves the robot, and matches what
+the simulated adapter's own clock says the probes took."""
+import numpy as np
+import pytest
+
+import palpation as pp
+from hw_interfaces import connect
+from palpation.app.session import build_scene, default_depth, executor_settings, run_session
+from palpation.app.settings import Settings
+from palpation.app.timemodel import robot_time_model
+from robots import load_robot
+
+
+@pytest.mark.parametrize("robot_name", ["ur5", "dvrk_psm", "irep"])
+def test_discrete_time_model_matches_the_adapter_clock(robot_name):
+    """10 guarded probes on the bundled phantom: the model's robot time (transfers
+    between the probed points at transfer_speed plus a probe cycle each) is within 10 %
+    of the robot time the simulated adapter's clock measured (measured 2-4 %)."""
+    ph = pp.Phantom.load("2tumors")
+    robot = load_robot(robot_name)
+    scene, scale = build_scene(robot, ph.extent)
+    with connect(robot_name, backend="sim", scene=scene, robot=robot) as arm:
+        ex = executor_settings(Settings(robot=robot_name), robot, arm, default_depth(robot, ph), 1e-4)
+    tm = robot_time_model(robot, scene, ex)
+    assert tm.probe_cycle > 2 * ex.approach_height / ex.probe_speed        # down and up at least
+    res = run_session(robot=robot_name, mode="discrete", budget=10, seed=0)
+    pts = res.search.points / scale                                        # the scene chart
+    model = np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)) / tm.transfer_speed + 10 * tm.probe_cycle
+    assert model == pytest.approx(res.search.robot_time, rel=0.10)
