@@ -14,8 +14,9 @@ Time model of PhantomExecutor (:class:`~palpation.options.TimeModel`, all settab
   `transfer_speed` m/s; none before the first probe) plus `probe_cycle` s (approach,
   press, dwell, retract); its value is taken when the cycle ends;
 - a continuous plan costs its own duration (the planner's primitive timing), or, with
-  `palpation_speed` set, its arc length at that speed; each value is taken when the
-  tool passes its sample.
+  `palpation_speed` set, its arc length at that speed plus `plan_overhead` (half of it
+  before the path: the robot's rests and ramps); each value is taken when the tool
+  passes its sample.
 """
 from __future__ import annotations
 
@@ -127,6 +128,7 @@ class PhantomExecutor:
             times, duration = np.asarray(plan.times, dtype=float), plan.duration
         else:
             cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(plan.dense, axis=0), axis=1))])
-            times = np.interp(plan.times, plan.dense_times, cum) / speed
-            duration = float(cum[-1]) / speed
+            lead = 0.5 * self.time_model.plan_overhead
+            times = lead + np.interp(plan.times, plan.dense_times, cum) / speed
+            duration = float(cum[-1]) / speed + self.time_model.plan_overhead
         return self._measured(pts.copy(), vals, self._t + times, float(duration))

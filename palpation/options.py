@@ -59,14 +59,18 @@ class TimeModel:
     transfer_speed: m/s, tool speed of the lift-off / move / approach between probes.
     palpation_speed: m/s, tool speed along a continuous path; None keeps the plan's own
         timing (the planner's primitive durations: the paper's protocol).
+    plan_overhead: s a robot spends per continuous plan beyond its arc at the palpation
+        speed (at rest at both ends, speeding up and slowing down, the move between plans).
     """
 
     probe_cycle: float = 1.5
     transfer_speed: float = 0.05
     palpation_speed: Optional[float] = None
+    plan_overhead: float = 0.0
 
     def __post_init__(self) -> None:
         _number("time_model.probe_cycle", self.probe_cycle, 0.0, unit="s")
+        _number("time_model.plan_overhead", self.plan_overhead, 0.0, unit="s")
         _number("time_model.transfer_speed", self.transfer_speed, 0.0, lo_open=True, unit="m/s")
         if self.palpation_speed is not None:
             _number("time_model.palpation_speed", self.palpation_speed, 0.0, lo_open=True, unit="m/s")
@@ -130,15 +134,31 @@ class PlannerOptions:
             raise ConfigError(f"planner option 'cem' must be a CEMOptions, got {type(self.cem).__name__}")
 
     @classmethod
+    def preset(cls, name: str, **changes: Any) -> "PlannerOptions":
+        """A named preset (PLANNER_PRESETS) with `changes`: "paper" is the paper's
+        setting (5 x 1 s primitives, v <= 5 mm/s, one measurement a second: the field
+        defaults); "dense" palpates at robot speeds (v in [1, 12] mm/s, turns up to 1.5
+        rad/s, 5 x 2 s primitives) and measures 5 times a second (every 2.4 mm at 12 mm/s)."""
+        if name not in PLANNER_PRESETS:
+            raise ConfigError(f"unknown planner preset {name!r}; choose one of {sorted(PLANNER_PRESETS)}")
+        return cls.coerce({**PLANNER_PRESETS[name], **changes})
+
+    @classmethod
     def coerce(cls, v: Any) -> "PlannerOptions":
-        """A PlannerOptions from itself, None (defaults) or a dict of field names."""
+        """A PlannerOptions from itself, None (defaults: the "paper" preset), a preset
+        name, or a dict of field names (with an optional "preset" to start from)."""
         if v is None:
             return cls()
         if isinstance(v, cls):
             return v
+        if isinstance(v, str):
+            return cls.preset(v)
         if not isinstance(v, dict):
-            raise ConfigError(f"option 'planner' must be a PlannerOptions or a dict of its fields, "
-                              f"got {type(v).__name__}")
+            raise ConfigError(f"option 'planner' must be a PlannerOptions, a preset name or a dict of its "
+                              f"fields, got {type(v).__name__}")
+        if "preset" in v:
+            v = dict(v)
+            return cls.preset(v.pop("preset"), **v)
         names = {f.name for f in fields(cls)}
         unknown = sorted(set(v) - names)
         if unknown:
@@ -158,6 +178,13 @@ class PlannerOptions:
             return self.cem
         return CEMOptions(n_samples=self.n_samples, n_iterations=self.n_iterations,
                           n_components=self.n_components)
+
+
+#: named planner settings (PlannerOptions.preset)
+PLANNER_PRESETS: dict[str, dict] = {
+    "paper": {},
+    "dense": {"v_min": 1e-3, "v_max": 0.012, "w_max": 1.5, "primitive_duration": 2.0, "measure_rate": 5.0},
+}
 
 
 @dataclass(frozen=True)

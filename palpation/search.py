@@ -64,6 +64,8 @@ def prepare_search(phantom: Phantom, algorithm: str = "aas", mode: str = "discre
     if mode not in MODES:
         raise ConfigError(f"unknown mode {mode!r}; choose one of {list(MODES)}")
     budget, time_budget = check_budgets(budget, time_budget)
+    if options.get("planner") is None:     # a budget in robot time palpates at robot speeds
+        options = {**options, "planner": "paper" if time_budget is None else "dense"}
     o = SearchOptions.from_kwargs(options)
     rng = np.random.default_rng(seed)
     extent = phantom.extent
@@ -135,7 +137,10 @@ def run_search(phantom: Phantom, algorithm: str = "aas", mode: str = "discrete",
 
     Options: the fields of palpation.options.SearchOptions (SI units). `executor`
     carries out the probes and paths (default: PhantomExecutor, the simulated tissue
-    and sensor with the options' time model).
+    and sensor with the options' time model). Continuous mode plans with the "paper"
+    planner preset under a measurement budget (the paper's protocols) and the "dense"
+    one under a time budget (robot speeds, 5 measurements a second), unless `planner`
+    says otherwise.
     """
     if budget is None and time_budget is None:
         budget = 30

@@ -13,7 +13,11 @@ time_model=...)`) uses to count a robot's time:
 - transfer_speed: the tip distance over the duration of the `move_jp` between two probe
   tops 20 mm apart on the chart (`hw_interfaces.motion.plan_move`, the planner move_jp
   runs), plus the settling it waits for;
-- palpation_speed: the executor's tip speed along the organ.
+- palpation_speed: the executor's tip speed along the organ; plan_overhead: what a
+  continuous plan costs beyond its arc at that speed (at rest at both ends, speeding up
+  and slowing down, the indentation at the start and the end), from a sample plan (a
+  straight line `plan_length` long across the patch's centre) lifted and trimmed as the
+  executor does, plus the settling of the move between plans.
 """
 from __future__ import annotations
 
@@ -28,9 +32,11 @@ from .executor import ExecutorSettings, trim_final_rest
 __all__ = ["robot_time_model"]
 
 
-def robot_time_model(robot, scene, settings: ExecutorSettings, transfer: float = 0.02) -> TimeModel:
+def robot_time_model(robot, scene, settings: ExecutorSettings, transfer: float = 0.02,
+                     plan_length: float = 0.03, settle: float = 0.0) -> TimeModel:
     """TimeModel of `robot` in `scene` carrying out actions with `settings` (module
-    docstring); `transfer`: chart distance (m, scene chart) of the sample transfer."""
+    docstring); `transfer`, `plan_length`: chart distances (m, scene chart) of the sample
+    transfer and plan, clipped to the patch; `settle`: s the move between plans waits."""
     surf = scene.surface
     c = np.asarray(surf.extent, dtype=float) / 2.0
     a = np.clip(c - [transfer / 2, 0.0], 0.0, surf.extent)
@@ -45,5 +51,11 @@ def robot_time_model(robot, scene, settings: ExecutorSettings, transfer: float =
     period = 1.0 / robot.servo_rate
     move = plan_move(probes[0].q[-1], probes[1].q[0], robot.v_max, robot.a_max, robot.j_max, period)
     tip = np.linalg.norm(probes[0].tip[-1] - probes[1].tip[0])
+    half = min(plan_length, 0.8 * float(min(surf.extent))) / 2
+    line = np.linspace(c - [half, 0.0], c + [half, 0.0], 16)
+    plan = trim_final_rest(lift_path(robot, scene, line, depth=settings.depth, approach_height=0.0,
+                                     speed=settings.palpation_speed))
+    arc = 2 * half
+    overhead = float(plan.t[-1] - plan.t[0]) - arc / settings.palpation_speed + settle
     return TimeModel(probe_cycle=cycle, transfer_speed=float(tip / (len(move) * period)),
-                     palpation_speed=settings.palpation_speed)
+                     palpation_speed=settings.palpation_speed, plan_overhead=max(overhead, 0.0))

@@ -112,3 +112,29 @@ def test_replan_every_rejects_bad_values():
     with pytest.raises(ConfigError, match="replan_every"):
         pp.run_search(pp.Phantom.load("2tumors"), "aas", mode="continuous", budget=5, seed=0,
                    planner={"replan_every": 0})
+
+
+def test_planner_presets_and_the_default_by_budget_kind(phantom):
+    """"paper" is the field defaults (5 x 1 s, 1 Hz); "dense" measures 5 times a second;
+    a time budget plans with "dense" unless told otherwise, a measurement budget with "paper"."""
+    from palpation.options import PlannerOptions
+    from palpation.search import prepare_search
+
+    assert PlannerOptions.preset("paper") == PlannerOptions()
+    dense = PlannerOptions.preset("dense", n_samples=200)
+    assert dense.measure_rate == 5.0 and dense.n_samples == 200
+    assert PlannerOptions.coerce({"preset": "dense", "v_max": 0.01}).v_max == 0.01
+    with pytest.raises(ConfigError, match="preset"):
+        PlannerOptions.coerce("fastest")
+    st, _ = prepare_search(phantom, "aas", "continuous", None, 0, time_budget=30.0)
+    assert st.options.planner.measure_rate == 5.0
+    st, _ = prepare_search(phantom, "aas", "continuous", 10, 0)
+    assert st.options.planner == PlannerOptions()
+
+
+def test_time_model_plan_overhead_is_paid_once_per_plan(phantom):
+    tm = {"palpation_speed": 0.01, "probe_cycle": 1.0, "plan_overhead": 2.0}
+    res = pp.run_search(phantom, "unc", mode="continuous", budget=11, seed=0, planner=FAST, time_model=tm)
+    # start probe, then two whole plans of 5 samples: 1 s + 2 x (2 s + arc / v)
+    arcs = np.linalg.norm(np.diff(res.path, axis=0), axis=1).sum()
+    assert res.robot_time == pytest.approx(1.0 + 2 * 2.0 + arcs / 0.01, rel=1e-9)
