@@ -25,11 +25,13 @@ from .study import register as _register_study
 from .viewer import write_scene_html
 
 #: demo settings: the full loop on the simulated UR5 (about a minute here)
-DEMO = {"robot": "ur5", "algorithm": "aas", "mode": "continuous", "budget": 60}
+DEMO = {"robot": "ur5", "algorithm": "aas", "mode": "continuous", "budget": None, "time_budget": 90.0}
 
 
 def _session(settings: Settings, label: str) -> int:
-    print(f"palpate {label}: {settings.algorithm.upper()} {settings.mode}, {settings.budget} measurements, "
+    budget = " and ".join(b for b in (f"{settings.budget} measurements" if settings.budget else "",
+                                      f"{settings.time_budget:g} s of robot time" if settings.time_budget else "") if b)
+    print(f"palpate {label}: {settings.algorithm.upper()} {settings.mode}, {budget}, "
           f"{settings.robot} ({settings.backend}), phantom {settings.phantom!r}", flush=True)
     res = run_session(settings, out=settings.out, progress=True)
     print(res.describe())
@@ -39,17 +41,23 @@ def _session(settings: Settings, label: str) -> int:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    st = Settings(**{**DEMO, "seed": args.seed, "out": args.out, **({"budget": args.budget} if args.budget is not None else {})})
+    over = {k: v for k, v in (("budget", args.budget), ("time_budget", args.time_budget)) if v is not None}
+    if over:                                   # a budget given replaces the demo's
+        over.setdefault("budget", None), over.setdefault("time_budget", None)
+    st = Settings(**{**DEMO, "seed": args.seed, "out": args.out, **over})
     return _session(st, "demo")
 
 
 def _run(args: argparse.Namespace) -> int:
-    flags = {k: getattr(args, k) for k in ("robot", "algorithm", "mode", "budget", "phantom", "backend",
+    flags = {k: getattr(args, k) for k in ("robot", "algorithm", "mode", "budget", "time_budget", "phantom", "backend",
                                             "seed", "out", "depth", "speed")}
     if args.organ_offset is not None:
         flags["organ_offset"] = args.organ_offset
     st = Settings.from_toml(args.config, **flags) if args.config else \
         Settings.from_dict({}, source="flags", **flags)
+    if args.time_budget is not None and args.budget is None:   # a time budget alone: no count
+        st.budget = None
+        st.validate()
     return _session(st, "run")
 
 
@@ -83,7 +91,9 @@ def build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("demo", help="the full loop on the simulated UR5 (AAS, continuous, bundled phantom)",
                        description="The full loop on the simulated UR5: AAS, continuous palpation, the bundled "
                                    "phantom; writes runs/<id>/ and prints where.")
-    d.add_argument("--budget", type=int, default=None, help=f"measurements (default {DEMO['budget']})")
+    d.add_argument("--budget", type=int, default=None, help="measurements (default: none, a time budget)")
+    d.add_argument("--time-budget", type=float, default=None,
+                   help=f"seconds of robot time (default {DEMO['time_budget']:g})")
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("--out", default="runs", help="parent directory of the run directory (default runs)")
     d.set_defaults(func=_demo)
@@ -96,6 +106,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--algorithm", help="aas, lse, unc, ei or random (default aas)")
     r.add_argument("--mode", help="continuous or discrete (default continuous)")
     r.add_argument("--budget", type=int, help="number of measurements (default 60)")
+    r.add_argument("--time-budget", type=float, help="seconds of robot time (instead of or beside --budget)")
     r.add_argument("--phantom", metavar="NAME|FILE.csv", help="bundled phantom or CSV map x_mm,y_mm,stiffness")
     r.add_argument("--backend", help="hardware backend (default sim)")
     r.add_argument("--out", help="parent directory of the run directory (default runs)")

@@ -66,6 +66,7 @@ from robots.reachability import probe_reachability
 
 from ..errors import ConfigError, InfeasiblePlanError
 from ..loop import SearchState, run_loop
+from ..options import PLANNER_PRESETS
 from ..phantom import BUNDLED, Phantom
 from ..search import SearchResult, prepare_search, search_result
 from .executor import ExecutorSettings, RobotExecutor, SessionError, press_speed
@@ -119,10 +120,12 @@ class SessionResult:
         """Two lines a person reads: what was found, at what cost, and whether it was safe."""
         s = self.summary
         hits = round(s["recall"] * s["true_regions"])
+        t9 = s.get("time_to_recall_0.9_s")
         return (f"{s['robot']}: recall {s['recall']:.2f}, precision {s['precision']:.2f} ({hits} of "
                 f"{s['true_regions']} true regions found, {s['found_regions'] - hits} false alarm(s)) after "
                 f"{s['measurements']} measurements, path {s['path_length_m'] * 1e3:.0f} mm on the organ, "
-                f"{s['duration_s']:.0f} s robot time ({s['wall_time_s']:.0f} s here)\n"
+                f"{s['robot_time_s']:.0f} s robot time ({s['wall_time_s']:.0f} s here); recall first reached "
+                + (f"0.9 at {t9:.1f} s\n" if t9 is not None else "0.9: never\n") +
                 f"max force {s['max_force_N']:.2f} N (cap {s['force_cap_N']:.0f} N), depth "
                 f"{s['depth_m'] * 1e3:.2f} mm, safety events: {s['n_safety_events']}, joint-limit "
                 f"violations: {s['joint_limit_violations']}, collision violations: {s['collision_violations']}"
@@ -202,12 +205,15 @@ def run_session(settings: Settings | None = None, phantom: Phantom | None = None
     mask = reach_mask(reach, scale)
 
     opts = {**SESSION_SEARCH, **settings.search, "depth": depth, "tip_radius": robot.tip_radius * scale,
-            "planner": {**SESSION_PLANNER, **settings.planner}}
+            "planner": {**(SESSION_PLANNER if settings.time_budget is None else PLANNER_PRESETS["dense"]),
+                        **settings.planner}}
     if callback is not None or progress:
-        opts["callback"] = _callbacks(callback, _progress(settings.budget) if progress else None)
+        opts["callback"] = _callbacks(callback, _progress(settings.budget, settings.time_budget)
+                                      if progress else None)
     if mask is not None and settings.mode == "continuous":
         opts["obstacles"] = (mask,)
-    state, start = prepare_search(ph, settings.algorithm, settings.mode, settings.budget, settings.seed, **opts)
+    state, start = prepare_search(ph, settings.algorithm, settings.mode, settings.budget, settings.seed,
+                                  time_budget=settings.time_budget, **opts)
     allowed = None if mask is None or settings.mode == "continuous" \
         else mask.signed_distance(state.belief.grid.points) > 0
     run_dir = None
@@ -242,6 +248,8 @@ def run_session(settings: Settings | None = None, phantom: Phantom | None = None
         "true_regions": int(res.truth.sum()), "found_regions": int(res.found.sum()),
         "path_length_m": float(np.sum(on_organ)) if settings.mode == "continuous" else 0.0,
         "chart_scale": scale, "depth_m": depth, "duration_s": float(sim_time),
+        "robot_time_s": float(robot_time), "time_budget_s": settings.time_budget,
+        "time_to_recall_0.9_s": time_to_recall(res, 0.9),
         "wall_time_s": float(time.perf_counter() - wall0),
         "max_force_N": max_force, "force_cap_N": float(robot.force_cap),
         "safety_events": events, "n_safety_events": len(events),
@@ -293,15 +301,27 @@ def _callbacks(*cbs: Optional[Callable]) -> Callable:
     return cb
 
 
-def _progress(total: int) -> Callable:
-    bar = tqdm(total=total, unit="meas", leave=False, file=sys.stderr, desc="palpating")
+def _progress(budget: Optional[int], time_budget: Optional[float]) -> Callable:
+    """A progress bar in measurements, or in seconds of robot time under a time budget."""
+    timed = time_budget is not None
+    total = time_budget if timed else budget
+    bar = tqdm(total=total, unit="s" if timed else "meas", leave=False, file=sys.stderr, desc="palpating",
+               mininterval=1.0,
+               bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} {unit} [{elapsed}{postfix}]" if timed else None)
 
     def cb(state) -> None:
-        bar.update(state.n - bar.n)
+        done = min(state.t[-1], total) if timed else state.n
+        bar.update(done - bar.n)
         bar.set_postfix(recall=f"{state.recall[-1]:.2f}")
-        if state.n >= total:
+        if done >= total:
             bar.close()
     return cb
+
+
+def time_to_recall(res: SearchResult, level: float = 0.9) -> Optional[float]:
+    """Robot time (s) of the first measurement after which recall reached `level`, or None."""
+    hit = np.flatnonzero(np.asarray(res.recall) >= level)
+    return float(res.t[hit[0]]) if hit.size else None
 
 
 def summary_json(result: SessionResult) -> str:

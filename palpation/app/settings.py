@@ -70,7 +70,9 @@ class Settings:
     """Everything a session needs. Lengths m, speeds m/s, times s, forces N.
 
     robot: "ur5" | "dvrk_psm" | "irep". algorithm: "aas" | "lse" | "unc" | "ei" | "random".
-    mode: "continuous" | "discrete". budget: measurements. phantom: bundled name or CSV.
+    mode: "continuous" | "discrete". budget: measurements; time_budget: s of robot time
+    (either or both; a continuous search under a time budget palpates with the planner's
+    "dense" preset). phantom: bundled name or CSV.
     backend: "sim". seed: of every random draw. out: parent directory of runs/<id>/.
     depth: indentation (m); None = min(3 mm, 0.6 x force cap / the phantom's largest
     stiffness). speed: tool speed of a discrete probe's approach (m/s); None = 5 mm/s.
@@ -91,7 +93,8 @@ class Settings:
     robot: str = "ur5"
     algorithm: str = "aas"
     mode: str = "continuous"
-    budget: int = 60
+    budget: int | None = 60
+    time_budget: float | None = None
     phantom: str = "2tumors"
     backend: str = "sim"
     seed: int = 0
@@ -122,7 +125,12 @@ class Settings:
         _choice("algorithm", self.algorithm, tuple(ALGORITHMS))
         _choice("mode", self.mode, ("continuous", "discrete"))
         _choice("backend", self.backend, BACKENDS)
-        self.budget = _int("budget", self.budget, lo=1)
+        if self.budget is not None:
+            self.budget = _int("budget", self.budget, lo=1)
+        if self.time_budget is not None:
+            self.time_budget = _float("time_budget", self.time_budget, 1.0, 86400.0)
+        if self.budget is None and self.time_budget is None:
+            raise ConfigError("give a budget (measurements) or a time_budget (seconds of robot time)")
         self.seed = _int("seed", self.seed, lo=0)
         if not isinstance(self.phantom, (str, Path)) or not str(self.phantom):
             raise ConfigError(f"settings key 'phantom' must be a bundled phantom name or a CSV path, "
