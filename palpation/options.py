@@ -16,6 +16,7 @@ import numpy as np
 from .cem import CEMOptions
 from .dubins import UnicycleModel
 from .errors import ConfigError
+from .metrics import RULES
 
 __all__ = ["SearchOptions", "PlannerOptions", "TimeModel"]
 
@@ -226,8 +227,6 @@ class SearchOptions:
     callback: Optional[Callable] = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
-        from .metrics import RULES     # metrics imports the kernel stack; keep this module light
-
         s = object.__setattr__
         s(self, "tau", _number("tau", self.tau))
         s(self, "theta", _number("theta", self.theta, 0.5, hi=1.0, hi_open=True))

@@ -7,7 +7,11 @@ from pathlib import Path
 
 import numpy as np
 
+from hw_interfaces import read_log
+from robots import Scene, load_robot, viz
+
 from ..errors import ConfigError
+from .placement import build_scene
 
 #: arm name in the log topics -> robot name
 ARMS = {"UR5": "ur5", "PSM1": "dvrk_psm", "IREP": "irep"}
@@ -17,8 +21,6 @@ def replay_summary(path: str | Path) -> dict:
     """{"duration_s", "samples" {topic: n}, "max_force_N", "safety_events" [cause], "arm",
     "complete", "text"} of the log at `path`. Raises LogFormatError (not an MCAP file)
     or ConfigError (no messages)."""
-    from hw_interfaces import read_log
-
     log = read_log(path)
     if not log:
         raise ConfigError(f"{path}: the log holds no messages (empty or cut before the first chunk)")
@@ -50,8 +52,6 @@ def render_replay(path: str | Path, info: dict | None = None, out: str | Path | 
     """replay.html next to the log: the scene of the run (rebuilt from executed.npz in the
     same directory when present, else the robot's default scene), the robot at its last
     measured joints and the measured tip path."""
-    from robots import Scene, load_robot, viz
-
     info = info or replay_summary(path)
     if info["arm"] is None:
         raise ConfigError(f"{path}: no known arm in the topics ({', '.join(ARMS)}); cannot render")
@@ -59,7 +59,6 @@ def render_replay(path: str | Path, info: dict | None = None, out: str | Path | 
     robot = load_robot(ARMS[arm])
     data = Path(path).parent / "executed.npz"
     if data.is_file():
-        from .session import build_scene
         d = np.load(data)
         m = float(d["margin"])
         scene, _ = build_scene(robot, tuple(d["phantom_extent"]), tuple(d["organ_offset"]),

@@ -1,15 +1,20 @@
 """Run directories: settings, recall CSV, summary and figures of a finished search."""
 from __future__ import annotations
 
+import base64
 import csv
+import html
 import json
 import time
 from pathlib import Path
 
 import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.patches import Rectangle
 
 from ..phantom import Phantom
 from ..search import SearchResult
+from .viewer import save_run_data, write_scene_html
 
 
 def new_run_dir(root: str | Path = "runs", tag: str = "run") -> Path:
@@ -55,12 +60,9 @@ def plot_search(res: SearchResult, phantom: Phantom, path: Path, restricted: np.
 
     restricted: optional (ny, nx) bool cells over the chart (e.g. what the robot cannot
     reach), shaded grey on both maps. title: optional figure title."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     mm = 1000.0
-    fig, ax = plt.subplots(1, 3, figsize=(14, 4.3), gridspec_kw={"width_ratios": [1, 1, 0.9]})
+    fig = Figure(figsize=(14, 4.3))                  # no pyplot: no global backend state
+    ax = fig.subplots(1, 3, gridspec_kw={"width_ratios": [1, 1, 0.9]})
     ext = (0, phantom.extent[0] * mm, 0, phantom.extent[1] * mm)
     vmax = max(float(phantom.values.max()), float(res.estimate.max()))
     im = ax[0].imshow(res.estimate, origin="lower", extent=ext, vmin=0, vmax=vmax, cmap="viridis")
@@ -82,22 +84,22 @@ def plot_search(res: SearchResult, phantom: Phantom, path: Path, restricted: np.
         style = {"ec": "w" if res.found[g] and res.truth[g] else ("r" if res.found[g] else "orange"),
                  "ls": "-" if res.found[g] else "--"}
         for a in ax[:2]:
-            a.add_patch(plt.Rectangle(lo, *(hi - lo), fill=False, lw=0.8, **style))
+            a.add_patch(Rectangle(lo, *(hi - lo), fill=False, lw=0.8, **style))
     for a in ax[:2]:
         a.set_xlabel("u (mm)")
         a.set_ylabel("v (mm)")
     fig.colorbar(im, ax=ax[:2], shrink=0.85, label="stiffness (relative)")
-    n = np.arange(1, len(res.recall) + 1)
+    timed = len(res.t) > 0 and res.t[-1] > 0
+    n = res.t if timed else np.arange(1, len(res.recall) + 1)
     ax[2].plot(n, res.recall, "-", lw=2, label="recall")
     ax[2].plot(n, res.precision, "--", lw=1.5, label="precision")
     ax[2].set_ylim(0, 1.05)
-    ax[2].set_xlabel("measurements")
-    ax[2].set_title("recall per measurement")
+    ax[2].set_xlabel("robot time (s)" if timed else "measurements")
+    ax[2].set_title("recall over robot time" if timed else "recall per measurement")
     fig.text(0.01, -0.02, "regions: solid white = found (true), solid red = false alarm, dashed orange = true but missed", fontsize=9)
     ax[2].legend(loc="lower right")
     ax[2].grid(alpha=0.3)
     fig.savefig(path, dpi=110, bbox_inches="tight")
-    plt.close(fig)
 
 
 def write_run(res: SearchResult, phantom: Phantom, out: Path, extra: dict | None = None,
@@ -126,8 +128,6 @@ def write_session(result, phantom: Phantom, robot, scene, out: Path) -> dict:
     search settings), recall.csv, stiffness_map.png, summary.json, executed.npz,
     scene.html (meshcat) and report.html; log.mcap is written by the adapter during the
     run. Returns {name: path}."""
-    from .viewer import save_run_data, write_scene_html
-
     out = Path(out)
     s = result.summary
     title = (f"{s['robot']} ({s['backend']}), {s['algorithm']} {s['mode']}: recall {s['recall']:.2f}, "
@@ -146,9 +146,6 @@ def write_session(result, phantom: Phantom, robot, scene, out: Path) -> dict:
 
 def write_report_page(out: Path) -> Path:
     """report.html: the figure (inline PNG), the summary table and a link to scene.html."""
-    import base64
-    import html
-
     out = Path(out)
     summary = json.loads((out / "summary.json").read_text())
     png = base64.b64encode((out / "stiffness_map.png").read_bytes()).decode()

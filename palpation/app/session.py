@@ -61,7 +61,7 @@ from tqdm import tqdm
 from hw_interfaces import connect
 from hw_interfaces.errors import HardwareError
 from hw_interfaces.faults import FaultConfig
-from robots import FlatSurface, Scene, load_robot
+from robots import load_robot
 from robots.reachability import probe_reachability
 
 from ..errors import ConfigError, InfeasiblePlanError
@@ -70,6 +70,7 @@ from ..options import PLANNER_PRESETS
 from ..phantom import BUNDLED, Phantom
 from ..search import SearchResult, prepare_search, search_result
 from .executor import ExecutorSettings, RobotExecutor, SessionError, press_speed
+from .placement import ScaledTissue, build_scene
 from .reachability import reach_mask
 from .report import new_run_dir, write_session
 from .settings import SESSION_PLANNER, Settings
@@ -79,18 +80,6 @@ __all__ = ["SessionError", "SessionInterrupted", "SessionResult", "ScaledTissue"
 
 #: Search defaults of a robot session: GP noise sd (relative units) for measured values.
 SESSION_SEARCH: dict[str, Any] = {"noise_sd": 0.03, "position_sd": 1e-4}
-
-
-class ScaledTissue:
-    """The phantom seen through the scene chart: stiffness_at(uv_scene) =
-    phantom.stiffness_at(scale * uv_scene), N/m (the sim backend's tissue)."""
-
-    def __init__(self, phantom: Phantom, scale: float) -> None:
-        self.phantom = phantom
-        self.scale = float(scale)
-
-    def stiffness_at(self, uv: np.ndarray) -> np.ndarray:
-        return self.phantom.stiffness_at(np.atleast_2d(uv) * self.scale)
 
 
 class SessionInterrupted(KeyboardInterrupt):
@@ -153,23 +142,6 @@ def default_depth(robot, phantom: Phantom) -> float:
     force cap."""
     k_max = float(phantom.values.max()) * phantom.stiffness_scale
     return float(min(robot.max_depth, 0.6 * robot.force_cap / max(k_max, 1e-9)))
-
-
-def build_scene(robot, phantom_extent: tuple[float, float], organ_offset=(0.0, 0.0, 0.0),
-                margin: float | None = None):
-    """(scene, scale): the robot's default scene with the organ chart sized to the
-    phantom by the uniform scale (module docstring), shifted by `organ_offset` (m, base)."""
-    kw = {} if margin is None else {"margin": margin}
-    ref = Scene.default(robot, **kw).surface.extent
-    ext = np.asarray(phantom_extent, dtype=float)
-    scale = float(max(1.0, ext[0] / ref[0], ext[1] / ref[1]))
-    scene = Scene.default(robot, extent=(ext[0] / scale, ext[1] / scale), **kw)
-    off = np.asarray(organ_offset, dtype=float)
-    if np.any(off != 0):
-        T = scene.surface.origin.copy()
-        T[:3, 3] += off
-        scene = Scene(FlatSurface(T, scene.surface.extent), scene.obstacles, margin=scene.margin)
-    return scene, scale
 
 
 # ---------------------------------------------------------------------- the loop

@@ -31,6 +31,7 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from ..algorithms import ALGORITHMS
 from ..errors import ConfigError
 from ..options import PlannerOptions, SearchOptions
 
@@ -119,8 +120,6 @@ class Settings:
     # ------------------------------------------------------------------ validation
     def validate(self) -> "Settings":
         """Check every field; ConfigError naming the key on a bad value."""
-        from ..algorithms import ALGORITHMS
-
         _choice("robot", self.robot, ROBOTS)
         _choice("algorithm", self.algorithm, tuple(ALGORITHMS))
         _choice("mode", self.mode, ("continuous", "discrete"))

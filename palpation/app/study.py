@@ -33,6 +33,9 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator
 
 import numpy as np
+from matplotlib.figure import Figure      # no pyplot: no global backend state
+from threadpoolctl import threadpool_limits
+from tqdm import tqdm
 
 from ..errors import ConfigError
 from ..search import run_search
@@ -79,13 +82,11 @@ def _pin_blas() -> None:
     """One BLAS thread in this worker process (two cores: OpenBLAS threads oversubscribe)."""
     os.environ["OPENBLAS_NUM_THREADS"] = "1"
     os.environ["OMP_NUM_THREADS"] = "1"
-    from threadpoolctl import threadpool_limits
     threadpool_limits(1)
 
 
 def _execute_one_thread(job: Job) -> dict:
     """`execute_job` with BLAS limited to one thread for its duration (serial and Dask)."""
-    from threadpoolctl import threadpool_limits
     with threadpool_limits(1):
         return execute_job(job)
 
@@ -329,7 +330,6 @@ def run_study(spec: StudySpec, out: str | Path, workers: int | None = None, sche
 def _bar(progress: bool, total: int, initial: int, name: str):
     if not progress:
         return None
-    from tqdm import tqdm
     return tqdm(total=total, initial=initial, unit="run", desc=name, file=sys.stderr, dynamic_ncols=True)
 
 
@@ -465,7 +465,6 @@ def _write_summary(summary: list[dict], out: Path) -> None:
 
 def _figure(rows: list[dict], out: Path, spec: StudySpec) -> None:
     """recall.png: mean recall vs measurements with ± one standard-error bands, per phantom."""
-    from matplotlib.figure import Figure          # no pyplot: no global backend state
     groups = _groups(rows)
     phantoms = list(dict.fromkeys(ph for ph, _ in groups))
     fig = Figure(figsize=(5.2 * len(phantoms), 4))

@@ -12,9 +12,14 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import meshcat.transformations as tf
 import numpy as np
+from scipy.interpolate import RegularGridInterpolator
+
+from robots import load_robot, viz
 
 from ..errors import ConfigError
+from .placement import build_scene
 
 
 def save_run_data(result, phantom, path: Path) -> Path:
@@ -34,7 +39,6 @@ def save_run_data(result, phantom, path: Path) -> Path:
 
 
 def _estimate_field(est: np.ndarray, gx: np.ndarray, gy: np.ndarray, scale: float):
-    from scipy.interpolate import RegularGridInterpolator
     f = RegularGridInterpolator((gy, gx), est, bounds_error=False, fill_value=None)
 
     def field(uv: np.ndarray) -> np.ndarray:
@@ -46,10 +50,6 @@ def _estimate_field(est: np.ndarray, gx: np.ndarray, gy: np.ndarray, scale: floa
 def write_scene_html(run_dir: str | Path, out: str | Path | None = None, show_robot: bool = True) -> Path:
     """Write run_dir/scene.html (or `out`) from run_dir/executed.npz; returns the path.
     `show_robot=False` leaves the robot out (tests compare both renderings)."""
-    from robots import load_robot
-    from robots import viz
-    from .session import build_scene
-
     run_dir = Path(run_dir)
     data_path = run_dir / "executed.npz"
     if not data_path.is_file():
@@ -88,7 +88,6 @@ def _set_camera(vis, robot, scene, q: np.ndarray) -> None:
     drawn groups are shifted by -organ centre) and look at it from above, beyond it as
     seen from the robot base (the arm behind it, not in front), far enough to see the tool and the arm: distance 1.6 x max(organ diagonal, organ centre
     to the tip at home, 3 cm)."""
-    import meshcat.transformations as tf
 
     surf = scene.surface
     c = surf.point(surf.centre_uv[None])[0]
