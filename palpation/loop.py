@@ -37,6 +37,7 @@ from .executor import Executor, Measurements
 from .metrics import precision, recall
 from .options import SearchOptions
 from .phantom import Phantom
+from .raster import RasterPlanner
 from .trajectory import PlannedPath, TrajectoryPlanner
 
 __all__ = ["SearchState", "run_loop", "make_planner", "MAX_UNREACHABLE"]
@@ -114,10 +115,14 @@ class SearchState:
         return used
 
 
-def make_planner(state: SearchState) -> TrajectoryPlanner:
-    """The TrajectoryPlanner of a search state (its phantom's extent and its options)."""
+def make_planner(state: SearchState) -> TrajectoryPlanner | RasterPlanner:
+    """The planner of a search state (its phantom's extent and its options): the CE
+    TrajectoryPlanner, or the RasterPlanner baseline (planner kind "raster")."""
     o = state.options
     p = o.planner
+    if p.kind == "raster":
+        return RasterPlanner(state.phantom.extent, p.line_spacing, speed=p.v_max, measure_rate=p.measure_rate,
+                             margin=p.domain_margin, dense_rate=p.dense_rate)
     return TrajectoryPlanner(
         state.phantom.extent, model=p.unicycle(), cem=p.cem_options(), obstacles=o.obstacles,
         tip_radius=o.tip_radius, domain_margin=p.domain_margin, prior=o.prior, decay=p.decay,
@@ -187,7 +192,9 @@ def _nearest(pts: np.ndarray, x: np.ndarray) -> int:
     return int(np.argmin(np.sum((pts - x) ** 2, axis=1)))
 
 
-def _free_start(state: SearchState, planner: TrajectoryPlanner, start: np.ndarray) -> np.ndarray:
+def _free_start(state: SearchState, planner: TrajectoryPlanner | RasterPlanner, start: np.ndarray) -> np.ndarray:
+    if isinstance(planner, RasterPlanner):        # a raster begins at its first corner
+        return start if state.options.start is not None else planner.first_point
     if state.options.start is not None:
         if float(planner.free.clearance(start)) < 0:
             raise InfeasiblePlanError(

@@ -84,12 +84,17 @@ class PlannerOptions:
     Primitives: `n_primitives` of `primitive_duration` s, speed in [v_min, v_max] m/s,
     turn rate in [-w_max, w_max] rad/s (or a whole `model`, which then wins). CE:
     `n_samples` x `n_iterations` with `n_components` Gaussians (or a whole `cem`).
-    measure_rate: measurements per second along a plan (Hz). replan_every: execute
+    measure_rate: measurements per second along a plan (Hz). kind: "cem" (the CE
+    planner over Dubins primitives) or "raster" (the lawnmower baseline,
+    palpation.raster: lines `line_spacing` m apart, `domain_margin` in from the edges,
+    traversed at v_max). replan_every: execute
     only the first k measurements of each plan, then re-plan (receding horizon); None
     executes whole plans (the paper's Algorithm 2). decay, eta, score_rate, dense_rate,
     terminal_margin, clearance_resolution, domain_margin: as TrajectoryPlanner.
     """
 
+    kind: str = "cem"
+    line_spacing: float = 0.008
     v_min: float = 1e-4
     v_max: float = 5e-3
     w_max: float = 0.3
@@ -111,8 +116,10 @@ class PlannerOptions:
     cem: Optional[CEMOptions] = None
 
     def __post_init__(self) -> None:
-        for k in ("v_min",):
-            _number(f"planner.{k}", getattr(self, k), 0.0, unit="m/s")
+        if self.kind not in ("cem", "raster"):
+            raise ConfigError(f"planner option 'kind' must be 'cem' or 'raster', got {self.kind!r}")
+        _number("planner.line_spacing", self.line_spacing, 0.0, lo_open=True, unit="m")
+        _number("planner.v_min", self.v_min, 0.0, unit="m/s")
         _number("planner.v_max", self.v_max, 0.0, lo_open=True, unit="m/s")
         _number("planner.w_max", self.w_max, 0.0, lo_open=True, unit="rad/s")
         if self.model is None and not self.v_min < self.v_max:

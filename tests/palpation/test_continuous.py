@@ -138,3 +138,31 @@ def test_time_model_plan_overhead_is_paid_once_per_plan(phantom):
     # start probe, then two whole plans of 5 samples: 1 s + 2 x (2 s + arc / v)
     arcs = np.linalg.norm(np.diff(res.path, axis=0), axis=1).sum()
     assert res.robot_time == pytest.approx(1.0 + 2 * 2.0 + arcs / 0.01, rel=1e-9)
+
+
+def test_raster_baseline_covers_its_lines(phantom):
+    """The raster's executed path runs along every line v = k spacing (within the margin),
+    each from one side of the chart to the other, in alternating directions, and its
+    measurements lie on it at the measure rate."""
+    from palpation.raster import RasterPlanner, raster_lines
+
+    sp, margin = 0.02, 0.005
+    lines = raster_lines(phantom.extent, sp, margin)
+    assert np.allclose(lines[:, 0, 1], margin + sp * np.arange(len(lines)))
+    assert np.all(lines[::2, 0, 0] < lines[::2, 1, 0]) and np.all(lines[1::2, 0, 0] > lines[1::2, 1, 0])
+    ext = np.array(phantom.extent)
+    length = len(lines) * (ext[0] - 2 * margin) + (len(lines) - 1) * sp
+    v = 0.01
+    res = pp.run_search(phantom, "unc", mode="continuous", time_budget=1.0 + length / v + 1e-6, seed=0,
+                        planner={"kind": "raster", "line_spacing": sp, "domain_margin": margin,
+                                 "v_max": v, "measure_rate": 2.0},
+                        time_model={"palpation_speed": v, "probe_cycle": 1.0})
+    path = res.path
+    assert np.allclose(path[0], [margin, margin])
+    for (a, b) in lines:                       # every line is in the executed path, end to end
+        on = np.abs(path[:, 1] - a[1]) < 1e-9
+        assert on.any() and path[on, 0].min() <= margin + 1e-9 and path[on, 0].max() >= ext[0] - margin - 1e-9
+    d = np.min(np.linalg.norm(res.points[:, None] - path[None], axis=2), axis=1)
+    assert d.max() < v / 20 + 1e-9            # measurements on the path (dense drawing at 20 Hz)
+    assert len(res.points) == pytest.approx(1 + length / v * 2.0, abs=len(lines) + 2)
+    assert RasterPlanner(phantom.extent, sp, margin=margin).first_point.tolist() == [margin, margin]
