@@ -156,6 +156,16 @@ class Phantom:
             k = np.maximum(k, 1 + (rng.uniform(2, 6) - 1) / (1 + np.exp((d - width) / 3e-4)))
         return cls(base * k, g, name="inclusions", lengthscale_hint=0.006)
 
+    @classmethod
+    def suite(cls, split: str = "dev", families=None, n: int | None = None) -> list[tuple[str, int, Phantom]]:
+        """The seeded phantom suite (`palpation.suite`, docs/phantoms.md): (family, seed,
+        phantom) for `families` (default all) over the first `n` seeds (default all) of
+        `split`: "dev" (seeds 1000-1019, choose defaults here) or "val" (2000-2039,
+        report here)."""
+        from .suite import suite          # suite.py builds on this module
+
+        return suite(split, families, n)
+
     # -- queries ----------------------------------------------------------------------
     @property
     def extent(self) -> tuple[float, float]:
