@@ -1,0 +1,144 @@
+"""Robot time to find the inclusions: continuous AAS, discrete AAS and a raster scan.
+
+Per robot (ur5, dvrk_psm, irep; the IREP on its own 2 x 2 cm patch, the phantom mapped
+onto it) and per phantom family of the suite (palpation.suite, VALIDATION seeds; the
+raster's line spacing is chosen per family on the DEVELOPMENT seeds, the best median
+time to recall 0.9), every search runs the one loop on the simulated tissue with the
+robot's own time model (palpation.app.timemodel.robot_time_model: the probe cycle,
+transfer speed, palpation speed and per-plan overhead come out of the code that moves
+that robot, within 10 % of the simulated adapter's clock). Printed per robot and family:
+the robot time to reach recall 0.9 (median and quartiles; a run that never reaches it
+counts as the full budget and is counted), recall at 30, 60, 120 and 300 s, and the
+ratios continuous / discrete and continuous / raster of the median times (target <= 0.5).
+
+    python benchmarks/time_to_find.py [--robots ur5] [--families bundled,tumours] [--seeds 20]
+                                      [--budget 300] [--workers 2] [--quick]
+
+Ends with one JSON line.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+CHECKPOINTS = (30.0, 60.0, 120.0, 300.0)
+SPACINGS = (0.004, 0.006, 0.008, 0.012, 0.016)     # m, raster line spacings tried on dev seeds
+
+
+def time_model(robot_name: str, extent: tuple[float, float]) -> tuple[dict, float]:
+    """({TimeModel fields} in the phantom chart, scale) of a robot: the model of
+    robot_time_model on the scene chart, speeds times the chart scale."""
+    from hw_interfaces import connect
+    from palpation import Phantom
+    from palpation.app.session import build_scene, default_depth, executor_settings
+    from palpation.app.settings import Settings
+    from palpation.app.timemodel import robot_time_model
+    from robots import load_robot
+
+    robot = load_robot(robot_name)
+    scene, scale = build_scene(robot, extent)
+    ph = Phantom.load("2tumors")
+    with connect(robot_name, backend="sim", scene=scene, robot=robot) as arm:
+        ex = executor_settings(Settings(robot=robot_name), robot, arm, default_depth(robot, ph), 1e-4)
+    tm = robot_time_model(robot, scene, ex)
+    return {"probe_cycle": tm.probe_cycle, "transfer_speed": tm.transfer_speed * scale,
+            "palpation_speed": tm.palpation_speed * scale, "plan_overhead": tm.plan_overhead}, scale
+
+
+def _run(job: tuple) -> dict:
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    import palpation as pp
+    from palpation.raster import RasterPlanner
+    from palpation.suite import recommended_options, suite_phantom
+
+    method, family, seed, tm, budget, spacing = job
+    ph = suite_phantom(family, seed)
+    opts = dict(recommended_options(family, ph), time_model=tm)
+    if method == "discrete":
+        res = pp.run_search(ph, "aas", "discrete", None, seed, time_budget=budget, **opts)
+    elif method == "continuous":
+        res = pp.run_search(ph, "aas", "continuous", None, seed, time_budget=budget,
+                            planner={"preset": "dense", "v_max": tm["palpation_speed"]}, **opts)
+    else:
+        planner = {"kind": "raster", "line_spacing": spacing, "v_max": tm["palpation_speed"], "measure_rate": 5.0}
+        res = pp.run_search(ph, "unc", "continuous", None, seed, time_budget=budget, planner=planner,
+                            start=RasterPlanner(ph.extent, spacing).first_point, **opts)
+    hit = np.flatnonzero(res.recall >= 0.9)
+    at = [float(res.recall[np.searchsorted(res.t, c, side="right") - 1]) if res.t.size and res.t[0] <= c else 0.0
+          for c in CHECKPOINTS]
+    return {"method": method, "family": family, "seed": seed, "spacing": spacing,
+            "t90": float(res.t[hit[0]]) if hit.size else None, "recall_at": at, "n": int(len(res.values))}
+
+
+def _t90(rows: list[dict], budget: float) -> np.ndarray:
+    return np.array([budget if r["t90"] is None else r["t90"] for r in rows])
+
+
+def main() -> None:
+    from palpation.suite import DEV_SEEDS, FAMILIES, VAL_SEEDS
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--robots", default="ur5,dvrk_psm,irep")
+    ap.add_argument("--families", default=",".join(FAMILIES))
+    ap.add_argument("--seeds", type=int, default=20, help="validation seeds per family (>= 20 for the claim)")
+    ap.add_argument("--dev-seeds", type=int, default=5, help="development seeds per spacing for the raster")
+    ap.add_argument("--budget", type=float, default=300.0, help="s of robot time per search")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--quick", action="store_true", help="ur5, 2 families, 3 seeds, 120 s")
+    args = ap.parse_args()
+    robots = ["ur5"] if args.quick else args.robots.split(",")
+    families = ["bundled", "tumours"] if args.quick else args.families.split(",")
+    n_val, n_dev = (3, 2) if args.quick else (args.seeds, args.dev_seeds)
+    budget = 120.0 if args.quick else args.budget
+    t0 = time.perf_counter()
+    out: dict = {"benchmark": "time_to_find", "budget_s": budget, "robots": {}}
+    ok = True
+    with ProcessPoolExecutor(args.workers) as pool:
+        for robot in robots:
+            tm, scale = time_model(robot, (0.08, 0.08))
+            print(f"\n{robot}: time model (phantom chart) probe {tm['probe_cycle']:.2f} s, transfer "
+                  f"{tm['transfer_speed'] * 1e3:.1f} mm/s, palpation {tm['palpation_speed'] * 1e3:.1f} mm/s, "
+                  f"plan overhead {tm['plan_overhead']:.2f} s; chart scale {scale:.2f}")
+            out["robots"][robot] = {}
+            for fam in families:
+                val = list(VAL_SEEDS[:1] if fam == "bundled" else VAL_SEEDS[:n_val])
+                dev = list(DEV_SEEDS[:1] if fam == "bundled" else DEV_SEEDS[:n_dev])
+                tuned = list(pool.map(_run, [("raster", fam, s, tm, budget, sp) for sp in SPACINGS for s in dev]))
+                med = {sp: float(np.median(_t90([r for r in tuned if r["spacing"] == sp], budget))) for sp in SPACINGS}
+                best = min(SPACINGS, key=lambda sp: med[sp])
+                jobs = [(m, fam, s, tm, budget, best) for m in ("continuous", "discrete", "raster") for s in val]
+                rows = list(pool.map(_run, jobs))
+                cell = {"raster_spacing_m": best}
+                print(f"  {fam:16s} (raster spacing {best * 1e3:.0f} mm on dev)  t(recall 0.9) median [q1, q3], "
+                      f"never; recall @ {', '.join(f'{c:.0f}' for c in CHECKPOINTS)} s")
+                for m in ("continuous", "discrete", "raster"):
+                    rs = [r for r in rows if r["method"] == m]
+                    t90 = _t90(rs, budget)
+                    q1, q2, q3 = np.percentile(t90, [25, 50, 75])
+                    never = sum(r["t90"] is None for r in rs)
+                    rec = np.mean([r["recall_at"] for r in rs], axis=0)
+                    cell[m] = {"t90_median_s": round(float(q2), 1), "t90_q1_s": round(float(q1), 1),
+                               "t90_q3_s": round(float(q3), 1), "never": never, "runs": len(rs),
+                               "recall_at": [round(float(x), 3) for x in rec]}
+                    print(f"    {m:10s} {q2:6.1f} s [{q1:6.1f}, {q3:6.1f}]  never {never}/{len(rs)}   "
+                          + "  ".join(f"{x:.3f}" for x in rec))
+                c, d, r = (cell[m]["t90_median_s"] for m in ("continuous", "discrete", "raster"))
+                cell["continuous_over_discrete"] = round(c / d, 3)
+                cell["continuous_over_raster"] = round(c / r, 3)
+                cell["pass"] = bool(c <= 0.5 * d and c <= 0.5 * r)
+                ok &= cell["pass"]
+                print(f"    continuous / discrete {c / d:.2f}, continuous / raster {c / r:.2f} (target <= 0.5): "
+                      f"{'pass' if cell['pass'] else 'MISSED'}")
+                out["robots"][robot][fam] = cell
+    out.update({"target": "continuous t90 <= 0.5 x discrete and <= 0.5 x raster, every robot and family",
+                "pass": bool(ok), "seconds": round(time.perf_counter() - t0, 1)})
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()
