@@ -43,6 +43,7 @@ from hw_interfaces.errors import HardwareError, SafetyStop
 from hw_interfaces.guards import DepthAdmittance, ForceGuard
 from robots import lift_path, lift_retract
 from robots.errors import RobotError
+from robots.transfer import lift_hover
 
 from ..errors import PalpationError
 from ..executor import Measurements
@@ -65,6 +66,7 @@ class ExecutorSettings:
     (a probe stops there, a path eases off above it). guarded: False is the fixed-depth
     probe (press to `depth`, no guard), kept as the reference of the guarded one.
     probe_speed: approach and retract of a probe. press_speed: the guarded press.
+    transfer_speed: the hover between probes, `approach_height` above the organ.
     palpation_speed: tip speed along the organ on a continuous plan. admittance: (m/s)/N
     of the depth admittance. approach_height: above the surface, where a probe starts
     and ends and how far a recovery retracts. window: averaging window of one continuous
@@ -79,6 +81,7 @@ class ExecutorSettings:
     probe_speed: float
     press_speed: float
     palpation_speed: float
+    transfer_speed: float = 0.02
     guarded: bool = True
     admittance: float = 0.1
     approach_height: float = 0.005
@@ -127,10 +130,29 @@ class RobotExecutor:
         return float(self.arm.clock.now() - self._t0)
 
     # -- the Executor protocol
+    def _hover_to(self, uv_scene: np.ndarray) -> tuple[str, str]:
+        """From a probe top, hover to the one above `uv_scene` (robots.transfer)."""
+        s = self.settings
+        surf = self.scene.surface
+        uv_now, h = surf.project(self.robot.fk(self.q)[:3, 3][None])
+        at_top = abs(float(h[0]) - (self.r + s.approach_height)) < 1e-3 and bool(surf.contains(uv_now, tol=0.0)[0])
+        if not at_top or np.linalg.norm(uv_now[0] - uv_scene) < 2e-4:
+            return "ok", ""                       # from home (a joint move), or already there
+        try:
+            hover = lift_hover(self.robot, self.scene, np.vstack([uv_now[0], uv_scene]), s.approach_height,
+                               s.transfer_speed, q0=self.q)
+        except RobotError as e:
+            return "unreachable", str(e)
+        rep, status, reason = self._execute(hover)
+        return status, reason
+
     def probe(self, point: np.ndarray) -> Measurements:
         uv_scene = np.asarray(point, dtype=float).reshape(2) / self.scale
         s = self.settings
         depth = s.depth_limit if s.guarded else s.depth
+        status, reason = self._hover_to(uv_scene)
+        if status != "ok":
+            return Measurements.empty(self.time, status, reason)
         try:
             traj = trim_final_rest(lift_path(
                 self.robot, self.scene, uv_scene[None], depth=depth, approach_height=s.approach_height,
@@ -143,7 +165,7 @@ class RobotExecutor:
             guard = ForceGuard(n, s.force_target, active=traj.mask("approach"))
         rep, status, reason = self._execute(traj, guard)
         if status == "ok" and rep.guard_tripped:
-            status, reason = self._retract(s.approach_height + depth)
+            status, reason = self._retract()
         if rep is None or rep.n_ticks == 0:
             return Measurements.empty(self.time, status if status != "ok" else "missed", reason)
         uv, delta, f_n = self._contact(rep.tip, rep.wrench)
@@ -249,13 +271,16 @@ class RobotExecutor:
             self.arm.enable()
         except HardwareError as e:
             return "aborted", f"safety stop ({cause}) and re-arming failed: {e}; the arm holds"
-        status, reason = self._retract(self.settings.approach_height)
+        status, reason = self._retract()
         return ("stopped", f"safety stop: {cause}; retracted and re-armed") if status == "ok" else (status, reason)
 
-    def _retract(self, height: float) -> tuple[str, str]:
-        """A planned retraction of `height` (m) up the tool axis from the held setpoint."""
+    def _retract(self) -> tuple[str, str]:
+        """A planned retraction up the tool axis from the held setpoint to the probe tops'
+        height (`approach_height` above the surface; at least 0.5 mm)."""
         try:
             q_hold, _ = self.arm.setpoint_js()
+            _, h = self.scene.surface.project(self.robot.fk(q_hold)[:3, 3][None])
+            height = max(5e-4, self.r + self.settings.approach_height - float(h[0]))
             tr = lift_retract(self.robot, self.scene, q_hold, height=height, speed=self.settings.probe_speed)
             rep = dry_run(self.arm, tr)
         except (RobotError, HardwareError) as e:

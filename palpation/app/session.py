@@ -259,7 +259,8 @@ def executor_settings(settings: Settings, robot: Any, arm: Any, depth: float,
         depth=depth, depth_limit=robot.max_depth, force_target=target, probe_speed=probe,
         press_speed=press_speed(robot.force_cap, target, settings.k_max, arm.period,
                                 sim.delay_periods * arm.period + sim.tau, sim.ft_noise_sd, probe),
-        palpation_speed=settings.speed or robot.palpation_speed, guarded=settings.guarded,
+        palpation_speed=settings.speed or robot.palpation_speed, transfer_speed=2.0 * probe,
+        guarded=settings.guarded,
         approach_height=settings.approach_height, window=settings.window,
         force_threshold=settings.force_threshold, position_sd=position_sd)
 

@@ -10,9 +10,8 @@ time_model=...)`) uses to count a robot's time:
   rest at the bottom, the retraction), trimmed as it is streamed; the press to the
   depth limit is the longest a guarded press can take (it stops earlier on tissue stiff
   enough to reach the force target first);
-- transfer_speed: the tip distance over the duration of the `move_jp` between two probe
-  tops 20 mm apart on the chart (`hw_interfaces.motion.plan_move`, the planner move_jp
-  runs), plus the settling it waits for;
+- transfer_speed: the chart distance over the duration of the hover between two probe
+  tops 20 mm apart (`robots.transfer.lift_hover`, as the executor plans it);
 - palpation_speed: the executor's tip speed along the organ; plan_overhead: what a
   continuous plan costs beyond its arc at that speed (at rest at both ends, speeding up
   and slowing down, the indentation at the start and the end), from a sample plan (a
@@ -23,8 +22,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from hw_interfaces.motion import plan_move
 from robots import lift_path
+from robots.transfer import lift_hover
 
 from ..options import TimeModel
 from .executor import ExecutorSettings, trim_final_rest
@@ -48,14 +47,14 @@ def robot_time_model(robot, scene, settings: ExecutorSettings, transfer: float =
                                         speed=settings.probe_speed, approach_speed=speed))
               for p in (a, b)]
     cycle = float(np.mean([p.t[-1] - p.t[0] for p in probes]))
-    period = 1.0 / robot.servo_rate
-    move = plan_move(probes[0].q[-1], probes[1].q[0], robot.v_max, robot.a_max, robot.j_max, period)
-    tip = np.linalg.norm(probes[0].tip[-1] - probes[1].tip[0])
+    hover = lift_hover(robot, scene, np.vstack([a, b]), settings.approach_height, settings.transfer_speed,
+                       q0=probes[0].q[-1])
+    dist = float(np.linalg.norm(b - a))
     half = min(plan_length, 0.8 * float(min(surf.extent))) / 2
     line = np.linspace(c - [half, 0.0], c + [half, 0.0], 16)
     plan = trim_final_rest(lift_path(robot, scene, line, depth=settings.depth, approach_height=0.0,
                                      speed=settings.palpation_speed))
     arc = 2 * half
     overhead = float(plan.t[-1] - plan.t[0]) - arc / settings.palpation_speed + settle
-    return TimeModel(probe_cycle=cycle, transfer_speed=float(tip / (len(move) * period)),
+    return TimeModel(probe_cycle=cycle, transfer_speed=dist / float(hover.t[-1] - hover.t[0]),
                      palpation_speed=settings.palpation_speed, plan_overhead=max(overhead, 0.0))
