@@ -50,10 +50,13 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--quick", action="store_true", help="2 seeds, budgets 8 / 12")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--robots", default=",".join(ROBOTS), help="a subset, e.g. dvrk_psm")
+    ap.add_argument("--modes", default=",".join(MODES), help="a subset, e.g. discrete")
     args = ap.parse_args()
+    robots, modes = args.robots.split(","), args.modes.split(",")
     seeds = range(2 if args.quick else args.seeds)
     budgets = {"discrete": 8, "continuous": 12} if args.quick else MODES
-    jobs = [(r, m, p, s, budgets[m], True) for r in ROBOTS for m in MODES for p in PHANTOMS for s in seeds]
+    jobs = [(r, m, p, s, budgets[m], True) for r in robots for m in modes for p in PHANTOMS for s in seeds]
     jobs += [("ur5", "discrete", "2tumors", s, budgets["discrete"], False) for s in seeds]
     t0 = time.perf_counter()
     with ProcessPoolExecutor(args.workers) as pool:
@@ -73,6 +76,8 @@ def main() -> None:
     g = sorted((r for r in guarded if (r["robot"], r["mode"], r["phantom"]) == ("ur5", "discrete", "2tumors")),
                key=lambda r: r["seed"])
     f = sorted((r for r in rows if not r["guarded"]), key=lambda r: r["seed"])
+    if not g:                                  # the UR5 comparison needs the UR5's discrete cell
+        g = f
     d_rec = np.array([a["recall"] - b["recall"] for a, b in zip(g, f)])
     d_time = np.array([a["robot_time_s"] - b["robot_time_s"] for a, b in zip(g, f)])
     se = (lambda x: float(x.std(ddof=1) / np.sqrt(len(x))) if len(x) > 1 else float("nan"))
