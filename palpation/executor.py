@@ -10,9 +10,10 @@ what is behind it: :class:`PhantomExecutor` (here) simulates tissue and sensor;
 robot adapter over any backend.
 
 Time model of PhantomExecutor (:class:`~palpation.options.TimeModel`, all settable):
-- a probe costs the transfer from the tool's last point (straight line at
-  `transfer_speed` m/s; none before the first probe) plus `probe_cycle` s (approach,
-  press, dwell, retract); its value is taken when the cycle ends;
+- a probe costs the transfer from the tool's last point (`transfer_overhead` s plus the
+  straight line at `transfer_speed` m/s; none before the first probe) plus
+  `probe_cycle` s (approach, press, dwell, retract); its value is taken when the cycle
+  ends;
 - a continuous plan costs its own duration (the planner's primitive timing), or, with
   `palpation_speed` set, its arc length at that speed plus `plan_overhead` (half of it
   before the path: the robot's rests and ramps); each value is taken when the tool
@@ -116,7 +117,8 @@ class PhantomExecutor:
     def probe(self, point: np.ndarray) -> Measurements:
         x = np.asarray(point, dtype=float).reshape(2)
         tm = self.time_model
-        move = 0.0 if self._at is None else float(np.linalg.norm(x - self._at)) / tm.transfer_speed
+        dist = 0.0 if self._at is None else float(np.linalg.norm(x - self._at))
+        move = 0.0 if dist == 0.0 else tm.transfer_overhead + dist / tm.transfer_speed
         duration = move + tm.probe_cycle
         return self._measured(x[None].copy(), [self._sense(x)], np.array([self._t + duration]), duration)
 

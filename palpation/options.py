@@ -62,15 +62,19 @@ class TimeModel:
         timing (the planner's primitive durations: the paper's protocol).
     plan_overhead: s a robot spends per continuous plan beyond its arc at the palpation
         speed (at rest at both ends, speeding up and slowing down, the move between plans).
+    transfer_overhead: s a transfer between probes costs beyond its distance at the
+        transfer speed (speeding up and slowing down).
     """
 
     probe_cycle: float = 1.5
     transfer_speed: float = 0.05
     palpation_speed: Optional[float] = None
     plan_overhead: float = 0.0
+    transfer_overhead: float = 0.0
 
     def __post_init__(self) -> None:
         _number("time_model.probe_cycle", self.probe_cycle, 0.0, unit="s")
+        _number("time_model.transfer_overhead", self.transfer_overhead, 0.0, unit="s")
         _number("time_model.plan_overhead", self.plan_overhead, 0.0, unit="s")
         _number("time_model.transfer_speed", self.transfer_speed, 0.0, lo_open=True, unit="m/s")
         if self.palpation_speed is not None:

@@ -10,8 +10,10 @@ time_model=...)`) uses to count a robot's time:
   rest at the bottom, the retraction), trimmed as it is streamed; the press to the
   depth limit is the longest a guarded press can take (it stops earlier on tissue stiff
   enough to reach the force target first);
-- transfer_speed: the chart distance over the duration of the hover between two probe
-  tops 20 mm apart (`robots.transfer.lift_hover`, as the executor plans it);
+- transfer_speed and transfer_overhead: the line through the durations of two hovers
+  between probe tops (`robots.transfer.lift_hover`, as the executor plans it), a
+  quarter of `transfer` and `transfer` apart: the slope's inverse and the intercept
+  (speeding up and slowing down);
 - palpation_speed: the executor's tip speed along the organ; plan_overhead: what a
   continuous plan costs beyond its arc at that speed (at rest at both ends, speeding up
   and slowing down, the indentation at the start and the end), from a sample plan (a
@@ -47,14 +49,19 @@ def robot_time_model(robot, scene, settings: ExecutorSettings, transfer: float =
                                         speed=settings.probe_speed, approach_speed=speed))
               for p in (a, b)]
     cycle = float(np.mean([p.t[-1] - p.t[0] for p in probes]))
-    hover = lift_hover(robot, scene, np.vstack([a, b]), settings.approach_height, settings.transfer_speed,
-                       q0=probes[0].q[-1])
-    dist = float(np.linalg.norm(b - a))
+    durations = []
+    for end in (a + 0.25 * (b - a), b):
+        hover = lift_hover(robot, scene, np.vstack([a, end]), settings.approach_height,
+                           settings.transfer_speed, q0=probes[0].q[-1])
+        durations.append(float(hover.t[-1] - hover.t[0]))
+    d1, d2 = 0.25 * float(np.linalg.norm(b - a)), float(np.linalg.norm(b - a))
+    speed = (d2 - d1) / max(durations[1] - durations[0], 1e-9)
+    over = max(0.0, durations[0] - d1 / speed)
     half = min(plan_length, 0.8 * float(min(surf.extent))) / 2
     line = np.linspace(c - [half, 0.0], c + [half, 0.0], 16)
     plan = trim_final_rest(lift_path(robot, scene, line, depth=settings.depth, approach_height=0.0,
                                      speed=settings.palpation_speed))
     arc = 2 * half
     overhead = float(plan.t[-1] - plan.t[0]) - arc / settings.palpation_speed + settle
-    return TimeModel(probe_cycle=cycle, transfer_speed=dist / float(hover.t[-1] - hover.t[0]),
+    return TimeModel(probe_cycle=cycle, transfer_speed=speed, transfer_overhead=over,
                      palpation_speed=settings.palpation_speed, plan_overhead=max(overhead, 0.0))

@@ -13,9 +13,10 @@ from robots import load_robot
 
 @pytest.mark.parametrize("robot_name", ["ur5", "dvrk_psm", "irep"])
 def test_discrete_time_model_matches_the_adapter_clock(robot_name):
-    """10 guarded probes on the bundled phantom: the model's robot time (transfers
-    between the probed points at transfer_speed plus a probe cycle each) is within 10 %
-    of the robot time the simulated adapter's clock measured (measured 2-4 %)."""
+    """10 guarded probes on the bundled phantom: the model's robot time (each transfer
+    between the probed points transfer_overhead plus its distance at transfer_speed, a
+    probe cycle each) is within 10 % of the robot time the simulated adapter's clock
+    measured."""
     ph = pp.Phantom.load("2tumors")
     robot = load_robot(robot_name)
     scene, scale = build_scene(robot, ph.extent)
@@ -25,5 +26,6 @@ def test_discrete_time_model_matches_the_adapter_clock(robot_name):
     assert tm.probe_cycle > 2 * ex.approach_height / ex.probe_speed        # down and up at least
     res = run_session(robot=robot_name, mode="discrete", budget=10, seed=0)
     pts = res.search.points / scale                                        # the scene chart
-    model = np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)) / tm.transfer_speed + 10 * tm.probe_cycle
+    d = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    model = np.sum(tm.transfer_overhead + d / tm.transfer_speed) + 10 * tm.probe_cycle
     assert model == pytest.approx(res.search.robot_time, rel=0.10)
