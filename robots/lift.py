@@ -4,9 +4,9 @@ chart path (N, 2) m -> dense chart polyline (``spacing``) -> tip targets in the 
 frame (tip centre at point(uv) + normal (r - depth), tool z along -normal) ->
 approach from ``approach_height`` above the first point, palpation along the path,
 retract above the last point -> joint waypoints by the IK (warm-started along the
-path, collision dampers with the scene) -> timed by ``robots.timing`` at the robot's
-servo rate, at rest at the start, at the bottom of the approach, at the end of the
-palpation and at the end.
+path, collision dampers with the scene, one more step once within tolerance) -> timed
+by ``robots.timing`` at the robot's servo rate, at rest at the start, at the bottom of
+the approach, at the end of the palpation and at the end.
 
 Contact convention (shared with the sim backends): the tip sphere of radius
 r = robot.tip_radius touches the surface when its centre is at height r; lifting at
@@ -215,10 +215,11 @@ def _lift_tips(robot: Robot, scene, tips: np.ndarray, axes: np.ndarray, chart: n
     q = np.array(robot.q_home if q0 is None else q0, dtype=float)
     for i in range(len(tips)):
         target = (tips[i], axes[i])
+        ik_i = seed_ik if i == 0 else track_ik
         try:
             q = solve_ik(robot, None, target, q, tol_pos=tol_pos, tol_ang=tol_ang,
-                         ik=seed_ik if i == 0 else track_ik, max_iters=300 if i == 0 else 60,
-                         check_collision=False)
+                         ik=ik_i, max_iters=300 if i == 0 else 60, check_collision=False)
+            q = _polish(ik_i, q, tol_pos, tol_ang)
         except UnreachableError as exc:
             d = dm.distances(q)
             k = int(np.argmin(d)) if d.size else -1
@@ -267,6 +268,27 @@ def _lift_tips(robot: Robot, scene, tips: np.ndarray, axes: np.ndarray, chart: n
     return JointTrajectory(t=tp.t, q=tp.q, qd=tp.qd, qdd=tp.qdd, tip=tip, uv=uv_t, phase=phase,
                            robot_name=robot.name, dt=1.0 / robot.servo_rate, depth=depth,
                            waypoints=Q)
+
+
+def _polish(ik: DiffIK, q: np.ndarray, tol_pos: float, tol_ang: float) -> np.ndarray:
+    """q after one more IK step towards the target set in ``ik`` if that step stays within
+    the tolerances (else q).
+
+    solve_ik returns its seed unchanged when the seed is already within the tolerances,
+    which it is wherever the path's waypoints are closer together than ``tol_pos`` (a
+    planner's dense path has points 0.05 mm apart in slow tight turns, 0.01 mm once
+    scaled onto the IREP's patch; tol_pos is 0.02 mm): the joint path then stands still
+    for some waypoints and jumps at the next (1,120 of 4,060 IREP waypoints of the 20
+    plans of benchmarks/lift_path.py), and the spline through it has |q''| ~100 and
+    |q'''| ~150 times larger, which the timing can only meet by crawling (trajectories
+    8.8 instead of 2.6 times the arc at the palpation speed). One more Gauss-Newton
+    step lands each waypoint much closer to its own target, at ~50 us a waypoint."""
+    try:
+        q2 = q + ik.step(q)
+    except CollisionError:
+        return q
+    e_p, e_a = ik.errors(q2)
+    return q2 if e_p <= tol_pos and e_a <= tol_ang else q
 
 
 def _min_distance(dm: DistanceModel, Q: np.ndarray) -> tuple[float, int, int]:

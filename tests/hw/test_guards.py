@@ -236,7 +236,7 @@ def test_depth_admittance_holds_the_target_over_a_stiff_patch(platform):
     c = np.array(scene.surface.extent) / 2
     tissue = PatchTissue(k0, k1, c, rad, ramp)
     traj = lift_path(r, scene, np.array([[c[0] - half, c[1]], [c[0] + half, c[1]]]),
-                     depth=depth, speed=0.01, approach_height=0.002)
+                     depth=depth, speed=min(0.01, r.palpation_speed), approach_height=0.002)
     n = scene.surface.normal(traj.uv)
     on_patch = traj.mask("palpate") & (tissue.blend(traj.uv) >= 1.0)
     off_after = traj.mask("palpate") & (traj.uv[:, 0] > c[0] + rad + ramp)

@@ -151,3 +151,35 @@ def test_lift_retract_moves_the_tip_back_along_its_tool_axis(name):
     assert np.all((tr.q >= robot.q_min - 1e-9) & (tr.q <= robot.q_max + 1e-9))
     assert min(scene.min_distance(robot, q) for q in tr.q[::20]) >= scene.margin
     assert np.all(tr.phase == tr.phases.index("retract"))
+
+
+@pytest.mark.parametrize("name", ["ur5", "dvrk_psm"])
+def test_a_tight_turn_slows_the_tip_only_near_it(name):
+    """A chart path like a slow Dubins U-turn (radius 1 mm, points 0.05 mm apart, as the
+    planner's dense path has them) between two 25 mm straight legs, lifted as the
+    continuous executor does: the joint waypoints never stand still (the IK moves each
+    one to its own target even where the seed is within tolerance), every sample is
+    within the limits, and away from the turn and the ends (5 mm) the tip runs at >= 90 %
+    of the robot's palpation speed."""
+    robot = load_robot(name)
+    scene = Scene.default(robot)
+    ext = np.array(scene.surface.extent)
+    leg, R = 0.025, 0.001
+    y = np.linspace(0.0, leg, 26)
+    a = np.linspace(np.pi, 0.0, int(np.pi * R / 5e-5) + 1)
+    uv = np.vstack([np.c_[np.zeros_like(y), y], np.c_[R + R * np.cos(a), leg + R * np.sin(a)][1:],
+                    np.c_[np.full_like(y, 2 * R), y[::-1]][1:]]) + ext * [0.4, 0.3]
+    speed = robot.palpation_speed
+    tr = lift_path(robot, scene, uv, depth=0.0014, approach_height=0.0, speed=speed)
+    assert np.all(np.max(np.abs(np.diff(tr.waypoints, axis=0)), axis=1) > 0)
+    assert np.all(np.abs(tr.qd) <= robot.v_max * (1 + 1e-9))
+    assert np.all(np.abs(tr.qdd) <= robot.a_max * (1 + 1e-9))
+    assert np.all(np.abs(np.diff(tr.qdd, axis=0)) / tr.dt <= robot.j_max * (1 + 1e-6))
+    m = tr.mask("palpate")
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(tr.uv, axis=0), axis=1))])
+    s = s - s[np.argmax(m)]                       # chart arc length from the start of the path
+    v = np.linalg.norm(np.gradient(tr.tip, tr.dt, axis=0), axis=1)
+    total = 2 * leg + np.pi * R
+    legs = m & (((s > 0.005) & (s < leg - 0.005)) | ((s > total - leg + 0.005) & (s < total - 0.005)))
+    assert legs.sum() * tr.dt > 1.5                # 30 mm of legs, at <= 20 mm/s
+    assert v[legs].min() >= 0.9 * speed

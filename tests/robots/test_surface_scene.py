@@ -269,7 +269,8 @@ def test_min_distance_is_the_cached_distance_model(robot):
     ref = SceneCollision(scene, robot)
     rng = np.random.default_rng(8)
     for q in robot.q_home + rng.normal(scale=0.1, size=(5, robot.nq)):
-        assert scene.min_distance(robot, q) == dm.distances(q).min()
+        # the same engine: equal up to the rounding of coal's warm-started GJK
+        assert scene.min_distance(robot, q) == pytest.approx(dm.distances(q).min(), abs=1e-12)
         assert scene.min_distance(robot, q) == pytest.approx(ref.distances(q).d.min(), abs=1e-6)
     assert Scene(FlatSurface(np.eye(4)), organ_ignore=("",)).min_distance(robot, robot.q_home) == np.inf
 

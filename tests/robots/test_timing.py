@@ -101,3 +101,43 @@ def test_bad_input_is_a_path_error():
         time_waypoints(Q, V, A, JK, RATE, s=s2)
     with pytest.raises(PathError):
         time_waypoints(Q[:1], V, A, JK, RATE)
+
+
+def _u_turn(radius=1e-3, leg=0.04):
+    """A planar 2-link arm (links 0.3 m) whose tip runs up a straight leg, round a U-turn
+    of `radius` and back down a parallel leg (waypoints 1 mm apart on the legs, 0.05 mm in
+    the turn, as a chart path of a slow tight Dubins turn has them); four more joints are
+    smooth functions of the first two. s is the tip's arc length (m)."""
+    y = np.arange(0.0, leg, 1e-3)
+    a = np.linspace(np.pi, 0.0, int(np.ceil(np.pi * radius / 5e-5)) + 1)
+    P = np.vstack([np.c_[np.zeros_like(y), y],
+                   np.c_[radius + radius * np.cos(a), leg + radius * np.sin(a)][1:],
+                   np.c_[np.full_like(y, 2 * radius), y[::-1]]]) + [0.35, -0.02]
+    P = P[np.r_[True, np.linalg.norm(np.diff(P, axis=0), axis=1) > 1e-9]]
+    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))]
+    c2 = ((P ** 2).sum(1) - 2 * 0.3 ** 2) / (2 * 0.3 ** 2)
+    q2 = np.arccos(c2)
+    q1 = np.arctan2(P[:, 1], P[:, 0]) - np.arctan2(np.sin(q2), 1 + c2)
+    Q = np.c_[q1, q2, -(q1 + q2), 0.5 * q1, 0.3 * q2, np.zeros_like(q1)]
+    return s, Q, leg
+
+
+def test_one_tight_turn_slows_the_path_only_near_it():
+    # A 1 mm U-turn between two 40 mm straight legs at 15 mm/s: the turn needs a slower
+    # tip, the legs do not. Away from the turn and from the ends (10 mm) the tip runs
+    # at >= 90 % of the requested speed; the old global slow-down held it at 22 % there.
+    s, Q, leg = _u_turn()
+    speed = 0.015
+    tp = time_waypoints(Q, V, A, JK, RATE, s=s, speed=speed)
+    _assert_within_limits(tp)
+    spline = CubicSpline(s, Q)
+    np.testing.assert_allclose(tp.q, spline(tp.s), rtol=0, atol=1e-12)
+    v = np.diff(tp.s) / DT
+    sm = 0.5 * (tp.s[1:] + tp.s[:-1])
+    turn = (leg, s[-1] - leg)                                    # s range of the U-turn
+    legs = ((sm > 0.01) & (sm < turn[0] - 0.01)) | ((sm > turn[1] + 0.01) & (sm < s[-1] - 0.01))
+    near = (sm > turn[0] - 1e-3) & (sm < turn[1] + 1e-3)
+    assert legs.sum() > 1000
+    assert v[legs].min() >= 0.9 * speed
+    assert v[near].min() < 0.6 * speed                           # the turn itself is slower
+    assert tp.t[-1] < 1.3 * s[-1] / speed
