@@ -20,6 +20,11 @@ Sampling rates (defaults, all configurable):
   (docs/continuous.md);
 - drawing (``PlannedPath.dense``): 20 per second, start included.
 
+Coverage (``score="coverage"``, :mod:`palpation.coverage`): instead of the time
+integral, the map's cells within ``coverage_radius`` of the path's scoring samples,
+each counted once (a dense-sensing path gains nothing by crossing its own trace or
+lingering); a prior enters as alpha(t_elapsed + T/2) x prior in the same cells.
+
 Receding horizon: the planner remembers its last plan and warm-starts the next CE
 search from it (scored in the first iteration, centring one mixture component).
 """
@@ -31,6 +36,7 @@ from typing import Optional, Sequence, Union
 import numpy as np
 
 from .cem import CEMOptions, CrossEntropyOptimizer
+from .coverage import CoverageScore
 from .dubins import UnicycleModel
 from .errors import ConfigError, InfeasiblePlanError
 from .obstacles import Domain, FreeSpace, Region
@@ -165,6 +171,8 @@ class TrajectoryPlanner:
             exists (recursive feasibility).
         clearance_resolution: node spacing (m) of the precomputed obstacle-clearance
             field (a safe lower bound, see FreeSpace); None for exact distances per sample.
+        score: "time" (the paper's time integral) or "coverage" (each cell once, see above).
+        coverage_radius: m, the radius a scoring sample covers with ``score="coverage"``.
         seed: seed of the planner's own Generator, used when ``plan`` gets no rng.
 
     Raises:
@@ -188,6 +196,8 @@ class TrajectoryPlanner:
         dense_rate: float = 20.0,
         terminal_margin: Optional[float] = None,
         clearance_resolution: Optional[float] = 5e-4,
+        score: str = "time",
+        coverage_radius: float = 3e-3,
         seed: Optional[int] = None,
     ) -> None:
         ext = tuple(float(e) for e in np.asarray(extent, dtype=float).reshape(-1))
@@ -201,6 +211,12 @@ class TrajectoryPlanner:
         if not (np.isfinite(eta) and eta > 0):
             raise ConfigError(f"eta must be a positive number, got {eta!r}")
         self.eta = float(eta)
+        if score not in ("time", "coverage"):
+            raise ConfigError(f"score must be 'time' or 'coverage', got {score!r}")
+        if not (np.isfinite(coverage_radius) and coverage_radius > 0):
+            raise ConfigError(f"coverage_radius must be a positive number of metres, got {coverage_radius!r}")
+        self.score, self.coverage_radius = score, float(coverage_radius)
+        self._coverage: Optional[CoverageScore] = None
         if prior is not None and not hasattr(prior, "on_grid"):
             from .prior import PriorMap
             prior = PriorMap(prior)
@@ -276,17 +292,32 @@ class TrajectoryPlanner:
             return np.zeros(np.shape(t))
         return np.asarray(self.decay(np.asarray(t, dtype=float)), dtype=float)
 
-    def _cost_fn(self, sampler: MapSampler, start: np.ndarray, t_elapsed: float, terminal: bool = True):
+    def _coverage_map(self, acq: np.ndarray, t_elapsed: float) -> np.ndarray:
+        """The map the coverage score sums: acq, plus alpha(t_elapsed + T/2) x prior."""
+        if self._coverage is None or self._coverage.shape != acq.shape:
+            self._coverage = CoverageScore(acq.shape, self.extent, self.coverage_radius)
+        if self.prior is None:
+            return acq
+        self._sampler(acq)                                   # fills the prior cache
+        alpha = float(self.prior_weight(np.array([t_elapsed + 0.5 * self.model.horizon]))[0])
+        return acq + alpha * self._prior_cache[acq.shape]
+
+    def _cost_fn(self, sampler: MapSampler, start: np.ndarray, t_elapsed: float, terminal: bool = True,
+                 acq: Optional[np.ndarray] = None):
         times = self.score_times
         alpha = self.prior_weight(t_elapsed + times) if self.prior is not None else None
         scale = self.eta * self.score_dt
+        cover = None if self.score == "time" else self._coverage_map(acq, t_elapsed)
 
         def cost(z: np.ndarray) -> np.ndarray:
             r = self.model.rollout(z, start, times)
-            vals = sampler(r.xy)
-            if alpha is None:
-                j = -scale * vals.sum(axis=1)
+            if cover is not None:
+                j = -self.eta * self._coverage(cover, np.concatenate(
+                    [np.broadcast_to(start[:2], (r.xy.shape[0], 1, 2)), r.xy], axis=1))
+            elif alpha is None:
+                j = -scale * sampler(r.xy).sum(axis=1)
             else:
+                vals = sampler(r.xy)
                 j = -scale * (vals[..., 0].sum(axis=1) + vals[..., 1] @ alpha)
             ok = self.free.path_feasible(start[:2], r.xy, r.seg_length)
             if terminal and self.terminal_margin > 0:
@@ -300,7 +331,7 @@ class TrajectoryPlanner:
         """(B,) cost J of plans z (B, 2m) on ``acq_map`` from ``start_pose`` (+inf if infeasible)."""
         acq = self._check_map(acq_map)
         start = self._start(start_pose)
-        return self._cost_fn(self._sampler(acq), start, float(t_elapsed))(np.atleast_2d(z))
+        return self._cost_fn(self._sampler(acq), start, float(t_elapsed), acq=acq)(np.atleast_2d(z))
 
     def _fallback_plans(self) -> np.ndarray:
         """The two slowest full turns (v_min, w = +-w_max), tried when CE found nothing feasible.
@@ -341,14 +372,14 @@ class TrajectoryPlanner:
         if not np.isfinite(t_elapsed) or t_elapsed < 0:
             raise ConfigError(f"t_elapsed must be >= 0 seconds, got {t_elapsed!r}")
         gen = self._rng if rng is None else np.random.default_rng(rng)
-        cost = self._cost_fn(self._sampler(acq), start, float(t_elapsed))
+        cost = self._cost_fn(self._sampler(acq), start, float(t_elapsed), acq=acq)
         fallback = False
         try:
             res = self.optimizer.minimize(cost, gen, warm_start=self._last_z)
             z, c, nf = res.x, res.cost, res.n_feasible
         except InfeasiblePlanError:
             zf = self._fallback_plans()
-            cf = self._cost_fn(self._sampler(acq), start, float(t_elapsed), terminal=False)(zf)
+            cf = self._cost_fn(self._sampler(acq), start, float(t_elapsed), terminal=False, acq=acq)(zf)
             if not np.isfinite(cf).any():
                 raise InfeasiblePlanError(
                     f"no feasible path from ({start[0]:.4g}, {start[1]:.4g}) m: every sampled plan and every slow "

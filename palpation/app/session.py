@@ -284,8 +284,8 @@ def _progress(budget: Optional[int], time_budget: Optional[float]) -> Callable:
 
     def cb(state) -> None:
         done = min(state.t[-1], total) if timed else state.n
+        bar.set_postfix(recall=f"{state.recall[-1]:.2f}", refresh=False)   # drawn by update, at most 1 Hz
         bar.update(done - bar.n)
-        bar.set_postfix(recall=f"{state.recall[-1]:.2f}")
         if done >= total:
             bar.close()
     return cb

@@ -1,0 +1,73 @@
+"""CoverageScore against a brute-force reference, its arc-length meaning, and the planner's coverage score."""
+import numpy as np
+import pytest
+
+from palpation.cem import CEMOptions
+from palpation.coverage import CoverageScore
+from palpation.errors import ConfigError
+from palpation.trajectory import TrajectoryPlanner
+
+EXT = (0.08, 0.06)
+SHAPE = (61, 81)          # 1 mm nodes
+
+
+def _brute(shape, extent, radius, path):
+    """Cells whose node is within radius of the node nearest some sample (loops)."""
+    ny, nx = shape
+    hx, hy = extent[0] / (nx - 1), extent[1] / (ny - 1)
+    out = np.zeros(ny * nx, dtype=bool)
+    for p in path:
+        cx, cy = round(p[0] / hx), round(p[1] / hy)
+        for iy in range(ny):
+            for ix in range(nx):
+                if ((ix - cx) * hx) ** 2 + ((iy - cy) * hy) ** 2 <= radius ** 2:
+                    out[iy * nx + ix] = True
+    return out
+
+
+def test_covered_cells_equal_the_brute_force_reference():
+    rng = np.random.default_rng(3)
+    cov = CoverageScore(SHAPE, EXT, 2.5e-3)
+    paths = rng.uniform([-0.005, -0.005], [0.085, 0.065], (3, 7, 2))   # some samples off the chart
+    got = cov.covered(paths)
+    for b in range(3):
+        np.testing.assert_array_equal(got[b], _brute(SHAPE, EXT, 2.5e-3, paths[b]))
+
+
+def test_a_straight_path_scores_its_arc_integral_and_a_retrace_adds_nothing():
+    cov = CoverageScore(SHAPE, EXT, 3e-3)
+    x = np.linspace(0.0, EXT[0], SHAPE[1])
+    values = np.tile(0.5 + 0.5 * np.sin(40 * x), (SHAPE[0], 1))      # varies along u only
+    line = np.column_stack([np.linspace(0.02, 0.06, 81), np.full(81, 0.03)])
+    s = cov(values, line[None])[0]
+    e = np.pi / 4 * 3e-3                   # a half-disc end: its area over the band width
+    u = np.linspace(0.02 - e, 0.06 + e, 2001)
+    ref = np.trapezoid(0.5 + 0.5 * np.sin(40 * u), u)        # integral over arc length (m)
+    assert s == pytest.approx(ref, rel=0.03)
+    back_and_forth = np.vstack([line, line[::-1]])
+    assert cov(values, back_and_forth[None])[0] == s
+
+
+def test_bad_coverage_settings():
+    with pytest.raises(ConfigError, match="radius"):
+        CoverageScore(SHAPE, EXT, 0.0)
+    with pytest.raises(ConfigError, match="2 x 2"):
+        CoverageScore((1, 5), EXT, 1e-3)
+    with pytest.raises(ConfigError, match="score"):
+        TrajectoryPlanner(EXT, score="area")
+    with pytest.raises(ConfigError, match="coverage_radius"):
+        TrajectoryPlanner(EXT, score="coverage", coverage_radius=-1.0)
+
+
+def test_coverage_planner_prefers_new_ground_the_time_score_does_not():
+    # a uniform map: the time integral scores a circle and a straight line alike;
+    # coverage scores the circle (which crosses its own trace) lower
+    acq = np.ones(SHAPE)
+    start = (0.02, 0.03, 0.0)
+    kw = dict(cem=CEMOptions(n_samples=100, n_iterations=3), tip_radius=0.0)
+    line = np.tile([5e-3, 0.0], 5)
+    circle = np.tile([5e-3, 2 * np.pi / 5 / 1.2], 5)        # one loop in ~6 s, radius ~4.8 mm
+    t = TrajectoryPlanner(EXT, **kw).cost(np.vstack([line, circle]), acq, start)
+    c = TrajectoryPlanner(EXT, score="coverage", **kw).cost(np.vstack([line, circle]), acq, start)
+    assert t[0] == pytest.approx(t[1], rel=1e-12)
+    assert c[0] < 0.8 * c[1]                                 # more negative: the line covers more
