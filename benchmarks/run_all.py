@@ -24,8 +24,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 #: the suite in reading order; any other benchmarks/*.py found is appended
-EXPECTED = ("step_time", "recall_discrete", "plan_time", "recall_continuous", "ik_step", "lift_path",
-            "servo_loop")
+EXPECTED = ("step_time", "recall_discrete", "plan_time", "belief_growth", "recall_continuous", "ik_step",
+            "lift_path", "servo_loop")
 #: benchmarks without an "ours"/"anchor" pair: name -> (headline figure from the JSON, its
 #: label, the published anchor or None, the anchor's source)
 HEADLINE = {
