@@ -51,6 +51,16 @@ def time_model(robot_name: str, extent: tuple[float, float]) -> tuple[dict, floa
 
 
 def _run(job: tuple) -> dict:
+    """One search; one that raises never reaches recall 0.9 (counted at the budget) and says why."""
+    try:
+        return _search(job)
+    except Exception as e:                     # noqa: BLE001 - reported, counted as a miss
+        method, family, seed, _, _, spacing = job
+        return {"method": method, "family": family, "seed": seed, "spacing": spacing, "t90": None,
+                "recall_at": [0.0] * sum(c <= job[4] for c in CHECKPOINTS), "n": 0, "error": f"{type(e).__name__}: {e}"}
+
+
+def _search(job: tuple) -> dict:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     import palpation as pp
     from palpation.raster import RasterPlanner
@@ -70,7 +80,7 @@ def _run(job: tuple) -> dict:
                             start=RasterPlanner(ph.extent, spacing).first_point, **opts)
     hit = np.flatnonzero(res.recall >= 0.9)
     at = [float(res.recall[np.searchsorted(res.t, c, side="right") - 1]) if res.t.size and res.t[0] <= c else 0.0
-          for c in CHECKPOINTS]
+          for c in CHECKPOINTS if c <= budget]
     return {"method": method, "family": family, "seed": seed, "spacing": spacing,
             "t90": float(res.t[hit[0]]) if hit.size else None, "recall_at": at, "n": int(len(res.values))}
 
@@ -115,7 +125,7 @@ def main() -> None:
                 rows = list(pool.map(_run, jobs))
                 cell = {"raster_spacing_m": best}
                 print(f"  {fam:16s} (raster spacing {best * 1e3:.0f} mm on dev)  t(recall 0.9) median [q1, q3], "
-                      f"never; recall @ {', '.join(f'{c:.0f}' for c in CHECKPOINTS)} s")
+                      f"never; recall @ {', '.join(f'{c:.0f}' for c in CHECKPOINTS if c <= budget)} s")
                 for m in ("continuous", "discrete", "raster"):
                     rs = [r for r in rows if r["method"] == m]
                     t90 = _t90(rs, budget)
@@ -125,8 +135,11 @@ def main() -> None:
                     cell[m] = {"t90_median_s": round(float(q2), 1), "t90_q1_s": round(float(q1), 1),
                                "t90_q3_s": round(float(q3), 1), "never": never, "runs": len(rs),
                                "recall_at": [round(float(x), 3) for x in rec]}
+                    errors = [f"{r['seed']}: {r['error']}" for r in rs if "error" in r]
+                    if errors:
+                        cell[m]["errors"] = errors
                     print(f"    {m:10s} {q2:6.1f} s [{q1:6.1f}, {q3:6.1f}]  never {never}/{len(rs)}   "
-                          + "  ".join(f"{x:.3f}" for x in rec))
+                          + "  ".join(f"{x:.3f}" for x in rec) + (f"   {len(errors)} raised: {errors[0]}" if errors else ""))
                 c, d, r = (cell[m]["t90_median_s"] for m in ("continuous", "discrete", "raster"))
                 cell["continuous_over_discrete"] = round(c / d, 3)
                 cell["continuous_over_raster"] = round(c / r, 3)

@@ -1,0 +1,162 @@
+"""How the search defaults were chosen: candidate settings on DEVELOPMENT seeds only.
+
+Every candidate runs on the same development phantoms and seeds of the suite
+(palpation.suite.DEV_SEEDS; the validation seeds the benchmarks report are never used
+here), and is compared with the first candidate of its mode by paired differences over
+the same (phantom, seed) cases (mean and standard error).
+
+- ``--mode continuous``: planner option changes on the "dense" preset, continuous AAS
+  (measured 2026-12-16, 16 cases, 90 s: the preset's old setting "time_whole" 0.60 /
+  0.89 recall at 30 / 60 s, t90 median 45.1 s; coverage with whole plans 0.66 / 0.84,
+  32.4 s; coverage with v_min 0.2 x the palpation speed 0.61 / 0.87, 55.6 s; coverage
+  re-planned every 25 measurements, the preset now, 0.74 / 0.96, 33.1 s, t90 paired
+  -11.5 +- 5.4 s against the old setting)
+  under a time budget with a robot's time model (benchmarks/time_to_find.py). Printed:
+  the median robot time to recall 0.9 (a run that never gets there counts as the
+  budget), the mean recall at 30 and 60 s, and the paired difference of the time to 0.9.
+- ``--mode discrete``: AAS parameters (exploration, predictive), discrete probing under
+  a measurement budget. Printed: mean recall at 30 and 60 probes per family and the
+  paired difference at 30 and 60 probes.
+
+    python benchmarks/tune_defaults.py --mode continuous [--robot ur5] [--seeds 4] [--budget 120]
+    python benchmarks/tune_defaults.py --mode discrete [--seeds 10]
+        [--families bundled,tumours,...] [--workers 2] [--only name,name]
+
+Ends with one JSON line.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+#: candidates per mode; the first of each is the reference of the paired differences
+CANDIDATES: dict[str, dict[str, dict]] = {
+    "continuous": {
+        # the "dense" preset before (the paper's time score, whole plans) and the candidates
+        "time_whole": {"score": "time", "replan_every": None},
+        "coverage_whole": {"score": "coverage", "replan_every": None},
+        "time_replan": {"score": "time"},
+        "coverage_vmin20": {"v_min": 0.2},
+        "dense": {},                           # the preset now: coverage, replan_every 25
+        "replan_15": {"replan_every": 15},
+        "coverage_r5": {"coverage_radius": 5e-3},
+    },
+    "discrete": {
+        "current": {"exploration": 0.5, "predictive": "averaged"},
+        "textbook": {"exploration": 0.0, "predictive": "fixed"},
+        "original": {"exploration": 1.0, "predictive": "fixed"},
+        "averaged_g0": {"exploration": 0.0, "predictive": "averaged"},
+        "averaged_g025": {"exploration": 0.25, "predictive": "averaged"},
+        "fixed_g025": {"exploration": 0.25, "predictive": "fixed"},
+    },
+}
+FAMILIES = ("bundled", "tumours", "gp8", "gp15", "gp30", "artery", "artery_tumours", "marginal_artery", "edge")
+CHECKPOINTS = {"continuous": (30.0, 60.0), "discrete": (30, 60)}
+
+
+def _run(job: tuple) -> dict:
+    """One search; a search that raises counts as finding nothing (and says why)."""
+    try:
+        return _search(job)
+    except Exception as e:                     # noqa: BLE001 - reported, counted as a miss
+        mode, name, family, seed, tm, budget = job
+        return {"name": name, "family": family, "seed": seed, "at": [0.0, 0.0],
+                "t90": budget if mode == "continuous" else None, "error": f"{type(e).__name__}: {e}"}
+
+
+def _search(job: tuple) -> dict:
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    import palpation as pp
+    from palpation.suite import recommended_options, suite_phantom
+
+    mode, name, family, seed, tm, budget = job
+    change = dict(CANDIDATES[mode][name])
+    ph = suite_phantom(family, seed)
+    opts = recommended_options(family, ph)
+    if mode == "discrete":
+        res = pp.run_search(ph, "aas", "discrete", int(budget), seed, acquisition=change, **opts)
+        at = [float(res.recall[c - 1]) for c in CHECKPOINTS[mode]]
+        return {"name": name, "family": family, "seed": seed, "at": at, "t90": None}
+    if "v_min" in change:                      # given as a fraction of the palpation speed
+        change["v_min"] = change["v_min"] * tm["palpation_speed"]
+    res = pp.run_search(ph, "aas", "continuous", None, seed, time_budget=budget, time_model=tm,
+                        planner={"preset": "dense", "v_max": tm["palpation_speed"], **change}, **opts)
+    hit = np.flatnonzero(res.recall >= 0.9)
+    at = [float(res.recall[np.searchsorted(res.t, c, side="right") - 1]) if res.t.size and res.t[0] <= c else 0.0
+          for c in CHECKPOINTS[mode]]
+    return {"name": name, "family": family, "seed": seed, "at": at,
+            "t90": float(res.t[hit[0]]) if hit.size else budget}
+
+
+def _se(d: np.ndarray) -> float:
+    return float(d.std(ddof=1) / np.sqrt(len(d))) if len(d) > 1 else float("nan")
+
+
+def main() -> None:
+    from palpation.suite import DEV_SEEDS
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--mode", choices=list(CANDIDATES), default="continuous")
+    ap.add_argument("--robot", default="ur5", help="time model (continuous)")
+    ap.add_argument("--families", default=",".join(FAMILIES))
+    ap.add_argument("--seeds", type=int, default=4)
+    ap.add_argument("--budget", type=float, default=None, help="s (continuous, default 120) or probes (discrete, 60)")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--only", default="", help="comma-separated candidate names (default all; the reference always)")
+    args = ap.parse_args()
+    mode = args.mode
+    cands = CANDIDATES[mode]
+    names = [n for i, n in enumerate(cands) if i == 0 or not args.only or n in args.only.split(",")]
+    budget = args.budget or (120.0 if mode == "continuous" else 60)
+    tm = None
+    if mode == "continuous":
+        from time_to_find import time_model
+        tm, _ = time_model(args.robot, (0.08, 0.08))
+    families = args.families.split(",")
+    cases = [(f, s) for f in families for s in (DEV_SEEDS[:1] if f == "bundled" else DEV_SEEDS[:args.seeds])]
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(args.workers) as pool:
+        rows = list(pool.map(_run, [(mode, n, f, s, tm, budget) for n in names for f, s in cases]))
+    key = lambda r: (r["family"], r["seed"])                      # noqa: E731
+    ref = {key(r): r for r in rows if r["name"] == names[0]}
+    out = {"benchmark": "tune_defaults", "mode": mode, "split": "dev", "budget": budget, "cases": len(cases),
+           "robot": args.robot if mode == "continuous" else None, "candidates": {}}
+    print(f"{mode}, {len(cases)} development cases ({', '.join(families)}), budget {budget:g}"
+          + (f" s, {args.robot} time model" if mode == "continuous" else " probes"))
+    cp = CHECKPOINTS[mode]
+    for n in names:
+        rs = sorted((r for r in rows if r["name"] == n), key=key)
+        at = np.array([r["at"] for r in rs])
+        d_at = at - np.array([ref[key(r)]["at"] for r in rs])
+        cell = {"recall_at": [round(float(x), 3) for x in at.mean(0)],
+                "paired_recall_diff": [round(float(x), 3) for x in d_at.mean(0)],
+                "paired_recall_se": [round(_se(d_at[:, j]), 3) for j in range(len(cp))],
+                "family_recall_at": {f: [round(float(x), 3) for x in at[[r["family"] == f for r in rs]].mean(0)]
+                                     for f in families}}
+        line = (f"  {n:22s} recall @{cp[0]:g} {cell['recall_at'][0]:.3f} @{cp[1]:g} {cell['recall_at'][1]:.3f}; "
+                f"vs {names[0]} {cell['paired_recall_diff'][0]:+.3f}+-{cell['paired_recall_se'][0]:.3f}, "
+                f"{cell['paired_recall_diff'][1]:+.3f}+-{cell['paired_recall_se'][1]:.3f}")
+        if mode == "continuous":
+            t90 = np.array([r["t90"] for r in rs])
+            d = t90 - np.array([ref[key(r)]["t90"] for r in rs])
+            cell |= {"t90_median_s": round(float(np.median(t90)), 1), "t90_mean_s": round(float(t90.mean()), 1),
+                     "paired_t90_diff_s": round(float(d.mean()), 1), "paired_t90_se_s": round(_se(d), 1)}
+            line += f"; t90 median {np.median(t90):.1f} s, paired {d.mean():+.1f}+-{_se(d):.1f} s"
+        errors = [r for r in rs if "error" in r]
+        if errors:
+            cell["errors"] = [f"{r['family']}/{r['seed']}: {r['error']}" for r in errors]
+            line += f"; {len(errors)} run(s) raised (counted as misses): {cell['errors'][0]}"
+        print(line)
+        print("      " + "  ".join(f"{f}:{'/'.join(f'{x:.2f}' for x in v)}" for f, v in cell["family_recall_at"].items()))
+        out["candidates"][n] = cell
+    out["seconds"] = round(time.perf_counter() - t0, 1)
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()
