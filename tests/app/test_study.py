@@ -280,8 +280,9 @@ def test_run_all_collects_figures_and_tolerates_broken_benchmarks(tmp_path):
                         "--out", str(out)], capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
     summary = json.loads(p.stdout.strip().splitlines()[-1])
-    assert summary["ok"] == 2 and summary["total"] == 7
-    assert set(summary["not_ok"]) == {"plan_time", "ik_step", "recall_continuous", "lift_path", "servo_loop"}
+    assert summary["ok"] == 2 and summary["total"] == 8
+    assert set(summary["not_ok"]) == {"plan_time", "ik_step", "belief_growth", "recall_continuous", "lift_path",
+                                      "servo_loop"}
     doc = out.read_text()
     assert "| aas_step | 0.01 | 0.2 | 20 | s | >= 10 | - | ok |" in doc
     assert f"| recall_discrete | 0.9 | 0.933 | {0.9 / 0.933:.4g} | aas@30 vs paper" in doc
