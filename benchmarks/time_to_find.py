@@ -116,7 +116,7 @@ def main() -> None:
                   f"plan overhead {tm['plan_overhead']:.2f} s; chart scale {scale:.2f}")
             out["robots"][robot] = {}
             for fam in families:
-                val = list(VAL_SEEDS[:1] if fam == "bundled" else VAL_SEEDS[:n_val])
+                val = list(VAL_SEEDS[:n_val])       # the bundled map too: seeds move its start and noise
                 dev = list(DEV_SEEDS[:1] if fam == "bundled" else DEV_SEEDS[:n_dev])
                 tuned = list(pool.map(_run, [("raster", fam, s, tm, budget, sp) for sp in SPACINGS for s in dev]))
                 med = {sp: float(np.median(_t90([r for r in tuned if r["spacing"] == sp], budget))) for sp in SPACINGS}

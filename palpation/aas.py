@@ -8,7 +8,9 @@ measurement y*_j would make found (REFERENCE section 2):
     nu  = |C| / sqrt(V);  beta'^2 = beta^2 - nu^2
     P   = Phi((s (mu_g - tau) - beta' Phi^-1(theta)) / nu)
 
-C is kept incrementally: C -= w q^T per observation (O(GN)), never recomputed.
+C is kept incrementally: C -= w q^T per observation (O(GN)); `rebuild` recomputes it
+in one product, C = Omega* - W^T Q, after the belief's hyper-parameters changed
+(`Belief.refit`, lengthscale="auto").
 
 `exploration` (gamma in [0, 1]) tempers the look-ahead variance,
 V_gamma = V^(1 - gamma) (sf^2 + sn^2)^gamma: gamma = 0 is the exact one-step
@@ -50,13 +52,15 @@ class ActiveAreaSearch(Acquisition):
     def __init__(self, belief: Belief, tau: float = 1.0, theta: float = 0.8, sign: float = 1.0,
                  exploration: float = 0.5, predictive: str = "averaged") -> None:
         super().__init__(belief)
+        if belief.gp.n:
+            raise ConfigError("create the AAS acquisition before the first observation (rebuild() then "
+                              "follows a refit of the belief)")
         if not 0.0 <= exploration <= 1.0:
             raise ConfigError(f"exploration must be in [0, 1], got {exploration!r}")
         self.exploration = float(exploration)
         if predictive not in ("fixed", "averaged"):
             raise ConfigError(f"predictive must be 'fixed' or 'averaged', got {predictive!r}")
-        self.predictive = None if predictive == "fixed" else AveragedPredictive(
-            belief.grid, belief.kernel.lengthscale, belief.kernel.signal_sd, belief.noise_sd)
+        self.predictive = None if predictive == "fixed" else self._averaged()
         if not 0.5 <= theta < 1.0:
             raise ConfigError(f"theta must be in [0.5, 1), got {theta!r}")
         if sign not in (1.0, -1.0, 1, -1):
@@ -64,10 +68,28 @@ class ActiveAreaSearch(Acquisition):
         self.tau, self.theta, self.sign = float(tau), float(theta), float(sign)
         self._c = float(ndtri(theta))
         r = belief.regions
-        if belief.gp.n:
-            raise ConfigError("create the AAS acquisition before the first observation")
         self.C = belief.kernel.region_cov(r.lo, r.hi, belief.grid.points)   # (G, N), no data yet
         self.reported = np.zeros(len(r), dtype=bool)
+
+    def _averaged(self) -> AveragedPredictive:
+        """The averaged predictive anchored at the belief's hyper-parameters, conditioned
+        on its data (in batch)."""
+        b = self.belief
+        p = AveragedPredictive(b.grid, b.kernel.lengthscale, b.kernel.signal_sd, b.noise_sd)
+        if b.n:
+            p.observe_many(b.gp.X, b.gp.y, b.gp.position_sd)
+        return p
+
+    def rebuild(self) -> None:
+        """State from the belief as it is (after `Belief.refit`): C = Omega* - W^T Q in one
+        product, the averaged predictive re-anchored at the new hyper-parameters and
+        conditioned on the data in batch; regions already reported stay reported."""
+        b = self.belief
+        r = b.regions
+        self.C = b.kernel.region_cov(r.lo, r.hi, b.grid.points) - b.region_post.W.T @ b.post.Q
+        if self.predictive is not None:
+            self.predictive = self._averaged()
+        self.reported |= b.region_post.found(self.tau, self.theta, self.sign)
 
     def _update(self, obs: Observation) -> None:
         self.C -= np.outer(obs.w, obs.q)

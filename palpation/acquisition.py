@@ -5,7 +5,10 @@ better. `normalised()` gives the same scores as a map in [0, 1] (continuous
 planning integrates it along paths). It is told each observation the belief folds
 in, right after, through `observe(obs)`; anything else (an observation skipped,
 repeated or told late) raises ObservationOrderError, since incremental state built
-from the wrong rows would be silently wrong. The registry of names is
+from the wrong rows would be silently wrong. After the belief's hyper-parameters change
+(`Belief.refit`, lengthscale="auto") the search calls `rebuild()`: an acquisition that
+keeps incremental state in `_update` must override it to recompute that state from the
+belief; `follows_refits()` says whether a class can. The registry of names is
 `palpation.algorithms`.
 """
 from __future__ import annotations
@@ -39,6 +42,15 @@ class Acquisition(ABC):
 
     def _update(self, obs: Observation) -> None:
         """Incremental state of a subclass for the belief's newest observation `obs`."""
+
+    def rebuild(self) -> None:
+        """Recompute the incremental state from the belief after `Belief.refit`; nothing
+        to do for an acquisition without any (no `_update`)."""
+
+    @classmethod
+    def follows_refits(cls) -> bool:
+        """True when the class keeps no incremental state or rebuilds it (`rebuild`)."""
+        return cls._update is Acquisition._update or cls.rebuild is not Acquisition.rebuild
 
     @abstractmethod
     def scores(self) -> np.ndarray:

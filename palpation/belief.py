@@ -1,5 +1,6 @@
 """The stiffness belief of a search: a GP plus its posteriors on the candidate grid and
-on the regions, all updated together per observation."""
+on the regions, all updated together per observation; `refit` re-conditions all three
+on the same data under new hyper-parameters, in batch."""
 from __future__ import annotations
 
 import numpy as np
@@ -32,10 +33,27 @@ class Belief:
 
     def __init__(self, grid: Grid, regions: Regions, lengthscale: float | np.ndarray,
                  signal_sd: float = 1.0, noise_sd: float = 0.01) -> None:
-        self.gp = GaussianProcess(lengthscale, signal_sd, noise_sd)
         self.grid, self.regions = grid, regions
-        self.post = GridPosterior(self.gp, grid)
-        self.region_post = RegionPosterior(self.gp, regions)
+        self._attach(GaussianProcess(lengthscale, signal_sd, noise_sd))
+
+    def _attach(self, gp: GaussianProcess) -> None:
+        self.gp = gp
+        self.post = GridPosterior(gp, self.grid)
+        self.region_post = RegionPosterior(gp, self.regions)
+
+    def refit(self, lengthscale: float | np.ndarray, signal_sd: float) -> None:
+        """Condition on the same observations under a new length-scale (m) and signal sd
+        (noise sd kept), in batch: one Cholesky of the kernel matrix, then Q = L^-1 k(X, X*)
+        and W = L^-1 Omega^T in one triangular solve each. Equal to folding the
+        observations in one by one under those hyper-parameters (to rounding). An
+        acquisition on this belief must then `rebuild` its own state."""
+        old = self.gp
+        X, y, s = old.X.copy(), old.y.copy(), old.position_sd.copy()
+        self._attach(GaussianProcess(lengthscale, signal_sd, old.noise_sd, capacity=max(256, 2 * len(y))))
+        if len(y):
+            u = self.gp.add_many(X, y, s)
+            self.post.apply_many(u)
+            self.region_post.apply_many(u)
 
     @property
     def kernel(self):

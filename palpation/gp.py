@@ -4,6 +4,11 @@ The Cholesky factor L of K = k(X, X) + sn^2 I is extended by one row per
 observation (O(n^2)), never refactored; z = L^-1 y. Each `add` returns an
 `Update` with the new row of L, so that posteriors on fixed candidate sets
 (`GridPosterior`, `RegionPosterior`, the AAS look-ahead) update in O(nN).
+
+`add_many` folds in k observations at once (a block of k rows of L: one Cholesky of
+the k x k Schur complement) and returns a `BlockUpdate`, which the posteriors apply
+with one triangular solve; on an empty GP that is the batch build (one Cholesky of
+the full kernel matrix) used after the hyper-parameters change (`Belief.refit`).
 """
 from __future__ import annotations
 
@@ -27,6 +32,19 @@ class Update:
     l: np.ndarray
     lam: float
     z_new: float
+
+
+@dataclass(frozen=True)
+class BlockUpdate:
+    """k observations' contribution at once: rows n0..n0+k of L are [l, lam] with
+    l (k, n0) = (L^-1 k(X, X_new))^T and lam (k, k) lower triangular; z_new (k,) the new
+    entries of z; X (k, 2) m and s (k,) m their points and position sds."""
+
+    X: np.ndarray
+    s: np.ndarray
+    l: np.ndarray
+    lam: np.ndarray
+    z_new: np.ndarray
 
 
 class GaussianProcess:
@@ -105,6 +123,44 @@ class GaussianProcess:
         self.n += 1
         return Update(x=x, s=float(position_sd), l=l, lam=lam, z_new=z_new)
 
+    def add_many(self, X: np.ndarray, y: np.ndarray, position_sd: np.ndarray | float = 0.0) -> BlockUpdate:
+        """Condition on observations y (k,) at X (k, 2) m with position sds (k,) m at once:
+        the same L and z as k calls of `add` (to rounding), with one Cholesky of the k x k
+        Schur complement. Falls back to those k calls (whose pivots are floored) when the
+        block is numerically singular (no noise, repeated points)."""
+        X = np.asarray(X, dtype=float).reshape(-1, 2)
+        y = np.asarray(y, dtype=float).reshape(-1)
+        s = np.broadcast_to(np.asarray(position_sd, dtype=float), y.shape).copy()
+        if len(X) != len(y) or not (np.all(np.isfinite(X)) and np.all(np.isfinite(y)) and np.all(np.isfinite(s))):
+            raise ConfigError(f"observations must be finite with one point per value, got {len(X)} points "
+                              f"and {len(y)} values")
+        n0, k = self.n, len(y)
+        while n0 + k > len(self._y):
+            self._grow()
+        l = solve_triangular(self.L, self.kernel(self.X, X, self.position_sd, s), lower=True,
+                             check_finite=False).T if n0 else np.empty((k, 0))
+        S = self.kernel(X, X, s, s)
+        S[np.diag_indices(k)] = self.kernel.variance + self.noise_sd ** 2
+        S -= l @ l.T
+        try:
+            lam = cholesky(S, lower=True, check_finite=False)
+        except np.linalg.LinAlgError:
+            for xi, yi, si in zip(X, y, s):
+                self.add(xi, yi, si)
+            return self._block(n0)
+        self._L[n0:n0 + k, :n0] = l
+        self._L[n0:n0 + k, n0:n0 + k] = lam
+        self._z[n0:n0 + k] = solve_triangular(lam, y - l @ self.z, lower=True, check_finite=False)
+        self._X[n0:n0 + k], self._s[n0:n0 + k], self._y[n0:n0 + k] = X, s, y
+        self.n += k
+        return self._block(n0)
+
+    def _block(self, n0: int) -> BlockUpdate:
+        """The BlockUpdate of rows n0..n of L."""
+        n = self.n
+        return BlockUpdate(X=self._X[n0:n].copy(), s=self._s[n0:n].copy(), l=self._L[n0:n, :n0].copy(),
+                           lam=self._L[n0:n, n0:n].copy(), z_new=self._z[n0:n].copy())
+
     # -- prediction -------------------------------------------------------------------
     def predict(self, Xs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Posterior mean and variance of the latent f at Xs (N, 2), noise-free inputs."""
@@ -139,13 +195,16 @@ class GaussianProcess:
 
 def negative_log_likelihood(X: np.ndarray, y: np.ndarray, s: np.ndarray,
                             lengthscale: float | np.ndarray, signal_sd: float,
-                            noise_sd: float) -> float:
+                            noise_sd: float, mean_sd: float = 0.0) -> float:
     """-log p(y | X) up to the constant n/2 log(2 pi), for a zero-mean SE GP with inputs X
-    (n, 2) m taken with position sd s (n,) m; 1e10 when the kernel matrix is not positive
-    definite (keeps an optimiser away)."""
+    (n, 2) m taken with position sd s (n,) m, plus a constant mean of prior sd `mean_sd`
+    marginalised out (mean_sd^2 added to every entry of K); 1e10 when the kernel matrix
+    is not positive definite (keeps an optimiser away)."""
     sf, sn = float(signal_sd), float(noise_sd)
     K = SEKernel(lengthscale, sf)(X, X, s, s)
     K[np.diag_indices(len(y))] = sf * sf + sn * sn
+    if mean_sd:
+        K += float(mean_sd) ** 2
     try:
         c = cholesky(K, lower=True, check_finite=False)
     except np.linalg.LinAlgError:

@@ -34,6 +34,7 @@ from .acquisition import Acquisition
 from .belief import Belief
 from .errors import ConfigError, InfeasiblePlanError
 from .executor import Executor, Measurements
+from .hyper import OnlineHyper
 from .metrics import precision, recall
 from .options import SearchOptions
 from .phantom import Phantom
@@ -50,7 +51,8 @@ _HEADINGS = 16
 @dataclass
 class SearchState:
     """What the loop works on: the phantom (its chart and ground truth), the belief,
-    the acquisition, the budgets, and the records (one entry per measurement)."""
+    the acquisition, the budgets, the records (one entry per measurement) and, with
+    lengthscale="auto", the online hyper-parameters (refit after an action when due)."""
 
     phantom: Phantom
     belief: Belief
@@ -72,6 +74,7 @@ class SearchState:
     events: list = field(default_factory=list)   # (robot time s, status, reason) of failed actions
     claimed: Optional[np.ndarray] = None
     meta: dict = field(default_factory=dict)
+    hyper: Optional[OnlineHyper] = None
 
     @property
     def n(self) -> int:
@@ -92,8 +95,8 @@ class SearchState:
 
     def record(self, m: Measurements) -> int:
         """Fold the measurements of one action into the belief, the acquisition and the
-        records, in order, while the budgets last; then the callback after each.
-        Returns how many were used."""
+        records, in order, while the budgets last; then the callback after each; then
+        the hyper-parameters when a refit is due. Returns how many were used."""
         used = 0
         for x, y, s, t in zip(m.points, m.values, m.position_sd, m.t):
             if (self.budget is not None and self.n >= self.budget) or \
@@ -112,6 +115,8 @@ class SearchState:
                 self.options.callback(self)
         if m.status != "ok":
             self.events.append((float(m.t[-1]) if len(m.t) else None, m.status, m.reason))
+        if used and self.hyper is not None:
+            self.hyper.update(self.belief, self.acquisition)
         return used
 
 
@@ -127,7 +132,8 @@ def make_planner(state: SearchState) -> TrajectoryPlanner | RasterPlanner:
         state.phantom.extent, model=p.unicycle(), cem=p.cem_options(), obstacles=o.obstacles,
         tip_radius=o.tip_radius, domain_margin=p.domain_margin, prior=o.prior, decay=p.decay,
         eta=p.eta, score_rate=p.score_rate, measure_rate=p.measure_rate, dense_rate=p.dense_rate,
-        terminal_margin=p.terminal_margin, clearance_resolution=p.clearance_resolution)
+        terminal_margin=p.terminal_margin, clearance_resolution=p.clearance_resolution,
+        score=p.score, coverage_radius=p.coverage_radius)
 
 
 def run_loop(state: SearchState, executor: Executor, start: np.ndarray,

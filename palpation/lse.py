@@ -8,7 +8,9 @@ Implicit level (`omega` given): h = omega * max f, with h_opt = omega max(max C_
 h_pes = omega max(min C_t); the next point maximises the width max C_t - min C_t over
 unknown points and possible maximisers.
 If the new band misses the old interval entirely (a misspecified model) the
-interval restarts from the new band rather than becoming empty.
+interval restarts from the new band rather than becoming empty. After a refit of the
+belief's hyper-parameters (`rebuild`) every interval restarts from the refit posterior's
+band: the old bands came from another model.
 """
 from __future__ import annotations
 
@@ -32,7 +34,11 @@ class LevelSetEstimation(Acquisition):
         if omega is not None and not 0 < omega < 1:
             raise ConfigError(f"omega must be in (0, 1), got {omega!r}")
         self.h, self.beta, self.eps, self.omega = float(tau), float(beta), float(eps), omega
-        N = len(belief.grid)
+        self.rebuild()
+
+    def rebuild(self) -> None:
+        """Intervals restarted from the belief's current posterior band."""
+        N = len(self.belief.grid)
         self.lo = np.full(N, -np.inf)
         self.hi = np.full(N, np.inf)
         self._intersect()

@@ -36,6 +36,18 @@ def _number(name: str, v: Any, lo: float = -math.inf, lo_open: bool = False,
     return x
 
 
+def _lengthscale(v: Any) -> float:
+    """A positive length-scale in metres, or ConfigError listing what lengthscale accepts."""
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        x = math.nan
+    if isinstance(v, bool) or not (math.isfinite(x) and x > 0):
+        raise ConfigError(f"option 'lengthscale' must be a positive number of metres, None (the phantom's "
+                          f"hint) or 'auto' (learned online), got {v!r}")
+    return x
+
+
 def _whole(name: str, v: Any, lo: int) -> int:
     if isinstance(v, bool) or not isinstance(v, (int, np.integer, float)) or int(v) != v or v < lo:
         raise ConfigError(f"option {name!r} must be a whole number >= {lo}, got {v!r}")
@@ -93,8 +105,10 @@ class PlannerOptions:
     palpation.raster: lines `line_spacing` m apart, `domain_margin` in from the edges,
     traversed at v_max). replan_every: execute
     only the first k measurements of each plan, then re-plan (receding horizon); None
-    executes whole plans (the paper's Algorithm 2). decay, eta, score_rate, dense_rate,
-    terminal_margin, clearance_resolution, domain_margin: as TrajectoryPlanner.
+    executes whole plans (the paper's Algorithm 2). score ("time": the paper's time
+    integral; "coverage": each map cell within coverage_radius m of the path once), decay,
+    eta, score_rate, dense_rate, terminal_margin, clearance_resolution, domain_margin: as
+    TrajectoryPlanner.
     """
 
     kind: str = "cem"
@@ -116,12 +130,17 @@ class PlannerOptions:
     terminal_margin: Optional[float] = None
     clearance_resolution: Optional[float] = 5e-4
     domain_margin: float = 0.0
+    score: str = "time"
+    coverage_radius: float = 3e-3
     model: Optional[UnicycleModel] = None
     cem: Optional[CEMOptions] = None
 
     def __post_init__(self) -> None:
         if self.kind not in ("cem", "raster"):
             raise ConfigError(f"planner option 'kind' must be 'cem' or 'raster', got {self.kind!r}")
+        if self.score not in ("time", "coverage"):
+            raise ConfigError(f"planner option 'score' must be 'time' or 'coverage', got {self.score!r}")
+        _number("planner.coverage_radius", self.coverage_radius, 0.0, lo_open=True, unit="m")
         _number("planner.line_spacing", self.line_spacing, 0.0, lo_open=True, unit="m")
         _number("planner.v_min", self.v_min, 0.0, unit="m/s")
         _number("planner.v_max", self.v_max, 0.0, lo_open=True, unit="m/s")
@@ -150,7 +169,12 @@ class PlannerOptions:
         """A named preset (PLANNER_PRESETS) with `changes`: "paper" is the paper's
         setting (5 x 1 s primitives, v <= 5 mm/s, one measurement a second: the field
         defaults); "dense" palpates at robot speeds (v in [1, 12] mm/s, turns up to 1.5
-        rad/s, 5 x 2 s primitives) and measures 5 times a second (every 2.4 mm at 12 mm/s)."""
+        rad/s, 5 x 2 s primitives), measures 5 times a second (every 2.4 mm at 12 mm/s),
+        scores a plan by the map it covers (score "coverage") and re-plans after the first
+        half of each plan (replan_every 25): chosen on development seeds by
+        benchmarks/tune_defaults.py (UR5 time model, 16 cases: recall at 30 / 60 s
+        0.60 / 0.89 with the time score and whole plans, 0.74 / 0.96 now; time to recall
+        0.9 11.5 +- 5.4 s shorter, paired)."""
         if name not in PLANNER_PRESETS:
             raise ConfigError(f"unknown planner preset {name!r}; choose one of {sorted(PLANNER_PRESETS)}")
         return cls.coerce({**PLANNER_PRESETS[name], **changes})
@@ -195,7 +219,8 @@ class PlannerOptions:
 #: named planner settings (PlannerOptions.preset)
 PLANNER_PRESETS: dict[str, dict] = {
     "paper": {},
-    "dense": {"v_min": 1e-3, "v_max": 0.012, "w_max": 1.5, "primitive_duration": 2.0, "measure_rate": 5.0},
+    "dense": {"v_min": 1e-3, "v_max": 0.012, "w_max": 1.5, "primitive_duration": 2.0, "measure_rate": 5.0,
+              "score": "coverage", "replan_every": 25},
 }
 
 
@@ -204,8 +229,9 @@ class SearchOptions:
     """Options of :func:`palpation.run_search`. Lengths m, forces N, stiffness in phantom units.
 
     tau: stiffness threshold of a region. theta: confidence for a region to count as
-    found, in [0.5, 1). lengthscale (m; None = the phantom's hint), signal_sd, noise_sd:
-    the GP. regions: (nx, ny) boxes tiling the chart. candidates: (nx, ny) candidate grid
+    found, in [0.5, 1). lengthscale (m; None = the phantom's hint; "auto" = learned
+    online, palpation.hyper), signal_sd, noise_sd: the GP. regions: (nx, ny) boxes
+    tiling the chart. candidates: (nx, ny) candidate grid
     (None = the phantom's grid). force_noise_sd: N (0 = the paper's noise-free probe).
     depth: m, indentation of a press. position_sd: m (None = 0 discrete, 0.5 mm
     continuous). ground_truth: "gp" (the paper's rule) or "mean". start: (u, v) m (None
@@ -219,7 +245,7 @@ class SearchOptions:
 
     tau: float = 1.0
     theta: float = 0.8
-    lengthscale: Optional[float] = None
+    lengthscale: float | str | None = None
     signal_sd: float = 1.0
     noise_sd: float = 0.01
     regions: tuple = (10, 10)
@@ -241,8 +267,8 @@ class SearchOptions:
         s = object.__setattr__
         s(self, "tau", _number("tau", self.tau))
         s(self, "theta", _number("theta", self.theta, 0.5, hi=1.0, hi_open=True))
-        if self.lengthscale is not None:
-            s(self, "lengthscale", _number("lengthscale", self.lengthscale, 0.0, lo_open=True, unit="m"))
+        if not (self.lengthscale is None or self.auto_lengthscale):
+            s(self, "lengthscale", _lengthscale(self.lengthscale))
         s(self, "signal_sd", _number("signal_sd", self.signal_sd, 0.0, lo_open=True))
         s(self, "noise_sd", _number("noise_sd", self.noise_sd, 0.0, lo_open=True))
         s(self, "force_noise_sd", _number("force_noise_sd", self.force_noise_sd, 0.0, unit="N"))
@@ -278,6 +304,11 @@ class SearchOptions:
         s(self, "time_model", tm)
         if self.callback is not None and not callable(self.callback):
             raise ConfigError(f"option 'callback' must be callable, got {self.callback!r}")
+
+    @property
+    def auto_lengthscale(self) -> bool:
+        """True when the length-scale is learned online (lengthscale="auto")."""
+        return isinstance(self.lengthscale, str) and self.lengthscale == "auto"
 
     @classmethod
     def names(cls) -> tuple[str, ...]:

@@ -1,9 +1,12 @@
-"""The GP posterior on a fixed grid of candidates, updated in O(nN) per observation."""
+"""The GP posterior on a fixed grid of candidates, updated in O(nN) per observation
+(`apply`) or per block of observations (`apply_many`: on an empty GP, the batch build
+Q = L^-1 k(X, X*) in one triangular solve)."""
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg import solve_triangular
 
-from .gp import GaussianProcess, Update
+from .gp import BlockUpdate, GaussianProcess, Update
 from .grid import Grid
 
 
@@ -46,6 +49,25 @@ class GridPosterior:
         np.maximum(self.var, 0.0, out=self.var)
         self.q = q
         return q
+
+    def apply_many(self, u: BlockUpdate) -> np.ndarray:
+        """Fold in the GP's newest k observations (`GaussianProcess.add_many`) at once:
+        Q_new = lam^-1 (k(X_new, X*) - l Q); returns Q_new (k, N)."""
+        k = len(u.z_new)
+        n0 = self.gp.n - k
+        while n0 + k > len(self._Q):
+            self._Q = np.concatenate([self._Q, np.empty_like(self._Q)])
+        kern, gx, gy = self.gp.kernel, self.grid.x, self.grid.y
+        K = np.stack([kern.grid(gx, gy, x, si) for x, si in zip(u.X, u.s)])   # separable: 2 small exps a row
+        if n0:
+            K -= u.l @ self._Q[:n0]
+        Q = self._Q[n0:n0 + k]
+        Q[:] = solve_triangular(u.lam, K, lower=True, check_finite=False)
+        self.mean += Q.T @ u.z_new
+        self.var -= np.einsum("ij,ij->j", Q, Q)
+        np.maximum(self.var, 0.0, out=self.var)
+        self.q = Q[-1]
+        return Q
 
     @property
     def sd(self) -> np.ndarray:

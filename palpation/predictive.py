@@ -19,6 +19,8 @@ seeds 100-299).
 Every model keeps its own GridPosterior (O(nN) per observation each). A model whose
 weight falls below `prune` (1e-8: below anything it could add to the mixture) is
 dropped for good; within a few tens of probes one or two models remain.
+`observe_many` conditions on a batch (after a refit of the reporting GP): every model's
+Cholesky first, then the grid posteriors of the models the new weights keep only.
 """
 from __future__ import annotations
 
@@ -54,6 +56,22 @@ class AveragedPredictive:
         """Condition every model on one measurement y at x (m), then re-weight."""
         for gp, post in zip(self.gps, self.posts):
             post.apply(gp.add(x, y, position_sd))
+        self._reweight()
+        self._mix()
+
+    def observe_many(self, X: np.ndarray, y: np.ndarray, position_sd: np.ndarray | float = 0.0) -> None:
+        """Condition every model on measurements y (k,) at X (k, 2) m at once, then
+        re-weight; the grid posteriors of models pruned by the new weights are skipped.
+        Equal to k calls of `observe` when those prune nothing in between."""
+        updates = [gp.add_many(X, y, position_sd) for gp in self.gps]
+        keep = self._reweight()
+        for post, u in zip(self.posts, [u for u, k in zip(updates, keep) if k]):
+            post.apply_many(u)
+        self._mix()
+
+    def _reweight(self) -> np.ndarray:
+        """Weights from the models' marginal likelihoods; drops (and returns the mask of
+        kept) models below `prune`."""
         log_ml = np.array([gp.log_marginal_likelihood() for gp in self.gps])
         w = np.exp(log_ml - log_ml.max())
         w /= w.sum()
@@ -62,7 +80,7 @@ class AveragedPredictive:
         self.gps = [g for g, k in zip(self.gps, keep) if k]
         self.posts = [p for p, k in zip(self.posts, keep) if k]
         self.weights = w[keep] / w[keep].sum()
-        self._mix()
+        return keep
 
     def _mix(self) -> None:
         self._mean = sum(w * p.mean for w, p in zip(self.weights, self.posts))

@@ -9,10 +9,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import solve_triangular
 from scipy.special import ndtr
 
 from .errors import ConfigError
-from .gp import GaussianProcess, Update
+from .gp import BlockUpdate, GaussianProcess, Update
 
 
 @dataclass(frozen=True)
@@ -78,6 +79,28 @@ class RegionPosterior:
         self.beta2 = np.maximum(self.beta2 - w * w, 1e-300)
         self.w = w
         return w
+
+    def apply_many(self, u: BlockUpdate) -> np.ndarray:
+        """Fold in the GP's newest k observations (`GaussianProcess.add_many`) at once:
+        W_new = lam^-1 (Omega_new^T - l W); returns W_new (k, G)."""
+        k = len(u.z_new)
+        n0 = self.gp.n - k
+        while n0 + k > len(self._W):
+            self._W = np.concatenate([self._W, np.empty_like(self._W)])
+        K = self.gp.kernel.region_cov(self.regions.lo, self.regions.hi, u.X, u.s).T
+        if n0:
+            K -= u.l @ self._W[:n0]
+        W = self._W[n0:n0 + k]
+        W[:] = solve_triangular(u.lam, K, lower=True, check_finite=False)
+        self.mu += W.T @ u.z_new
+        self.beta2 = np.maximum(self.beta2 - np.einsum("ig,ig->g", W, W), 1e-300)
+        self.w = W[-1]
+        return W
+
+    @property
+    def W(self) -> np.ndarray:
+        """(n, G) L^-1 Omega^T."""
+        return self._W[: self.gp.n]
 
     def probability(self, tau: float, sign: float = 1.0) -> np.ndarray:
         """P(sign (f_g - tau) > 0) for every region (G,)."""

@@ -17,6 +17,8 @@ from .belief import Belief
 from .errors import ConfigError
 from .executor import Executor, PhantomExecutor
 from .grid import Grid
+from .hyper import HyperPrior, OnlineHyper
+from .kernel import SEKernel
 from .loop import SearchState, check_budgets, run_loop
 from .metrics import f1_score, true_regions
 from .options import SearchOptions
@@ -48,7 +50,7 @@ class SearchResult:
     settings: dict
     robot_time: float = 0.0        # s, robot time the whole search took
     path: Optional[np.ndarray] = None  # continuous: (m, 2) executed path (m)
-    extra: dict = field(default_factory=dict)
+    extra: dict = field(default_factory=dict)  # events: failed actions; plan_lengths: m per executed plan
 
 
 def prepare_search(phantom: Phantom, algorithm: str = "aas", mode: str = "discrete",
@@ -75,17 +77,30 @@ def prepare_search(phantom: Phantom, algorithm: str = "aas", mode: str = "discre
                           "hold in memory (the AAS look-ahead keeps one number per pair); use fewer "
                           "regions or candidates")
     regions = Regions.tile(extent, o.regions)
-    ls = phantom.lengthscale_hint if o.lengthscale is None else o.lengthscale
-    belief = Belief(grid, regions, ls, o.signal_sd, o.noise_sd)
+    hyper = None
+    if o.auto_lengthscale:
+        side = min(extent[0] / o.regions[0], extent[1] / o.regions[1])     # m, a region's shorter side
+        hyper = OnlineHyper(HyperPrior.for_search(extent, side, o.signal_sd), o.noise_sd)
+    if hyper is None:
+        ls = phantom.lengthscale_hint if o.lengthscale is None else o.lengthscale
+        belief = Belief(grid, regions, ls, o.signal_sd, o.noise_sd)
+    else:
+        ls = "auto"
+        belief = Belief(grid, regions, hyper.lengthscale, o.signal_sd, o.noise_sd)
     params = dict(o.acquisition or {})
     for key, value in (("tau", o.tau), ("theta", o.theta), ("seed", rng)):
         if accepts(algorithm, key) and not (key == "theta" and algorithm == "lse"):
             params.setdefault(key, value)
     acq = make_acquisition(algorithm, belief, **params)
+    if hyper is not None and not type(acq).follows_refits():
+        raise ConfigError(f"algorithm {algorithm!r} keeps incremental state without a rebuild(), so it cannot "
+                          "follow lengthscale='auto'; give a numeric lengthscale (m) or implement rebuild()")
+    # the ground truth is the phantom's own: with "auto" its length-scale hint, never the learned one
+    truth_kernel = belief.kernel if hyper is None else SEKernel(phantom.lengthscale_hint, o.signal_sd)
     truth = true_regions(phantom.values, phantom.grid, regions, o.tau, o.theta,
-                         o.ground_truth, belief.kernel, o.noise_sd)
+                         o.ground_truth, truth_kernel, o.noise_sd)
     pos_sd = (0.0 if mode == "discrete" else 0.0005) if o.position_sd is None else o.position_sd
-    state = SearchState(phantom, belief, acq, truth, rng, o, pos_sd, mode, budget, time_budget)
+    state = SearchState(phantom, belief, acq, truth, rng, o, pos_sd, mode, budget, time_budget, hyper=hyper)
     start = (rng.uniform(0, 1, 2) * np.asarray(extent)) if o.start is None else o.start
     if start.shape != (2,) or not np.all(np.isfinite(start)) or np.any(start < 0) \
             or np.any(start > np.asarray(extent)):
@@ -125,7 +140,16 @@ def search_result(state: SearchState, robot_time: float, path: Optional[np.ndarr
         estimate=est, variance=belief.post.var.reshape(grid.shape), grid=grid,
         found=found, truth=state.truth, regions=regions, f1=f1_score(est, truth_map, o.tau),
         algorithm=m["algorithm"], mode=state.mode, settings=settings, robot_time=float(robot_time),
-        path=path, extra={"events": list(state.events)})
+        path=path, extra={"events": list(state.events), "plan_lengths": [float(p.length) for p in state.plans],
+                          **_hyper_extra(state.hyper)})
+
+
+def _hyper_extra(hyper: Optional[OnlineHyper]) -> dict:
+    """With lengthscale="auto": the fits (n, lengthscale m, fitted signal sd) and the
+    length-scale (m) the search ended with."""
+    if hyper is None:
+        return {}
+    return {"lengthscale_fits": list(hyper.fits), "lengthscale_final": hyper.lengthscale}
 
 
 def run_search(phantom: Phantom, algorithm: str = "aas", mode: str = "discrete",

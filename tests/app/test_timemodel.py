@@ -11,21 +11,39 @@ from palpation.app.timemodel import robot_time_model
 from robots import load_robot
 
 
+def _time_model(robot_name):
+    """(TimeModel, ExecutorSettings, chart scale) of a robot's default session on the bundled map."""
+    ph = pp.Phantom.load("2tumors")
+    robot = load_robot(robot_name)
+    scene, scale = build_scene(robot, ph.extent)
+    with connect(robot_name, backend="sim", scene=scene, robot=robot) as arm:
+        ex = executor_settings(Settings(robot=robot_name), robot, arm, default_depth(robot, ph), 1e-4)
+    return robot_time_model(robot, scene, ex), ex, scale
+
+
 @pytest.mark.parametrize("robot_name", ["ur5", "dvrk_psm", "irep"])
 def test_discrete_time_model_matches_the_adapter_clock(robot_name):
     """10 guarded probes on the bundled phantom: the model's robot time (each transfer
     between the probed points transfer_overhead plus its distance at transfer_speed, a
     probe cycle each) is within 10 % of the robot time the simulated adapter's clock
     measured."""
-    ph = pp.Phantom.load("2tumors")
-    robot = load_robot(robot_name)
-    scene, scale = build_scene(robot, ph.extent)
-    with connect(robot_name, backend="sim", scene=scene, robot=robot) as arm:
-        ex = executor_settings(Settings(robot=robot_name), robot, arm, default_depth(robot, ph), 1e-4)
-    tm = robot_time_model(robot, scene, ex)
+    tm, ex, scale = _time_model(robot_name)
     assert tm.probe_cycle > 2 * ex.approach_height / ex.probe_speed        # down and up at least
     res = run_session(robot=robot_name, mode="discrete", budget=10, seed=0)
     pts = res.search.points / scale                                        # the scene chart
     d = np.linalg.norm(np.diff(pts, axis=0), axis=1)
     model = np.sum(tm.transfer_overhead + d / tm.transfer_speed) + 10 * tm.probe_cycle
+    assert model == pytest.approx(res.search.robot_time, rel=0.10)
+
+
+@pytest.mark.parametrize("robot_name", ["ur5", "dvrk_psm", "irep"])
+def test_continuous_time_model_matches_the_adapter_clock(robot_name):
+    """A 40 s continuous session with the default planner: the model's robot time (the
+    start probe's cycle, then each executed plan's arc at palpation_speed plus
+    plan_overhead) is within 10 % of the simulated adapter's clock."""
+    tm, ex, scale = _time_model(robot_name)
+    res = run_session(robot=robot_name, mode="continuous", budget=None, time_budget=40.0, seed=1)
+    arcs = np.array(res.search.extra["plan_lengths"]) / scale              # the scene chart (m)
+    assert arcs.size >= 2 and res.search.robot_time >= 40.0
+    model = tm.probe_cycle + np.sum(arcs / tm.palpation_speed + tm.plan_overhead)
     assert model == pytest.approx(res.search.robot_time, rel=0.10)

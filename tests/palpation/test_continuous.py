@@ -115,14 +115,16 @@ def test_replan_every_rejects_bad_values():
 
 
 def test_planner_presets_and_the_default_by_budget_kind(phantom):
-    """"paper" is the field defaults (5 x 1 s, 1 Hz); "dense" measures 5 times a second;
-    a time budget plans with "dense" unless told otherwise, a measurement budget with "paper"."""
+    """"paper" is the field defaults (5 x 1 s, 1 Hz, time score, whole plans); "dense"
+    measures 5 times a second, scores coverage and re-plans half-way; a time budget plans with "dense" unless told otherwise, a measurement budget with "paper"."""
     from palpation.options import PlannerOptions
     from palpation.search import prepare_search
 
     assert PlannerOptions.preset("paper") == PlannerOptions()
     dense = PlannerOptions.preset("dense", n_samples=200)
     assert dense.measure_rate == 5.0 and dense.n_samples == 200
+    assert (dense.score, dense.replan_every) == ("coverage", 25)
+    assert (PlannerOptions().score, PlannerOptions().replan_every) == ("time", None)
     assert PlannerOptions.coerce({"preset": "dense", "v_max": 0.01}).v_max == 0.01
     with pytest.raises(ConfigError, match="preset"):
         PlannerOptions.coerce("fastest")
