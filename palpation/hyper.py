@@ -3,39 +3,45 @@
 Fit model (`OnlineHyper.objective`): the measurements are a constant host level (prior
 sd `mean_sd`, marginalised out) plus a zero-mean SE GP of length-scale l (m) and
 signal sd sf plus the sensor's noise (the configured `noise_sd`), with Girard input
-noise from each measurement's position sd (`palpation.gp.negative_log_likelihood`).
-Priors (`HyperPrior.for_search`): l ~ log-normal, median 1/8 of the chart's shorter
-side (or the floor if larger), log-sd 1 (a factor e either way is one sd), searched in
-[the regions' shorter side, half the chart's shorter side]; sf ~ log-normal, median
-the configured signal sd, log-sd 1, in [1/30, 10] x it; host level sd the configured
-signal sd. MAP over (log l, log sf): the best of a 16 x 4 grid, polished by L-BFGS-B.
+noise from each measurement's position sd (`palpation.gp.negative_log_likelihood`);
+X in chart coordinates (m). Priors (`HyperPrior.for_search`): l ~ log-normal, median
+1/8 of the chart's shorter side (or the floor if larger), log-sd 1 (a factor e
+either way is one sd), searched in [the regions' shorter side, half the chart's
+shorter side]; sf ~ log-normal, median the configured signal sd, log-sd 1, in
+[1/30, 1] x it; host level sd the configured signal sd. MAP over (log l, log sf): the
+best of a 16 x 4 grid, polished by L-BFGS-B.
 
-Only l is handed to the belief. sf and the host level are nuisance parameters of the
-fit: without them a flat host (most of what a search measures before it finds
-anything) is explained by a long length-scale of the zero-mean GP, which makes AAS
-certain there is nothing to find. The belief keeps the configured signal sd, which
-with tau sets what "found" means. The floor at the region side: the search reports
-regions, and structure finer than a region (an artery, an inclusion's rim) cannot
-decide one; dense continuous data fit such structure (l at 2 mm on an 8 mm
-marginal tumour beside an artery), and a belief that short finds no region it has not
-swept through.
+Only l is handed to the belief, which keeps the configured signal sd (with tau it
+sets what "found" means). sf and the host level are nuisance parameters of the fit,
+and each guards against a length-scale that makes AAS certain there is nothing left
+to find:
+- the host level and an sf below the configured one: a flat host (most of what a
+  search measures before it finds anything) is a host level with a small texture,
+  not a long length-scale of a zero-mean GP;
+- sf at most the configured one: a path up the flank of a large inclusion is not a
+  40 mm, sf = 3 ramp, which the belief (sf = 1) would read as a map it already knows;
+- the floor at the region side: the search reports regions, and structure finer than
+  a region (an artery, an inclusion's rim) cannot decide one; dense continuous data
+  fit such structure (l = 2 mm on an 8 mm marginal tumour beside an artery), and a
+  belief that short finds no region it has not swept through.
 
 Schedule (`OnlineHyper.due`): refit after observation `first` = 5, then whenever n
-reaches ceil(`growth` n_last), growth 1.5 (5, 8, 12, 18, 27, 41, ...; after each
-continuous plan that crosses the count): O(log n) refits per search. A refit
+reaches ceil(`growth` n_last), growth 1.5 (5, 8, 12, 18, 27, 41, ...; in continuous
+mode after the action that crosses the count): O(log n) refits per search. A refit
 re-conditions the belief in batch (`Belief.refit`) and has the acquisition rebuild
 its state from it (`Acquisition.rebuild`). Before the first fit the belief uses the
 prior median.
 
 These constants were chosen on the suite's DEVELOPMENT seeds only (palpation.suite
-DEV_SEEDS; AAS auto minus AAS with the family's true length-scale, paired, recall at
-30/60 probes, 10 seeds per family, and at 60/120 s of continuous palpation, 5 seeds
-per family). Without the host level and the nuisance sf, l ran to its upper bound on
-the tumour families (tumours, discrete, 60 probes: 0.19 against 0.75). With a 2 mm
-floor, continuous marginal_artery lost 0.41/0.50 (4 mm: 0.41/0.40, 6 mm: 0.26/0.25,
-the region side 8 mm: 0.06/0.05); discrete was within its standard errors (0.05-0.16)
-for every floor. A prior median of 6 mm, a first fit at 8 or a host-level sd of 0.5
-changed no discrete family by more than its standard error.
+DEV_SEEDS; recall of AAS auto minus AAS with the family's true length-scale, paired,
+at 30/60 probes, 8-10 seeds per family, and at 60/120 s of continuous palpation, 5
+seeds per family): without the host level and the nuisance sf, l ran to its upper
+bound on the tumour families (tumours, discrete, 60 probes: 0.19 against 0.75); with
+a 2 mm floor, continuous marginal_artery lost 0.41/0.50 (4 mm: 0.41/0.40, 6 mm:
+0.26/0.25, the region side: 0.06/0.05); with sf up to 10 x the configured one,
+continuous edge reached the 40 mm bound by 51 measurements on 7 of 8 seeds and
+stayed there on 3 (recall 0; sf <= 1: +0.32/-0.02 against the true l, 5 seeds). A prior median of 6 mm, a first fit at 8 or a host-level sd of 0.5 changed no
+discrete family by more than its standard error.
 """
 from __future__ import annotations
 
@@ -99,7 +105,7 @@ class HyperPrior:
         side = float(min(extent))
         lo = min(float(region_side), side / 2.0)
         return cls(LogNormal(max(side / 8.0, lo), 1.0, lo, side / 2.0),
-                   LogNormal(signal_sd, 1.0, signal_sd / 30.0, 10.0 * signal_sd), float(signal_sd))
+                   LogNormal(signal_sd, 1.0, signal_sd / 30.0, float(signal_sd)), float(signal_sd))
 
 
 @dataclass
