@@ -7,6 +7,7 @@ the interface simulated robots use for contact forces.
 from __future__ import annotations
 
 import csv
+import math
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -20,7 +21,29 @@ from .grid import Grid
 #: (~4-5) 1.2-1.5 kN/m, i.e. a few newtons at a 3 mm indentation.
 STIFFNESS_SCALE = 300.0
 
+#: Plausible chart side (m) of a palpated phantom or organ patch: a map smaller than 5 mm
+#: is narrower than two palpation tips (a CSV in metres read as mm, 78 mm -> 0.078 mm);
+#: one larger than 1 m is no organ (a CSV in micrometres, or an extent in mm given as m).
+SIDE_RANGE = (0.005, 1.0)
+#: Plausible largest stiffness of a map in relative units: below 0.01 nothing is stiffer
+#: than 3 N/m (a map in kN/mm or MPa); above 100 the stiffest cell would push back with
+#: 90 N at the default 3 mm indentation (a map in N/m, 300 x too large, or scaled by 1e6).
+MAX_STIFFNESS_RANGE = (0.01, 100.0)
+
 BUNDLED = ("2tumors",)
+
+
+def _check_stiffness_units(values: np.ndarray, where: str) -> None:
+    """PhantomError unless the largest value lies in MAX_STIFFNESS_RANGE (relative units)."""
+    lo, hi = MAX_STIFFNESS_RANGE
+    top = float(values.max())
+    if lo <= top <= hi:
+        return
+    fix = (f"a map in N/m: divide it by {STIFFNESS_SCALE:g}" if top > hi else
+           "a map in kN/mm or MPa: rescale it so the host tissue is near 1")
+    raise PhantomError(f"{where}the largest stiffness is {top:g}, outside the plausible {lo:g} to {hi:g} for "
+                       f"relative units (host tissue ~0.2-1, inclusions ~2-10; x {STIFFNESS_SCALE:g} = N/m); "
+                       f"for {fix}, or pass check_units=False for unusual tissue")
 
 
 @dataclass
@@ -39,44 +62,92 @@ class Phantom:
         if v.shape != self.grid.shape:
             raise PhantomError(f"values shape {v.shape} does not match the grid {self.grid.shape}")
         if not np.all(np.isfinite(v)):
-            bad = np.argwhere(~np.isfinite(v))[0]
-            raise PhantomError(f"stiffness is NaN or infinite at cell (iy, ix) = {tuple(bad)}; "
-                               "fill or remove that cell")
+            iy, ix = (int(i) for i in np.argwhere(~np.isfinite(v))[0])
+            what = "NaN" if np.isnan(v[iy, ix]) else "infinite"
+            raise PhantomError(f"stiffness is {what} at {self._where(iy, ix)}; every cell needs a finite "
+                               "stiffness: fill or remove that cell")
         if np.any(v < 0):
-            bad = np.argwhere(v < 0)[0]
-            raise PhantomError(f"stiffness is negative ({v[tuple(bad)]:g}) at cell (iy, ix) = "
-                               f"{tuple(bad)}; stiffness must be >= 0")
+            iy, ix = (int(i) for i in np.argwhere(v < 0)[0])
+            raise PhantomError(f"stiffness is negative ({v[iy, ix]:g}) at {self._where(iy, ix)}; "
+                               "stiffness must be >= 0")
         self.values = v
+
+    def _where(self, iy: int, ix: int) -> str:
+        """A cell named by its indices and its chart position in mm."""
+        return (f"cell (iy={iy}, ix={ix}), x={1000 * self.grid.x[ix]:g} mm, "
+                f"y={1000 * self.grid.y[iy]:g} mm")
 
     # -- constructors -----------------------------------------------------------------
     @classmethod
-    def from_array(cls, values: np.ndarray, extent: tuple[float, float], **kw) -> Phantom:
-        """A map values[iy, ix] spanning [0, u_max] x [0, v_max] metres (nodes at the ends)."""
+    def from_array(cls, values: np.ndarray, extent: tuple[float, float], *, check_units: bool = True,
+                   **kw) -> Phantom:
+        """A map values[iy, ix] (relative stiffness units) spanning [0, u_max] x [0, v_max]
+        metres (nodes at the ends). `check_units` refuses a side outside SIDE_RANGE or a
+        largest value outside MAX_STIFFNESS_RANGE (a unit mix-up); False for unusual tissue."""
         v = np.asarray(values, dtype=float)
         if v.ndim != 2 or min(v.shape) < 2:
             raise PhantomError(f"values must be a 2-D map of at least 2 x 2, got shape {v.shape}")
-        if len(extent) != 2 or min(extent) <= 0:
+        try:
+            ext = tuple(float(e) for e in extent)
+        except (TypeError, ValueError):
+            ext = ()
+        if len(ext) != 2 or not all(math.isfinite(e) and e > 0 for e in ext):
             raise PhantomError(f"extent must be (u_max, v_max) > 0 in metres, got {extent!r}")
-        return cls(v, Grid.over(tuple(extent), (v.shape[1], v.shape[0])), **kw)
+        ph = cls(v, Grid.over(ext, (v.shape[1], v.shape[0])), **kw)
+        if check_units:
+            lo, hi = SIDE_RANGE
+            if not all(lo <= e <= hi for e in ext):
+                raise PhantomError(f"extent {ext[0]:g} x {ext[1]:g} m is not a phantom's size (each side "
+                                   f"{1000 * lo:g} mm to {hi:g} m): give it in metres (78 mm is 0.078), "
+                                   "or pass check_units=False for an unusual map")
+            _check_stiffness_units(ph.values, "")
+        return ph
 
     @classmethod
-    def from_csv(cls, path: str | Path, **kw) -> Phantom:
-        """Columns x_mm, y_mm, stiffness on a full rectangular grid (any row order)."""
+    def from_csv(cls, path: str | Path, *, check_units: bool = True, **kw) -> Phantom:
+        """Columns x_mm, y_mm (mm) and stiffness (relative units: x `stiffness_scale` = N/m)
+        on a full rectangular grid (any row order); a UTF-8 byte-order mark is accepted.
+        `check_units` refuses a map whose sides lie outside SIDE_RANGE (coordinates in m or
+        um, not mm) or whose largest stiffness lies outside MAX_STIFFNESS_RANGE (N/m, or
+        scaled); False for unusual tissue. Errors name the file, the line and the cell in mm."""
         path = Path(path)
+        need = ("x_mm", "y_mm", "stiffness")
         try:
-            with open(path, newline="") as f:
-                rows = list(csv.DictReader(f))
-        except (OSError, UnicodeDecodeError) as e:
+            with open(path, newline="", encoding="utf-8-sig") as f:
+                reader = csv.DictReader(f)
+                if reader.fieldnames is not None:
+                    reader.fieldnames = [h.strip() for h in reader.fieldnames]
+                if not set(need) <= set(reader.fieldnames or ()):
+                    raise PhantomError(f"{path}: needs a header line with the columns {list(need)}, got "
+                                       f"{reader.fieldnames}")
+                cells, lines = [], []
+                for r in reader:
+                    cells.append([r[k] for k in need])
+                    lines.append(reader.line_num)
+        except (OSError, UnicodeDecodeError, csv.Error) as e:
             raise PhantomError(f"cannot read phantom file {path}: {e}") from None
-        need = {"x_mm", "y_mm", "stiffness"}
-        if not rows or not need <= set(rows[0]):
-            raise PhantomError(f"{path}: needs a header with columns {sorted(need)}")
-        try:
-            data = np.array([[float(r["x_mm"]), float(r["y_mm"]),
-                              float(r["stiffness"]) if r["stiffness"] not in ("", None) else np.nan]
-                             for r in rows])
-        except (TypeError, ValueError) as e:
-            raise PhantomError(f"{path}: a value is not a number ({e})") from None
+        if not cells:
+            raise PhantomError(f"{path}: has a header but no rows; add one row per grid cell")
+        data = np.empty((len(cells), 3))
+        for i, row in enumerate(cells):
+            for j, c in enumerate(row):
+                try:
+                    data[i, j] = np.nan if c is None or not c.strip() else float(c)
+                except ValueError:
+                    raise PhantomError(f"{path}:{lines[i]}: {need[j]} {c!r} is not a number") from None
+        bad = ~np.isfinite(data[:, :2])
+        if bad.any():
+            i, j = (int(k) for k in np.argwhere(bad)[0])
+            raise PhantomError(f"{path}:{lines[i]}: {need[j]} is {cells[i][j]!r}; give every cell finite "
+                               "x_mm, y_mm (millimetres)")
+        k = data[:, 2]
+        bad = ~np.isfinite(k) | (k < 0)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            what = ("missing or NaN" if np.isnan(k[i]) else "infinite" if np.isinf(k[i])
+                    else f"negative ({k[i]:g})")
+            raise PhantomError(f"{path}:{lines[i]}: stiffness at x_mm={data[i, 0]:g}, y_mm={data[i, 1]:g} is "
+                               f"{what}; every cell needs a finite stiffness >= 0")
         xs, ys = np.unique(data[:, 0]), np.unique(data[:, 1])
         if len(xs) * len(ys) != len(data):
             raise PhantomError(f"{path}: {len(data)} rows do not form a full grid of "
@@ -86,12 +157,21 @@ class Phantom:
             if len(a) < 2 or np.ptp(step) > 1e-3 * step.mean() or a[0] != 0:
                 raise PhantomError(f"{path}: {name} must be evenly spaced from 0 (a regular grid)")
         values = np.full((len(ys), len(xs)), np.nan)
-        values[np.searchsorted(ys, data[:, 1]), np.searchsorted(xs, data[:, 0])] = data[:, 2]
+        values[np.searchsorted(ys, data[:, 1]), np.searchsorted(xs, data[:, 0])] = k
         if np.isnan(values).any():
             iy, ix = np.argwhere(np.isnan(values))[0]
-            raise PhantomError(f"{path}: missing or NaN stiffness at x_mm={xs[ix]:g}, y_mm={ys[iy]:g}")
+            raise PhantomError(f"{path}: no row for x_mm={xs[ix]:g}, y_mm={ys[iy]:g} (another cell is listed "
+                               "twice); give each grid cell one row")
+        if check_units:
+            lo, hi = (1000 * b for b in SIDE_RANGE)
+            if not (lo <= xs[-1] <= hi and lo <= ys[-1] <= hi):
+                raise PhantomError(f"{path}: the map spans {xs[-1]:g} x {ys[-1]:g} mm, not a phantom's size "
+                                   f"({lo:g} to {hi:g} mm a side): x_mm and y_mm are millimetres (metres x "
+                                   "1000, micrometres / 1000), or pass check_units=False for an unusual map")
+            i = int(np.argmax(k))
+            _check_stiffness_units(values, f"{path}:{lines[i]}: ")
         kw.setdefault("name", path.stem)
-        return cls.from_array(values, (xs[-1] / 1000.0, ys[-1] / 1000.0), **kw)
+        return cls.from_array(values, (xs[-1] / 1000.0, ys[-1] / 1000.0), check_units=False, **kw)
 
     @classmethod
     def load(cls, name: str) -> Phantom:

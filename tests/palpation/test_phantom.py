@@ -113,6 +113,84 @@ def test_malformed_csv_messages_locate_the_cell(tmp_path):
         Phantom.from_csv(write_csv(tmp_path / "m.csv", rows))
 
 
+def mm_rows():
+    """A 60 x 30 mm map of 4 x 3 cells, stiffness 1-6.7 (plausible units)."""
+    return grid_rows(dx=20.0, dy=15.0, f=lambda x, y: 1.0 + 0.05 * x + 0.09 * y)
+
+
+def test_csv_with_a_utf8_byte_order_mark_reads_like_without(tmp_path):
+    rows = mm_rows()
+    plain = Phantom.from_csv(write_csv(tmp_path / "plain.csv", rows))
+    bom = tmp_path / "bom.csv"
+    bom.write_bytes(b"\xef\xbb\xbf" + (tmp_path / "plain.csv").read_bytes())  # as Excel saves "CSV UTF-8"
+    back = Phantom.from_csv(bom)
+    np.testing.assert_array_equal(back.values, plain.values)
+    assert back.extent == plain.extent
+
+
+@pytest.mark.parametrize("scale, key", [(1e-3, "millimetres"), (1e3, "millimetres")])
+def test_csv_coordinates_in_metres_or_micrometres_are_refused(tmp_path, scale, key):
+    """The bundled map written in metres (78 mm -> 0.078) or micrometres: the side is
+    outside 5-1000 mm, so the message says the columns are millimetres."""
+    ph = Phantom.load("2tumors")
+    rows = [[1000 * x * scale, 1000 * y * scale, ph.values[iy, ix]]
+            for iy, y in enumerate(ph.grid.y) for ix, x in enumerate(ph.grid.x)]
+    f = write_csv(tmp_path / "m.csv", [[repr(float(v)) for v in r] for r in rows])
+    with pytest.raises(PhantomError, match=key) as e:
+        Phantom.from_csv(f)
+    assert str(f) in str(e.value) and "check_units=False" in str(e.value)
+    assert Phantom.from_csv(f, check_units=False).extent == pytest.approx(
+        tuple(scale * np.array(ph.extent)), rel=1e-9)
+
+
+@pytest.mark.parametrize("factor, key", [(STIFFNESS_SCALE, "N/m"), (1e6, "N/m"), (1e-4, "host tissue")])
+def test_csv_stiffness_in_the_wrong_unit_is_refused_at_its_largest_cell(tmp_path, factor, key):
+    rows = mm_rows()
+    rows[5][2] = 40.0                                       # now the largest, on line 7
+    f = write_csv(tmp_path / "k.csv", [[x, y, k * factor] for x, y, k in rows])
+    with pytest.raises(PhantomError, match=key) as e:
+        Phantom.from_csv(f)
+    msg = str(e.value)
+    assert msg.startswith(f"{f}:7: ") and f"{40.0 * factor:g}" in msg and "check_units=False" in msg
+    np.testing.assert_allclose(Phantom.from_csv(f, check_units=False).values.max(), 40.0 * factor)
+
+
+@pytest.mark.parametrize("value, key", [(-0.5, "negative"), ("inf", "infinite"), ("-inf", "infinite"),
+                                        ("nan", "NaN"), ("", "missing")])
+def test_csv_bad_stiffness_names_the_file_line_and_position_in_mm(tmp_path, value, key):
+    rows = grid_rows()
+    rows[6][2] = value                                      # x = 4 mm, y = 1.5 mm, file line 8
+    f = write_csv(tmp_path / "bad.csv", rows)
+    with pytest.raises(PhantomError, match=key) as e:
+        Phantom.from_csv(f)
+    msg = str(e.value)
+    assert msg.startswith(f"{f}:8: ") and "x_mm=4, y_mm=1.5" in msg and "int64" not in msg
+
+
+def test_array_messages_give_the_cell_in_mm_not_numpy_reprs():
+    v = np.ones((3, 4))
+    v[2, 1] = -2.0
+    with pytest.raises(PhantomError, match="negative") as e:
+        Phantom.from_array(v, (0.03, 0.02))                # x step 10 mm, y step 10 mm
+    assert "(iy=2, ix=1), x=10 mm, y=20 mm" in str(e.value) and "int64" not in str(e.value)
+
+
+def test_array_extent_in_mm_is_refused_unless_told():
+    with pytest.raises(PhantomError, match="metres") as e:
+        Phantom.from_array(np.ones((3, 3)), (78.0, 84.0))
+    assert "check_units=False" in str(e.value)
+    assert Phantom.from_array(np.ones((3, 3)), (78.0, 84.0), check_units=False).extent == (78.0, 84.0)
+
+
+def test_unit_bounds_accept_every_phantom_the_project_makes():
+    """The bundled map, the paper's GP draws and random inclusions pass the unit check
+    (extent and largest value), so the bounds only catch unit mix-ups."""
+    phantoms = [Phantom.load("2tumors")] + [Phantom.random(s) for s in range(3)] + \
+        [Phantom.random_inclusions(s) for s in range(10)]
+    for ph in phantoms:
+        Phantom.from_array(ph.values, ph.extent)
+
+
 @pytest.mark.parametrize("values, extent, key", [
     (np.ones(5), (0.1, 0.1), "2-D"),
     (np.ones((1, 5)), (0.1, 0.1), "2 x 2"),
