@@ -38,17 +38,20 @@ def _arm(server, tmp_path, **kw):
 # ---- the wire format -------------------------------------------------------------------
 def test_datagram_round_trip_and_malformed():
     q, qd, w = np.arange(6.0), -np.arange(6.0), np.linspace(-1, 1, 6)
-    raw = P.pack_state(6, 7, 99, 1.25, P.ST_ENABLED, 5, q, qd, w)
-    assert len(raw) == P.HEADER.size + 8 + 8 * 18
+    token = 0x0123456789ABCDEF
+    raw = P.pack_state(6, 7, token, 1.25, P.ST_ENABLED, 5, q, qd, w)
+    assert P.HEADER.size == 30 and len(raw) == 30 + 8 + 8 * 18
     m = P.unpack(raw)
-    assert (m.type, m.n_joints, m.seq, m.session, m.t) == (P.STATE, 6, 7, 99, 1.25)
+    assert (m.type, m.n_joints, m.seq, m.session, m.t) == (P.STATE, 6, 7, token, 1.25)
     st, ack, q2, qd2, w2 = P.unpack_state(m)
     assert (st, ack) == (P.ST_ENABLED, 5)
     np.testing.assert_array_equal(np.r_[q2, qd2, w2], np.r_[q, qd, w])
-    assert raw[:4] == b"IREP" and raw[4] == 1  # magic, version; big-endian seq:
-    assert raw[8:12] == (7).to_bytes(4, "big")
+    assert raw[:4] == b"IREP" and raw[4] == 2  # magic, version; big-endian seq, token:
+    assert raw[8:10] == b"\0\0" and raw[10:14] == (7).to_bytes(4, "big")
+    assert raw[14:22] == token.to_bytes(8, "big")
     from hw_interfaces.transports import ProtocolError
-    for bad in (raw[:10], b"XXXX" + raw[4:], raw[:-8]):
+    v1 = raw[:4] + b"\x01" + raw[5:]
+    for bad in (raw[:10], b"XXXX" + raw[4:], raw[:-8], v1):
         with pytest.raises(ProtocolError):
             P.unpack(bad)
     assert P.seq_newer(1, 0xFFFFFFFF) and not P.seq_newer(5, 5) and not P.seq_newer(4, 5)
@@ -128,8 +131,12 @@ def test_server_side_heartbeat_holds_a_silent_client(irep_server):
     s.settimeout(0.5)
     addr = ("127.0.0.1", irep_server.port)
     try:
-        s.sendto(P.pack(P.HELLO, 6, 1, 4242, 0.0), addr)
-        s.sendto(P.pack(P.ENABLE, 6, 2, 4242, 0.0, P.ENABLE_BODY.pack(1)), addr)
+        nonce = P.new_nonce()
+        s.sendto(P.pack(P.HELLO, 6, 1, 0, 0.0, P.HELLO_BODY.pack(nonce)), addr)
+        m = P.unpack(s.recv(4096))
+        assert m.type == P.WELCOME
+        token = P.session_token(nonce, P.WELCOME_BODY.unpack(m.payload)[3])
+        s.sendto(P.pack(P.ENABLE, 6, 2, token, 0.0, P.ENABLE_BODY.pack(1)), addr)
         statuses = []
         t_end = time.monotonic() + 0.6  # silent for 6 x the 0.1 s heart-beat timeout
         while time.monotonic() < t_end:
@@ -142,7 +149,7 @@ def test_server_side_heartbeat_holds_a_silent_client(irep_server):
         early = statuses[: len(statuses) // 10]
         assert any(st & P.ST_ENABLED and not st & P.ST_HEARTBEAT_LOST for st in early)
         assert statuses[-1] & P.ST_HEARTBEAT_LOST and statuses[-1] & P.ST_HELD
-        s.sendto(P.pack(P.BYE, 6, 3, 4242, 0.0), addr)
+        s.sendto(P.pack(P.BYE, 6, 3, token, 0.0), addr)
     finally:
         s.close()
 
@@ -185,6 +192,8 @@ def test_peer_stops_answering_then_restarts(tmp_path):
             assert not be.peer_enabled
             with pytest.raises(PeerRestartedError, match="restarted"):
                 be.send_joint_command(q0)  # even below the safety layer
+            # re-arming needs a fresh reading: wait until the new stream reached the layer
+            assert C.wait_until(lambda: arm.clock.now() - arm.safety._last_tick.t < 0.05, 5.0)
             arm.enable()  # re-arm on purpose
             assert C.wait_until(lambda: be.peer_enabled)
             arm.move_jp(arm.measured_js()[0]).wait()
