@@ -162,16 +162,19 @@ def _unreachable(state: SearchState, fails: int, m: Measurements) -> int:
 def _discrete(state: SearchState, ex: Executor, start: np.ndarray, allowed: Optional[np.ndarray]) -> None:
     pts = state.belief.grid.points
     o = state.options
+    start_clear = True
     if o.obstacles:
-        clear = TrajectoryPlanner(state.phantom.extent, obstacles=o.obstacles, tip_radius=o.tip_radius,
-                                  clearance_resolution=None).free.clearance(pts) >= 0
+        free = TrajectoryPlanner(state.phantom.extent, obstacles=o.obstacles, tip_radius=o.tip_radius,
+                                 clearance_resolution=None).free
+        clear = free.clearance(pts) >= 0
         allowed = clear if allowed is None else allowed & clear
+        start_clear = bool(free.clearance(start) >= 0)      # the start itself, not its nearest candidate
     tried = np.zeros(len(pts), dtype=bool)
     if allowed is not None:
         if not allowed.any():
             raise InfeasiblePlanError("no candidate point may be probed: the restricted regions or the "
                                       "robot's reach exclude all of them")
-        if not allowed[_nearest(pts, start)]:
+        if not (allowed[_nearest(pts, start)] and start_clear):
             if o.start is not None:
                 raise InfeasiblePlanError(f"start ({start[0]:.4g}, {start[1]:.4g}) m lies in a restricted "
                                           "region or out of the robot's reach; choose another start")

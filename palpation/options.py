@@ -17,6 +17,7 @@ from .cem import CEMOptions
 from .dubins import UnicycleModel
 from .errors import ConfigError
 from .metrics import RULES
+from .prior import as_decay
 
 __all__ = ["SearchOptions", "PlannerOptions", "TimeModel"]
 
@@ -48,15 +49,21 @@ def _lengthscale(v: Any) -> float:
     return x
 
 
+def _is_whole(v: Any, lo: int) -> bool:
+    """v is a finite whole number (int, or a float like 3.0) >= lo, not a bool."""
+    return (not isinstance(v, bool) and isinstance(v, (int, np.integer, float, np.floating))
+            and math.isfinite(v) and int(v) == v and v >= lo)
+
+
 def _whole(name: str, v: Any, lo: int) -> int:
-    if isinstance(v, bool) or not isinstance(v, (int, np.integer, float)) or int(v) != v or v < lo:
+    if not _is_whole(v, lo):
         raise ConfigError(f"option {name!r} must be a whole number >= {lo}, got {v!r}")
     return int(v)
 
 
 def _pair(name: str, v: Any, lo: int) -> tuple[int, int]:
     try:
-        ok = len(v) == 2 and all(not isinstance(n, bool) and int(n) == n and n >= lo for n in v)
+        ok = len(v) == 2 and all(_is_whole(n, lo) for n in v)
     except TypeError:
         ok = False
     if not ok:
@@ -163,6 +170,10 @@ class PlannerOptions:
             raise ConfigError(f"planner option 'model' must be a UnicycleModel, got {type(self.model).__name__}")
         if self.cem is not None and not isinstance(self.cem, CEMOptions):
             raise ConfigError(f"planner option 'cem' must be a CEMOptions, got {type(self.cem).__name__}")
+        try:
+            as_decay(self.decay)
+        except ConfigError as e:
+            raise ConfigError(f"planner option {e}") from None
 
     @classmethod
     def preset(cls, name: str, **changes: Any) -> "PlannerOptions":
@@ -291,6 +302,9 @@ class SearchOptions:
         s(self, "planner", PlannerOptions.coerce(self.planner))
         if self.acquisition is not None and not isinstance(self.acquisition, dict):
             raise ConfigError(f"option 'acquisition' must be a dict of acquisition parameters, got {self.acquisition!r}")
+        for k, v in (self.acquisition or {}).items():      # ranges: the acquisition's own checks
+            if isinstance(v, (float, np.floating)) and not math.isfinite(v):
+                raise ConfigError(f"acquisition parameter {k!r} must be a finite number, got {v!r}")
         tm = self.time_model
         if tm is None:
             tm = TimeModel()

@@ -7,11 +7,13 @@ the simulated tissue (:class:`~palpation.executor.PhantomExecutor`) and reports 
 """
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field, fields
 from typing import Any, Optional
 
 import numpy as np
 
+from .aas import ActiveAreaSearch
 from .algorithms import ALGORITHMS, accepts, make_acquisition
 from .belief import Belief
 from .errors import ConfigError
@@ -27,6 +29,56 @@ from .regions import Regions
 from .sensing import Indenter
 
 MODES = ("discrete", "continuous")
+
+#: Bytes per (region, candidate) pair that AAS holds while scoring: its region covariance
+#: C (G, N) in float64, kept between measurements, plus one scoring's float32 / float64
+#: temporaries when every pair is live (45 B measured with a long length-scale).
+LOOKAHEAD_BYTES_PER_PAIR = 50
+#: Float64 numbers per region for every algorithm: 64 rows of the region posterior, plus
+#: per grid line of the phantom (x and y) 4 for the ground truth's axis factors.
+REGION_ROWS, TRUTH_PER_LINE = 64, 4
+
+
+def estimate_memory(phantom: Phantom, algorithm: str = "aas", regions: tuple[int, int] = (10, 10),
+                    candidates: Optional[tuple[int, int]] = None) -> float:
+    """Bytes (at most about) that a search's regions need at its start: the AAS look-ahead
+    (LOOKAHEAD_BYTES_PER_PAIR per region and candidate, `candidates` None = the phantom's
+    grid) and, for every algorithm, the region posterior and the ground truth."""
+    n_cand = len(phantom.grid) if candidates is None else candidates[0] * candidates[1]
+    pairs = LOOKAHEAD_BYTES_PER_PAIR * n_cand if _looks_ahead(algorithm) else 0
+    per_region = 8 * (REGION_ROWS + TRUTH_PER_LINE * sum(phantom.grid.shape))
+    return float(regions[0] * regions[1] * (pairs + per_region))
+
+
+def _looks_ahead(algorithm: str) -> bool:
+    """True for AAS (and its subclasses): it keeps a covariance per region and candidate."""
+    cls = ALGORITHMS.get(algorithm)
+    return cls is not None and issubclass(cls, ActiveAreaSearch)
+
+
+def memory_limit() -> float:
+    """Bytes a search may plan to use: half the machine's physical memory (4 GiB where the
+    system does not say)."""
+    try:
+        return 0.5 * os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (AttributeError, ValueError, OSError):
+        return 4.0 * 2 ** 30
+
+
+def _check_memory(phantom: Phantom, algorithm: str, o: SearchOptions) -> None:
+    """ConfigError when the regions would need more memory than `memory_limit()`, before
+    anything is allocated, with the largest square tiling that fits."""
+    need, limit = estimate_memory(phantom, algorithm, o.regions, o.candidates), memory_limit()
+    if need <= limit:
+        return
+    n_regions = o.regions[0] * o.regions[1]
+    n_cand = len(phantom.grid) if o.candidates is None else o.candidates[0] * o.candidates[1]
+    side = max(1, int((limit / (need / n_regions)) ** 0.5))
+    why = (f"AAS keeps a covariance per region and candidate, ~{LOOKAHEAD_BYTES_PER_PAIR} bytes each while "
+           "scoring" if _looks_ahead(algorithm) else "the region posterior and ground truth take a few kB per region")
+    raise ConfigError(f"regions {o.regions} with {n_cand} candidates need about {need / 1e9:.3g} GB of memory "
+                      f"({why}), over the limit of {limit / 1e9:.3g} GB (half this machine's memory); use at "
+                      f"most about ({side}, {side}) regions, or fewer candidates")
 
 
 @dataclass
@@ -71,11 +123,8 @@ def prepare_search(phantom: Phantom, algorithm: str = "aas", mode: str = "discre
     o = SearchOptions.from_kwargs(options)
     rng = np.random.default_rng(seed)
     extent = phantom.extent
+    _check_memory(phantom, algorithm, o)
     grid = phantom.grid if o.candidates is None else Grid.over(extent, o.candidates)
-    if len(grid) * o.regions[0] * o.regions[1] > 5e7:
-        raise ConfigError(f"{len(grid)} candidates x {o.regions[0] * o.regions[1]} regions is too large to "
-                          "hold in memory (the AAS look-ahead keeps one number per pair); use fewer "
-                          "regions or candidates")
     regions = Regions.tile(extent, o.regions)
     hyper = None
     if o.auto_lengthscale:

@@ -8,6 +8,7 @@ import pytest
 from palpation import ConfigError, Phantom, run_search
 from palpation.algorithms import ALGORITHMS
 from palpation.metrics import precision, recall
+from palpation.search import prepare_search
 
 BUDGET = 6
 
@@ -256,3 +257,131 @@ def test_failed_actions_are_kept_and_an_abort_ends_the_search_with_its_data(mode
     assert [e[1] for e in res.extra["events"]] == ["stopped", "unreachable", "missed", "aborted"]
     if mode == "discrete":                            # a failed probe point is not asked for again
         assert len({tuple(p) for p in res.points}) == len(res.points)
+
+
+# -- every numeric option finite and in range; memory; obstacles in discrete mode ------------
+
+NON_FINITE = [float("nan"), float("inf"), -float("inf")]
+NUMERIC_OPTIONS = ["tau", "theta", "lengthscale", "signal_sd", "noise_sd", "force_noise_sd", "depth",
+                   "position_sd", "tip_radius"]
+PLANNER_NUMBERS = ["line_spacing", "v_min", "v_max", "w_max", "n_primitives", "primitive_duration",
+                   "measure_rate", "n_samples", "n_iterations", "n_components", "replan_every", "decay", "eta",
+                   "score_rate", "dense_rate", "terminal_margin", "clearance_resolution", "domain_margin",
+                   "coverage_radius"]
+
+
+@pytest.mark.parametrize("bad", NON_FINITE)
+@pytest.mark.parametrize("name", NUMERIC_OPTIONS)
+def test_a_non_finite_option_is_refused_by_name(phantom, name, bad):
+    with pytest.raises(ConfigError, match=name):
+        run_search(phantom, "aas", budget=3, **{name: bad})
+
+
+@pytest.mark.parametrize("bad", NON_FINITE)
+@pytest.mark.parametrize("name", PLANNER_NUMBERS)
+def test_a_non_finite_planner_option_is_a_config_error(phantom, name, bad):
+    with pytest.raises(ConfigError, match=name):
+        run_search(phantom, "aas", mode="continuous", budget=3, planner={name: bad})
+
+
+@pytest.mark.parametrize("bad", NON_FINITE)
+@pytest.mark.parametrize("option", ["regions", "candidates"])
+def test_a_non_finite_grid_size_is_a_config_error(phantom, option, bad):
+    with pytest.raises(ConfigError, match=option):
+        run_search(phantom, "aas", budget=3, **{option: (bad, 5)})
+
+
+@pytest.mark.parametrize("algorithm, key", [("aas", "exploration"), ("lse", "beta"), ("lse", "eps"),
+                                            ("ei", "xi")])
+def test_a_non_finite_acquisition_parameter_is_refused(phantom, algorithm, key):
+    with pytest.raises(ConfigError, match=key):
+        run_search(phantom, algorithm, budget=3, acquisition={key: float("nan")})
+
+
+def test_huge_regions_are_refused_before_anything_is_allocated():
+    import tracemalloc
+
+    ph = Phantom.load("2tumors")
+    tracemalloc.start()
+    try:
+        with pytest.raises(ConfigError, match="memory") as e:
+            run_search(ph, "aas", budget=3, regions=(1000, 1000))
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 20e6                                   # bytes: nothing of the ~130 GB was allocated
+    msg = str(e.value)
+    # 1e6 regions x 2601 candidates x 50 B, plus 1e6 x 8 x (64 + 4 x 102) B, in GB
+    assert f"about {(1e6 * 2601 * 50 + 1e6 * 8 * (64 + 4 * 102)) / 1e9:.3g} GB" in msg
+    assert "limit" in msg and "(1000, 1000)" in msg
+
+
+def test_the_suggested_tiling_fits_the_limit_and_one_more_does_not(monkeypatch):
+    import re
+
+    import palpation.search as search
+
+    ph = Phantom.load("2tumors")
+    limit = search.estimate_memory(ph, "aas", (12, 12)) + 1.0
+    monkeypatch.setattr(search, "memory_limit", lambda: limit)
+    with pytest.raises(ConfigError, match=r"at most about \(12, 12\)") as e:
+        run_search(ph, "aas", budget=1, regions=(13, 13))
+    assert re.search(r"limit of [0-9.]+ GB", str(e.value))
+    assert len(run_search(ph, "aas", budget=1, regions=(12, 12)).recall) == 1
+
+
+@pytest.mark.parametrize("algorithm, small, large, per_region", [
+    ("aas", (10, 10), (40, 40), False),     # the (region, candidate) look-ahead
+    ("unc", (100, 100), (200, 200), True),  # a few kB per region
+])
+def test_memory_estimate_bounds_the_measured_growth(algorithm, small, large, per_region):
+    """Peak bytes traced while building the search and scoring once grow with the regions
+    at most as fast as the estimate says, and at least 2/3 as fast. A long length-scale
+    keeps every AAS pair live (the worst case of the scoring temporaries)."""
+    import tracemalloc
+
+    from palpation.search import estimate_memory
+
+    ph = Phantom.load("2tumors")
+    cand = (10, 10) if per_region else None
+    peaks = []
+    for regions in (small, large):
+        tracemalloc.start()
+        try:
+            state, _ = prepare_search(ph, algorithm, "discrete", 3, 0, regions=regions, candidates=cand,
+                                      lengthscale=0.1)
+            state.acquisition.scores()
+            peaks.append(tracemalloc.get_traced_memory()[1])
+        finally:
+            tracemalloc.stop()
+        del state
+    measured = peaks[1] - peaks[0]
+    model = estimate_memory(ph, algorithm, large, cand) - estimate_memory(ph, algorithm, small, cand)
+    assert measured <= model <= 1.5 * measured
+
+
+def _band_start(ph, centre, radius):
+    """A chart point inside radius of centre whose nearest candidate lies outside it."""
+    pts = ph.grid.points
+    rng = np.random.default_rng(0)
+    a, r = rng.uniform(0, 2 * np.pi, 4000), rng.uniform(radius - 8e-4, radius - 1e-5, 4000)
+    cand = centre + np.c_[r * np.cos(a), r * np.sin(a)]
+    near = np.argmin(((cand[:, None, :] - pts[None]) ** 2).sum(-1), axis=1)
+    ok = np.linalg.norm(pts[near] - centre, axis=1) >= radius
+    return cand[np.flatnonzero(ok)[0]]
+
+
+def test_discrete_probes_never_enter_an_obstacle_not_even_the_first():
+    from palpation import InfeasiblePlanError
+    from palpation.obstacles import Disc
+
+    ph = Phantom.load("2tumors")
+    c, rad, tip = np.array([0.04, 0.04]), 0.02, 0.002
+    obstacles = [Disc(tuple(c), rad)]
+    for seed in range(12):
+        res = run_search(ph, "unc", budget=4, seed=seed, obstacles=obstacles, tip_radius=tip)
+        assert np.all(np.linalg.norm(res.points - c, axis=1) >= rad + tip - 1e-12), seed
+    start = _band_start(ph, c, rad + tip)                 # its nearest candidate is clear, it is not
+    with pytest.raises(InfeasiblePlanError, match="restricted"):
+        run_search(ph, "unc", budget=2, obstacles=obstacles, tip_radius=tip, start=start)
+    assert run_search(ph, "unc", budget=1, tip_radius=tip, start=start).points[0] == pytest.approx(start)
