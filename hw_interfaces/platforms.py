@@ -7,13 +7,15 @@
 | "irep"     | IrepArm        | IREP     | 1 kHz      | 2 periods, tau 10 ms    | tip sensor 5 mm behind the tip |
 
 The force cap is the robot model's `force_cap` (3 N dVRK, 10 N UR, the IREP's own).
-Backends are registered by name; `register_backend` lets a transport (RTDE, ROS/CRTK,
-UDP) plug in under its own name with the same adapters and safety layer.
+Backends are registered by name (`hw_interfaces.registry`): "sim" here, the real
+transports ("ros", "rtde", "udp") in `hw_interfaces.transports`, each with the
+platforms it can drive; `register_backend` lets another transport plug in under its own
+name with the same adapters and safety layer.
 """
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Callable, Optional, Union
+from typing import Any, Optional, Union
 
 import numpy as np
 import pinocchio as pin
@@ -27,8 +29,12 @@ from .clock import Clock, SimClock, WallClock
 from .errors import SetupError
 from .faults import FaultConfig, FaultInjector
 from .log import McapLog
+from .registry import BACKENDS, backend_info, check_fits, register_backend
 from .safety import SafetyConfig
 from .sim import SimBackend, SimParams
+
+__all__ = ["IndustrialArm", "PsmArm", "IrepArm", "PLATFORMS", "BACKENDS", "register_backend",
+           "connect", "make_backend", "platform_class"]
 
 
 class IndustrialArm(Adapter):
@@ -67,8 +73,6 @@ class IrepArm(Adapter):
 PLATFORMS: dict[str, type[Adapter]] = {
     "ur5": IndustrialArm, "dvrk_psm": PsmArm, "irep": IrepArm}
 
-BackendFactory = Callable[..., Backend]
-
 
 def _sim_factory(adapter_cls: type[Adapter], robot: Robot, *, clock: Clock, scene: Any,
                  tissue: Any, seed: int, q0: Optional[np.ndarray],
@@ -79,15 +83,30 @@ def _sim_factory(adapter_cls: type[Adapter], robot: Robot, *, clock: Clock, scen
                       tissue=tissue, seed=seed, q0=q0)
 
 
-BACKENDS: dict[str, BackendFactory] = {"sim": _sim_factory}
+register_backend("sim", _sim_factory, summary="simulated arm, tissue and F/T sensor (in process)",
+                 options={"sim_params": "a SimParams (delay, lag, noise) instead of the platform's"})
 
 
-def register_backend(name: str, factory: BackendFactory) -> None:
-    """Make `connect(platform, backend=name)` build its backend with `factory`.
+def platform_class(platform: str) -> type[Adapter]:
+    """The adapter class of `platform`; SetupError listing the valid names."""
+    cls = PLATFORMS.get(platform) if isinstance(platform, str) else None
+    if cls is None:
+        raise SetupError(f"unknown platform {platform!r}; valid platforms: "
+                         f"{', '.join(sorted(PLATFORMS))}")
+    return cls
 
-    `factory(adapter_cls, robot, *, clock, scene, tissue, seed, q0, **options) -> Backend`.
-    """
-    BACKENDS[name] = factory
+
+def make_backend(platform: str, backend: str, robot: Robot, *, clock: Clock, scene: Any = None,
+                 tissue: Any = None, seed: int = 0, q0: Optional[np.ndarray] = None,
+                 **options: Any) -> Backend:
+    """The backend registered as `backend` for `platform`, built but not opened (no
+    connection is made until the adapter opens it): bad options fail here, before
+    anything else is set up. SetupError when the backend cannot drive the platform."""
+    cls = platform_class(platform)
+    info = backend_info(backend)
+    check_fits(info, platform)
+    return info.factory(cls, robot, clock=clock, scene=scene, tissue=tissue, seed=seed, q0=q0,
+                        **options)
 
 
 def connect(platform: str, backend: Union[str, Backend] = "sim", tissue: Any = None,
@@ -101,7 +120,8 @@ def connect(platform: str, backend: Union[str, Backend] = "sim", tissue: Any = N
             **options: Any) -> Adapter:
     """An adapter for `platform` ("ur5", "dvrk_psm", "irep") over `backend`.
 
-    `backend`: a registered name ("sim") or a Backend instance. `tissue`: object with
+    `backend`: a registered name ("sim", "ros", "rtde", "udp", ...: `registry`) or a
+    Backend instance (e.g. from `make_backend`). `tissue`: object with
     `stiffness_at(uv) -> N/m` (sim contact). `scene`: default `Scene.default(robot)`.
     `realtime`: wall-clock pacing (dry runs) instead of the simulated clock. `log`: an
     MCAP path. `robot`: override the platform's model. `faults`: wrap the backend in a
@@ -109,10 +129,7 @@ def connect(platform: str, backend: Union[str, Backend] = "sim", tissue: Any = N
     `clock`: the clock of a named backend (default SimClock, or WallClock if realtime).
     Other keyword options go to the backend factory (e.g. `sim_params=SimParams(...)`).
     """
-    cls = PLATFORMS.get(platform) if isinstance(platform, str) else None
-    if cls is None:
-        raise SetupError(f"unknown platform {platform!r}; valid platforms: "
-                          f"{', '.join(sorted(PLATFORMS))}")
+    cls = platform_class(platform)
     if robot is None:
         from robots.load import load_robot
         robot = load_robot(platform)
@@ -124,17 +141,10 @@ def connect(platform: str, backend: Union[str, Backend] = "sim", tissue: Any = N
         else:
             scene = Scene.default(robot)
     if isinstance(backend, str):
-        factory = BACKENDS.get(backend)
-        if factory is None:
-            import hw_interfaces.transports  # noqa: F401  (registers the real transports)
-            factory = BACKENDS.get(backend)
-        if factory is None:
-            raise SetupError(f"unknown backend {backend!r}; valid backends: "
-                              f"{', '.join(sorted(BACKENDS))} (or pass a Backend instance)")
         if clock is None:
             clock = WallClock() if realtime else SimClock()
-        be = factory(cls, robot, clock=clock, scene=scene, tissue=tissue, seed=seed, q0=q0,
-                     **options)
+        be = make_backend(platform, backend, robot, clock=clock, scene=scene, tissue=tissue,
+                          seed=seed, q0=q0, **options)
     else:
         if options:
             raise SetupError(f"options {sorted(options)} apply to a named backend only")

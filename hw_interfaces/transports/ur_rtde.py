@@ -20,7 +20,9 @@ interface that reports `isConnected() == False` is reconnected (`reconnect()`), 
 once per `reconnect_interval` s. Real RTDE is untested here (it needs a robot or URSim);
 the mapping is tested against a fake of the ur_rtde Python API (tests/fakes/rtde.py).
 
-Registered as `connect("ur5", backend="ur_rtde", host=..., netft_host=...)`.
+Registered as `connect("ur5", backend="rtde", host=..., netft_host=...)` (`palpate run
+--backend rtde --address ROBOT_IP`, the Net F/T's address as `netft_host` in the
+settings' [backend] table).
 """
 from __future__ import annotations
 
@@ -238,17 +240,35 @@ class UrRtdeBackend:
         return np.asarray(self._r.getActualTCPPose(), dtype=float)
 
 
+#: factory options -> meaning (the registry's table; `palpate run` [backend] keys)
+OPTIONS = {
+    "netft_host": "IP address of the ATI Net F/T (none: the controller's TCP force)",
+    "netft_port": "its RDT port (default 49152)",
+    "counts_per_force": "Net F/T counts per N (its calibration, default 1e6)",
+    "counts_per_torque": "Net F/T counts per N m (default 1e6)",
+    "netft_rate": "Net F/T streaming rate, Hz (default 1000)",
+    "speed": "servoJ speed argument (default 0.5)",
+    "acceleration": "servoJ acceleration argument (default 0.5)",
+    "lookahead": "servoJ lookahead time, s in [0.03, 0.2] (default 0.1)",
+    "gain": "servoJ gain in [100, 2000] (default 300)",
+    "deceleration": "servoStop deceleration, rad/s^2 (default 2)",
+}
+
+
 def ur_rtde_factory(adapter_cls, robot, *, clock: Clock, scene=None, tissue=None, seed: int = 0,
                     q0=None, host: str = "", netft_host: Optional[str] = None,
                     netft_port: int = RDT_PORT, counts_per_force: float = 1e6,
                     counts_per_torque: float = 1e6, netft_rate: float = 1000.0,
                     rtde_modules: Optional[tuple[Any, Any]] = None, **servo: Any) -> UrRtdeBackend:
-    """`connect("ur5", backend="ur_rtde", host=robot_ip, netft_host=sensor_ip, ...)`;
+    """`connect("ur5", backend="rtde", host=robot_ip, netft_host=sensor_ip, ...)`;
     `servo`: speed, acceleration, lookahead, gain, deceleration of servoJ / servoStop."""
     if not host:
-        raise SetupError("ur_rtde: pass host=<robot IP>")
+        raise SetupError("rtde: pass host=<robot IP> (palpate run --address ROBOT_IP)")
     if tissue is not None or q0 is not None:
         raise SetupError("ur_rtde talks to a real arm: do not pass tissue= or q0=")
+    unknown = sorted(set(servo) - {"speed", "acceleration", "lookahead", "gain", "deceleration"})
+    if unknown:
+        raise SetupError(f"rtde: unknown options {unknown}; valid: host, {', '.join(OPTIONS)}")
     wall = clock if clock.realtime else WallClock()
     netft = None
     if netft_host:

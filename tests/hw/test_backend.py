@@ -16,8 +16,8 @@ from hwkit import UniformTissue, ik_position, press_config, quintic_trajectory
 def test_unknown_platform_and_backend_list_the_valid_names():
     with pytest.raises(SetupError, match="unknown platform 'kuka'.*dvrk_psm, irep, ur5"):
         connect("kuka")
-    with pytest.raises(SetupError, match="unknown backend 'ros'.*valid backends: .*sim"):
-        connect("ur5", backend="ros")
+    with pytest.raises(SetupError, match="unknown backend 'canbus'.*valid backends: .*sim"):
+        connect("ur5", backend="canbus")
 
 
 def test_protocols_and_a_backend_instance_drop_in():

@@ -123,10 +123,10 @@ class Peer:
         self.holder = holder
 
     def enabled(self):
-        return self.holder["arm"].safety._backend.operating_state == "ENABLED"
+        return self.holder["arm"].safety._backend.state == "ENABLED"
 
     def __repr__(self):
-        return repr(self.holder["arm"].safety._backend.operating_state)
+        return repr(self.holder["arm"].safety._backend.state)
 
 
 def test_conformance_states_over_ros(ros, tmp_path):
@@ -152,7 +152,7 @@ def test_dry_run_bad_commands_and_estop_over_ros(ros, tmp_path):
         rep = dry_run(arm, quintic_trajectory(q0, goal, r, arm.period, 0.3, hold=0.05))
         assert rep.ok, rep.stop
         assert C.wait_until(lambda: np.max(np.abs(arm.measured_js()[0] - goal)) < 2e-4)
-        assert arm.safety._backend.measured_cp is not None
+        assert arm.safety._backend.measured_cp_dvrk()[0].shape == (4, 4)
         C.check_bad_commands(arm)
         arm.enable()
         C.check_estop(arm, Peer({"arm": arm}))
