@@ -39,7 +39,7 @@ from tqdm import tqdm
 
 from ..errors import ConfigError
 from ..search import run_search
-from .study_spec import PROTOCOLS, PhantomSpec, StudySpec, load_spec, protocol_spec
+from .study_spec import PROTOCOLS, PhantomSpec, StudySpec, check_cells, load_spec, protocol_spec
 
 __all__ = ["Job", "StudyResult", "run_study", "execute_job", "read_results", "summarise", "register",
            "path_length_at"]
@@ -200,22 +200,28 @@ def _prepare_dir(spec: StudySpec, out: Path, write: bool = True) -> None:
     runs/ and spec.json and clear temp files left by an interrupted write."""
     want = spec.to_json()
     f = out / "spec.json"
+    replace = not f.exists()
     if f.exists():
+        finished = any((out / "runs").glob("*.json"))
         try:
             have = json.loads(f.read_text())
         except ValueError:
-            raise ConfigError(f"{f} is not valid JSON; remove the study directory {out} or use another --out") \
-                from None
+            if finished:
+                raise ConfigError(f"{f} is not valid JSON; remove the study directory {out} or use another "
+                                  "--out") from None
+            have = None
         if have != want:
-            diff = sorted(k for k in set(have) | set(want) if have.get(k) != want.get(k))
-            raise ConfigError(f"{out} holds a study with a different spec (differs in {diff}); "
-                              f"resume with the same settings, or choose another --out")
+            if finished:
+                diff = sorted(k for k in set(have) | set(want) if have.get(k) != want.get(k))
+                raise ConfigError(f"{out} holds a study with a different spec (differs in {diff}); "
+                                  f"resume with the same settings, or choose another --out")
+            replace = True       # a study that finished no run (it failed at once): nothing to keep
     elif out.exists() and any(p.name != ".lock" for p in out.iterdir()):
         raise ConfigError(f"{out} exists and is not a study directory (no spec.json); choose another --out")
     if not write:
         return
     (out / "runs").mkdir(parents=True, exist_ok=True)
-    if not f.exists():
+    if replace:
         _write_atomic(f, json.dumps(want, indent=1) + "\n")
     for stale in (out / "runs").glob(".*.tmp-*"):
         stale.unlink(missing_ok=True)
@@ -288,8 +294,9 @@ def run_study(spec: StudySpec, out: str | Path, workers: int | None = None, sche
         echo: where the summary table is printed (default: not printed).
 
     Raises:
-        ConfigError: a different study in `out`, an unreachable scheduler, a bad format
-        (before anything is written).
+        ConfigError: a parameter a cell's search refuses (`check_cells`), a different study
+        in `out` (one that finished no run is replaced), an unreachable scheduler, a bad
+        format (before anything is written).
     """
     t0 = time.perf_counter()
     if table_format not in ("csv", "parquet"):
@@ -302,6 +309,7 @@ def run_study(spec: StudySpec, out: str | Path, workers: int | None = None, sche
     workers = (os.cpu_count() or 1) if workers is None else int(workers)
     if workers < 1:
         raise ConfigError(f"workers must be >= 1, got {workers}")
+    check_cells(spec)
     out = Path(out)
     client = _connect(scheduler, connect_timeout) if scheduler else None
     try:

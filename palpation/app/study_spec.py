@@ -3,7 +3,8 @@ set of `run_search` options), the paper's protocols, and the study-file (TOML) r
 
 Everything here is validated before any run starts: an unknown key, algorithm, mode,
 phantom or option raises :class:`~palpation.errors.ConfigError` naming the bad key or
-value and listing the valid ones.
+value and listing the valid ones; `check_cells` (called by `run_study` before it writes
+anything) builds each (phantom, algorithm) search once, for what only a search checks.
 
 A study file::
 
@@ -36,9 +37,10 @@ from ..algorithms import ALGORITHMS
 from ..errors import ConfigError, PalpationError
 from ..phantom import BUNDLED, Phantom
 from ..options import SearchOptions
-from ..search import MODES
+from ..search import MODES, prepare_search
 
-__all__ = ["PROTOCOLS", "PhantomSpec", "StudySpec", "protocol_spec", "load_spec", "spec_from_dict"]
+__all__ = ["PROTOCOLS", "PhantomSpec", "StudySpec", "protocol_spec", "load_spec", "spec_from_dict",
+           "check_cells"]
 
 SPEC_VERSION = 1
 GENERATED = ("random", "inclusions")           # a new ground truth per run, from its seed
@@ -244,3 +246,20 @@ def protocol_spec(protocol: str, runs: int = 100, algorithms: Any = None, budget
          "parameters": PAPER_PARAMETERS[phantom]}
     spec = spec_from_dict(d)
     return StudySpec(**{**spec.__dict__, "protocol": protocol})
+
+
+def check_cells(spec: StudySpec) -> None:
+    """Build the search of every (phantom, algorithm) cell at the first seed, as a worker
+    would, so that what only a search checks (an acquisition parameter, a start outside
+    the phantom, regions beyond the memory limit, lengthscale "auto" with an algorithm
+    that cannot follow it) is refused before anything is written. Generated phantoms
+    share their extent over seeds, so the first seed stands for all. Raises ConfigError
+    naming the cell."""
+    seed = spec.seeds[0]
+    for ph in spec.phantoms:
+        phantom = ph.make(seed)
+        for alg in spec.algorithms:
+            try:
+                prepare_search(phantom, alg, spec.mode, spec.budget, seed, **spec.parameters)
+            except PalpationError as e:
+                raise ConfigError(f"phantom {ph.key!r} with algorithm {alg!r}: {e}") from None

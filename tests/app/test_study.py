@@ -321,3 +321,49 @@ def test_bad_run_options_are_refused_before_writing(tmp_path):
     assert not (tmp_path / "w").exists()
     with pytest.raises(ConfigError, match=r"unknown protocol 'paper'; valid protocols are \['paper-discrete'"):
         protocol_spec("paper")
+
+
+@pytest.mark.parametrize("edit, message", [
+    ("acquisition = {exploration = 2.0}", r"phantom '2tumors' with algorithm 'aas': exploration must be in \[0, 1\]"),
+    ("start = [0.5, 0.5]", r"phantom '2tumors' with algorithm 'aas': start must be a chart point inside"),
+    ("regions = [1000, 1000]", r"phantom '2tumors' with algorithm 'aas': regions \(1000, 1000\) .* GB of memory"),
+])
+def test_a_parameter_only_the_search_checks_is_refused_before_writing_and_the_fix_runs(
+        tmp_path, capsys, edit, message):
+    """Parameters SearchOptions accepts but a search refuses (they depend on the algorithm
+    or the phantom) fail before spec.json exists, and the corrected study then runs in the
+    same directory."""
+    f = tmp_path / "study.toml"
+    f.write_text(GOOD.replace("force_noise_sd = 0.0", edit))
+    out = tmp_path / "out"
+    with pytest.raises(ConfigError, match=message):
+        run_study(load_spec(f), out, workers=2, progress=False)
+    assert not out.exists()
+    assert main(["study", "--config", str(f), "--out", str(out), "--no-progress", "--workers", "2"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("palpate study: error: phantom '2tumors' with algorithm 'aas'")
+    assert not out.exists()
+    f.write_text(GOOD)
+    assert main(["study", "--config", str(f), "--out", str(out), "--no-progress", "--workers", "2"]) == 0
+    assert len(list((out / "runs").glob("*.json"))) == 2
+
+
+def test_a_study_that_finished_no_run_gives_way_to_the_corrected_one(tmp_path, monkeypatch):
+    """A study that failed inside its first runs (spec.json written, no run finished) does
+    not lock its directory to the failed spec; one with a finished run still does."""
+    out = tmp_path / "s"
+
+    def broken(job):
+        raise ConfigError("simulated failure inside a worker")
+
+    monkeypatch.setattr(study, "execute_job", broken)
+    with pytest.raises(ConfigError, match="simulated failure"):
+        run_study(tiny(), out, workers=1, progress=False)
+    assert (out / "spec.json").exists() and not list((out / "runs").glob("*.json"))
+    monkeypatch.setattr(study, "execute_job", _REAL_EXECUTE)
+    fixed = protocol_spec("paper-discrete", runs=RUNS, algorithms=ALGS, budget=BUDGET + 1)
+    res = run_study(fixed, out, workers=1, progress=False)
+    assert res.executed == RUNS * len(ALGS)
+    assert json.loads((out / "spec.json").read_text()) == fixed.to_json()
+    with pytest.raises(ConfigError, match=r"different spec.*budget"):
+        run_study(tiny(), out, workers=1, progress=False)
