@@ -28,6 +28,12 @@ exact either way, so P = Phi((s (mu_g + C/V (m_p - m*) - tau) - beta' Phi^-1(the
 length-scale (15 mm) is half the truth's (30 mm), AAS reaches 0.49/0.80/0.93 at
 10/20/30 probes (400 ground truths, seeds 100-499; the reporting predictive with the
 original's cached prior V: 0.45/0.76/0.91).
+
+Scoring skips the open regions that no candidate can find (`live_rows`: a Cauchy-Schwarz
+bound on the CDF's argument below the floor at which P is taken as 0), with the same
+scores; at n = 200 on 10^4 candidates that leaves a handful of the open regions and the
+step drops from ~12 to ~5 ms (benchmarks/step_time.py). `look_ahead_gain` is the
+scoring itself, shared with the benchmark's full-recompute anchor.
 """
 from __future__ import annotations
 
@@ -39,8 +45,12 @@ from .belief import Belief, Observation
 from .errors import ConfigError
 from .predictive import AveragedPredictive
 
+__all__ = ["ActiveAreaSearch", "live_rows", "look_ahead_gain"]
+
 # Below this argument Phi < 1e-9: such (region, candidate) pairs add nothing.
 _ARG_FLOOR = -6.0
+# A region is skipped only when its argument's bound is this far below the floor (float32 rounding).
+_BOUND_SLACK = 0.01
 
 
 class ActiveAreaSearch(Acquisition):
@@ -101,47 +111,91 @@ class ActiveAreaSearch(Acquisition):
         """(G,) regions found so far (once found, a region's reward is collected)."""
         return self.reported
 
-    def _gain(self, a: np.ndarray, beta2: np.ndarray, nu2: np.ndarray,
-              scale: np.ndarray | None = None, shift: np.ndarray | None = None) -> np.ndarray:
-        """Phi((a + shift - beta' c) / (nu scale)) with beta'^2 = max(beta2 - nu2, 0), in
-        float32; a, beta2 (G, 1), nu2 (G, N) (overwritten), shift (G, N), scale (N,)."""
-        bp = np.subtract(beta2, nu2)
-        np.maximum(bp, 0.0, out=bp)
-        np.sqrt(bp, out=bp)
-        bp *= np.float32(-self._c)
-        bp += a
-        if shift is not None:
-            bp += shift
-        nu = np.sqrt(nu2, out=nu2)
-        if scale is not None:
-            nu *= scale
-        np.maximum(nu, np.float32(1e-30), out=nu)
-        bp /= nu                                     # the argument of Phi
-        P = np.zeros(bp.shape)
-        live = bp > _ARG_FLOOR
-        P[live] = ndtr(bp[live].astype(np.float64))
-        return P
+    def _inputs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None,
+                               np.ndarray | None]:
+        """(open region indices, their a = s (mu_g - tau), y_var (N,) = var + sn^2, the tempered
+        V (N,), drift (N,) and scale (N,) of the averaged predictive (None for "fixed"))."""
+        b = self.belief
+        open_ = np.flatnonzero(~self.found())
+        sn2 = b.noise_sd ** 2
+        y_var = b.post.var + sn2
+        V = y_var ** (1 - self.exploration) * (b.kernel.variance + sn2) ** self.exploration
+        a = self.sign * (b.region_post.mu[open_] - self.tau)
+        if self.predictive is None:
+            return open_, a, y_var, V, None, None
+        p = self.predictive
+        return open_, a, y_var, V, self.sign * (p.mean - b.post.mean) / V, np.sqrt(np.maximum(p.var / V, 1.0))
+
+    def _live_gain(self) -> tuple[np.ndarray, np.ndarray]:
+        """(rows, P): P (len(rows), N) of `region_gain` for the open regions `rows` (indices
+        among the open ones) that `live_rows` keeps; every other row is 0."""
+        open_, a, y_var, V, drift, scale = self._inputs()
+        beta2 = self.belief.region_post.beta2[open_]
+        rows = live_rows(a, beta2, y_var, V, drift, scale)
+        g = open_[rows]
+        return rows, look_ahead_gain(a[rows], beta2[rows], self.C[g].astype(np.float32), V, self._c, drift, scale)
 
     def region_gain(self) -> np.ndarray:
         """(G_open, N) probability that measuring at each candidate finds each open region;
         the open regions are those not yet found, in order."""
-        b = self.belief
-        rp = b.region_post
-        open_ = ~self.found()
-        sn2 = b.noise_sd ** 2
-        V = (b.post.var + sn2) ** (1 - self.exploration) * (b.kernel.variance + sn2) ** self.exploration
-        a = (self.sign * (rp.mu[open_] - self.tau)).astype(np.float32)[:, None]
-        beta2 = rp.beta2[open_].astype(np.float32)[:, None]
-        C = self.C[open_].astype(np.float32)
-        nu2 = np.square(C)
-        nu2 /= V.astype(np.float32)
-        if self.predictive is None:
-            return self._gain(a, beta2, nu2)
-        # y* ~ N(m_p, V_p): mu_g' = mu_g + C/V (y* - m*) has mean shifted by C/V (m_p - m*)
-        # and sd |C|/V sqrt(V_p) = nu sqrt(V_p / V).
-        p = self.predictive
-        shift = np.multiply(C, (self.sign * (p.mean - b.post.mean) / V).astype(np.float32), out=C)
-        return self._gain(a, beta2, nu2, np.sqrt(np.maximum(p.var / V, 1.0)).astype(np.float32), shift)
+        rows, P = self._live_gain()
+        out = np.zeros((int((~self.found()).sum()), len(self.belief.grid)))
+        out[rows] = P
+        return out
 
     def scores(self) -> np.ndarray:
-        return self.region_gain().sum(axis=0)
+        rows, P = self._live_gain()
+        return P.sum(axis=0) if len(rows) else np.zeros(len(self.belief.grid))
+
+
+def live_rows(a: np.ndarray, beta2: np.ndarray, y_var: np.ndarray, V: np.ndarray,
+              drift: np.ndarray | None = None, scale: np.ndarray | None = None) -> np.ndarray:
+    """Indices of the regions whose look-ahead argument can exceed the floor at some candidate.
+
+    a (k,) = s (mu_g - tau) and beta2 (k,) of the open regions; y_var (N,) = var + sn^2 and
+    the tempered V (N,) per candidate; drift and scale as in `look_ahead_gain`. For a < 0,
+    dropping -beta' c <= 0 and using Cauchy-Schwarz, |C_gj| <= beta_g sqrt(y_var_j), the
+    argument is at most a / (beta_g t) + e with t = max_j sqrt(y_var_j / V_j) scale_j and
+    e = max_j |drift_j| sqrt(V_j) / scale_j (e = 0, scale = 1 for the fixed predictive).
+    A region whose bound is below the floor (by a float32 slack) has every P = 0, so
+    skipping it leaves the scores unchanged; a nan bound keeps its region."""
+    ratio = np.sqrt(y_var / V)
+    if drift is None:
+        t, e = float(np.max(ratio)), 0.0
+    else:
+        t, e = float(np.max(ratio * scale)), float(np.max(np.abs(drift) * np.sqrt(V) / scale))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        bound = np.where(a < 0, a / (np.sqrt(beta2) * t) + e, np.inf)
+    return np.flatnonzero(~(bound <= _ARG_FLOOR - _BOUND_SLACK))
+
+
+def look_ahead_gain(a: np.ndarray, beta2: np.ndarray, C: np.ndarray, V: np.ndarray, c: float,
+                    drift: np.ndarray | None = None, scale: np.ndarray | None = None) -> np.ndarray:
+    """(k, N) P(region g found after measuring y* at candidate j), in float32 arithmetic and
+    the normal CDF (float64) only above the floor.
+
+    a (k,) = s (mu_g - tau), beta2 (k,), C (k, N) = Cov(f_g, y*_j | data) (float64, or float32,
+    which is then overwritten: the caller's temporary is the only big one), V (N,) the
+    (tempered) look-ahead variance, c = Phi^-1(theta). With the averaged predictive,
+    drift (N,) = s (m_p - m*) / V and scale (N,) = sqrt(max(V_p / V, 1)): y* ~ N(m_p, V_p)
+    moves mu_g' = mu_g + C/V (y* - m*) by C drift on average, with sd nu scale."""
+    a32 = a.astype(np.float32)[:, None]
+    C32 = C if C.dtype == np.float32 else C.astype(np.float32)
+    nu2 = np.square(C32)
+    nu2 /= V.astype(np.float32)
+    bp = np.subtract(beta2.astype(np.float32)[:, None], nu2)
+    np.maximum(bp, 0.0, out=bp)
+    np.sqrt(bp, out=bp)
+    bp *= np.float32(-c)
+    bp += a32
+    if drift is not None:
+        bp += np.multiply(C32, drift.astype(np.float32), out=C32)
+    nu = np.sqrt(nu2, out=nu2)
+    if scale is not None:
+        nu *= scale.astype(np.float32)
+    np.maximum(nu, np.float32(1e-30), out=nu)
+    bp /= nu                                     # the argument of Phi
+    P = np.zeros(bp.shape)
+    live = bp > _ARG_FLOOR
+    P[live] = ndtr(bp[live].astype(np.float64))
+    return P

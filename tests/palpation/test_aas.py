@@ -286,3 +286,43 @@ def test_must_be_created_before_data():
     b.observe([0.01, 0.01], 1.0)
     with pytest.raises(ConfigError, match="before the first observation"):
         ActiveAreaSearch(b)
+
+
+@pytest.mark.parametrize("predictive, sign", [("averaged", 1.0), ("fixed", 1.0), ("averaged", -1.0)])
+def test_skipped_regions_cannot_be_found(predictive, sign):
+    """Scoring skips open regions whose bound says no candidate can find them: the scores
+    equal the closed form over every open region, written here in float64 (reporting GP
+    by a full refit, predictive moments from the acquisition's own mixture), and the
+    skipped regions' reference probabilities are all below Phi(-6)."""
+    rng = np.random.default_rng(7)
+    grid, regions = Grid.over(EXTENT, (21, 21)), Regions.tile(EXTENT, (5, 5))
+    b = Belief(grid, regions, 0.012, SF, 0.02)
+    tau = 1.0 if sign > 0 else 0.6
+    aas = ActiveAreaSearch(b, tau=tau, theta=0.8, sign=sign, predictive=predictive)
+    X = rng.uniform(0, 0.1, (80, 2))
+    y = 2.0 * np.exp(-np.sum((X - [0.07, 0.03]) ** 2, axis=1) / (2 * 0.015 ** 2))
+    for xi, yi in zip(X, y):
+        aas.observe(b.observe(xi, yi))
+    ls, sn = np.array([0.012, 0.012]), 0.02
+    K = ref_cov(X, X, np.zeros(len(X)), np.zeros(len(X)), ls) + sn ** 2 * np.eye(len(X))
+    cf = cho_factor(K)
+    P = grid.points
+    Ks = ref_cov(X, P, np.zeros(len(X)), np.zeros(len(P)), ls)
+    var = SF ** 2 - np.einsum("ij,ij->j", Ks, cho_solve(cf, Ks))
+    mean = Ks.T @ cho_solve(cf, y)
+    V = np.sqrt(var + sn ** 2) * np.sqrt(SF ** 2 + sn ** 2)            # exploration 0.5
+    mu, beta2, C = b.region_post.mu, b.region_post.beta2, aas.C    # region terms: tested above
+    open_ = ~aas.found()
+    shift, scale = 0.0, 1.0
+    if predictive == "averaged":
+        shift = C[open_] * (sign * (aas.predictive.mean - mean) / V)
+        scale = np.sqrt(np.maximum(aas.predictive.var / V, 1.0))
+    nu = np.abs(C[open_]) / np.sqrt(V)
+    bp = np.sqrt(np.maximum(beta2[open_, None] - nu ** 2, 0))
+    ref = norm.cdf((sign * (mu[open_, None] - tau) + shift - bp * norm.ppf(0.8)) / (nu * scale))
+    np.testing.assert_allclose(aas.scores(), ref.sum(axis=0), rtol=2e-4, atol=1e-9)
+    kept, _ = aas._live_gain()
+    skipped = np.setdiff1d(np.arange(open_.sum()), kept)
+    assert len(skipped) and ref[kept].max() > 1e-3, "the set-up should skip some regions, keep others"
+    assert ref[skipped].max() < 1e-9
+    np.testing.assert_array_equal(aas.region_gain()[skipped], 0.0)
