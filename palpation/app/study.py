@@ -17,6 +17,7 @@ A study directory holds::
 Each run is seeded only by its own seed (the phantom of a "random" study is
 `Phantom.random(seed)`, the start point is drawn from `seed`), and every worker pins
 BLAS to one thread, so results do not depend on where or in which order runs execute.
+Local workers die with the study process, also when it is killed (`parent_watch`).
 """
 from __future__ import annotations
 
@@ -39,6 +40,7 @@ from tqdm import tqdm
 
 from ..errors import ConfigError
 from ..search import run_search
+from .parent_watch import die_with_parent
 from .study_spec import PROTOCOLS, PhantomSpec, StudySpec, check_cells, load_spec, protocol_spec
 
 __all__ = ["Job", "StudyResult", "run_study", "execute_job", "read_results", "summarise", "register",
@@ -78,8 +80,10 @@ class StudyResult:
     seconds: float
 
 
-def _pin_blas() -> None:
-    """One BLAS thread in this worker process (two cores: OpenBLAS threads oversubscribe)."""
+def _init_worker(parent_pid: int) -> None:
+    """A local worker: it dies with the study process (even after a SIGKILL of it) and
+    uses one BLAS thread (two cores: OpenBLAS threads oversubscribe)."""
+    die_with_parent(parent_pid)
     os.environ["OPENBLAS_NUM_THREADS"] = "1"
     os.environ["OMP_NUM_THREADS"] = "1"
     threadpool_limits(1)
@@ -256,7 +260,8 @@ def _local_results(jobs: list[Job], workers: int) -> Iterator[dict]:
             yield _execute_one_thread(job)
         return
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), initializer=_pin_blas) as pool:
+    with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), initializer=_init_worker,
+                             initargs=(os.getpid(),)) as pool:
         pending = {pool.submit(execute_job, j) for j in jobs}
         try:
             while pending:
