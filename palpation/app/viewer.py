@@ -10,6 +10,8 @@ be re-rendered later.
 from __future__ import annotations
 
 import json
+import zipfile
+import zlib
 from pathlib import Path
 
 import meshcat.transformations as tf
@@ -47,25 +49,56 @@ def _estimate_field(est: np.ndarray, gx: np.ndarray, gy: np.ndarray, scale: floa
     return field
 
 
+#: the arrays executed.npz holds (save_run_data)
+RUN_DATA = ("robot", "scale", "organ_offset", "margin", "phantom_extent", "estimate", "grid_x", "grid_y",
+            "tip", "points_uv", "q_final", "reach_ok")
+
+
+def load_run_data(run_dir: str | Path) -> dict[str, np.ndarray]:
+    """The arrays of run_dir/executed.npz, read in full. ConfigError (one line: the file,
+    that it is damaged, how to get it back) when it is missing, cut short, corrupt or
+    lacks an array."""
+    run_dir = Path(run_dir)
+    path = run_dir / "executed.npz"
+    if not path.is_file():
+        raise ConfigError(f"{run_dir} is not a finished run directory (no executed.npz); "
+                          "pass a directory written by `palpate run` or `palpate demo`")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            missing = [k for k in RUN_DATA if k not in z.files]
+            if missing:
+                raise KeyError(f"no {', '.join(missing)}")
+            return {k: z[k] for k in RUN_DATA}
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as e:
+        why = str(e).strip("'\"") or type(e).__name__
+        raise ConfigError(f"{path} is damaged ({why}); {_recovery(run_dir)}") from None
+
+
+def _recovery(run_dir: Path) -> str:
+    """How to get a run's scene back: re-run its settings, or render its log."""
+    ways = []
+    if (run_dir / "settings.toml").is_file():
+        ways.append(f"re-run it with `palpate run --config {run_dir / 'settings.toml'}`")
+    if (run_dir / "log.mcap").is_file():
+        ways.append(f"see its measured path with `palpate replay {run_dir / 'log.mcap'} --render`")
+    return "; or ".join(ways) if ways else "re-run the session"
+
+
 def write_scene_html(run_dir: str | Path, out: str | Path | None = None, show_robot: bool = True) -> Path:
     """Write run_dir/scene.html (or `out`) from run_dir/executed.npz; returns the path.
     `show_robot=False` leaves the robot out (tests compare both renderings)."""
     run_dir = Path(run_dir)
-    data_path = run_dir / "executed.npz"
-    if not data_path.is_file():
-        raise ConfigError(f"{run_dir} is not a finished run directory (no executed.npz); "
-                          "pass a directory written by `palpate run` or `palpate demo`")
+    d = load_run_data(run_dir)
+    robot = load_robot(str(d["robot"]))
     try:
-        d = np.load(data_path, allow_pickle=False)
-        name = str(d["robot"])
         margin = float(d["margin"])
-        robot = load_robot(name)
         scene, scale = build_scene(robot, tuple(d["phantom_extent"]), tuple(d["organ_offset"]),
                                    None if np.isnan(margin) else margin)
-        est, gx, gy = d["estimate"], d["grid_x"], d["grid_y"]
-        tip, pts_uv, q = d["tip"], d["points_uv"], d["q_final"]
-    except (KeyError, ValueError, OSError) as e:
-        raise ConfigError(f"{data_path} is damaged or from another version ({e}); re-run the session") from None
+    except (TypeError, ValueError, IndexError) as e:
+        raise ConfigError(f"{run_dir / 'executed.npz'} is from another version or damaged ({e}); "
+                          f"{_recovery(run_dir)}") from None
+    est, gx, gy = d["estimate"], d["grid_x"], d["grid_y"]
+    tip, pts_uv, q = d["tip"], d["points_uv"], d["q_final"]
     vis = viz.recorder()
     viz.show_scene(vis, scene, _estimate_field(est, gx, gy, scale))
     if show_robot:
