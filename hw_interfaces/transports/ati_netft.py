@@ -13,6 +13,12 @@ Forces are counts / `counts_per_force` (N), torques counts / `counts_per_torque`
 both are the sensor's configuration values (its web page, "counts per unit"), 1e6 here
 by default. The client keeps the newest sample, stamped with the local clock on arrival:
 
+- source filtering: the socket is connected to the sensor's address (`host`, `port`; the
+  sensor answers from its RDT port, which is what netft_rdt_driver relies on too), so the
+  kernel drops datagrams from any other source: nobody else can inject readings. RDT has
+  no authentication: anyone who reaches the sensor can stop its stream, take it over or
+  re-bias it (docs/transports.md, "What is protected"), so keep it on a private network;
+
 - out-of-order and duplicate packets (rdt_sequence not newer than the last) are dropped
   and counted; gaps in rdt_sequence are counted as lost packets;
 - `read()` raises StaleReadingError when the newest sample is older than
@@ -94,10 +100,6 @@ def seq_newer(seq: int, last: int) -> bool:
     return 0 < d < 0x80000000
 
 
-def _bind_address(host: str) -> str:
-    return "127.0.0.1" if host in ("127.0.0.1", "localhost") else "0.0.0.0"
-
-
 class NetFTClient:
     """Streams an ATI Net F/T sensor (see the module docstring).
 
@@ -138,11 +140,17 @@ class NetFTClient:
 
     # ---- lifetime -----------------------------------------------------------------
     def open(self) -> None:
-        """Bind a local UDP socket, start the receive thread and request streaming."""
+        """Connect a local UDP socket to the sensor, start the receive thread and request
+        streaming."""
         if self._running:
             return
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        sock.bind((_bind_address(self.address[0]), 0))
+        try:
+            sock.connect(self.address)  # datagrams from any other source are dropped
+        except OSError as e:
+            sock.close()
+            raise SetupError(f"cannot reach the Net F/T at {self.address[0]}:{self.address[1]} "
+                             f"({e.strerror or e}): check its address and the network") from None
         sock.settimeout(self.period * 5)
         self._sock = sock
         self._running = True
@@ -176,7 +184,10 @@ class NetFTClient:
     def _send(self, command: int, count: int = 0) -> None:
         if self._sock is None:
             raise StateError("NetFTClient is not open; call open() first")
-        self._sock.sendto(pack_request(command, count), self.address)
+        try:
+            self._sock.send(pack_request(command, count))
+        except ConnectionRefusedError:
+            pass  # an ICMP error of an earlier request: nothing listens (yet); resent later
 
     def start_streaming(self, count: int = 0) -> None:
         """Ask for `count` samples (0 = until stopped)."""
@@ -202,8 +213,8 @@ class NetFTClient:
         while self._running:
             try:
                 data = sock.recv(64)
-            except socket.timeout:
-                data = None
+            except (socket.timeout, ConnectionRefusedError):
+                data = None  # refused: nothing listens at the sensor's port (yet)
             except OSError:
                 break
             now = self.clock.now()
