@@ -198,7 +198,9 @@ class Adapter:
         self._log_state()
 
     def disable(self) -> None:
-        """Hold, then power off (brakes on)."""
+        """Hold, then power off (brakes on). Nothing to do after close()."""
+        if self._closed:
+            return
         self._cancel_move()
         try:
             self.safety.hold()
@@ -209,11 +211,13 @@ class Adapter:
 
     def pause(self) -> None:
         """Hold and refuse motion commands until `resume()`."""
+        self._check_open()
         self.hold()
         self._paused = True
         self._log_state()
 
     def resume(self) -> None:
+        self._check_open()
         self._paused = False
         self._log_state()
 
@@ -227,6 +231,7 @@ class Adapter:
     def bias_sensor(self, n_samples: Optional[int] = None) -> np.ndarray:
         """Estimate the F/T bias as the mean of `n_samples` raw readings, one per control
         period (the tool must be out of contact). Returns the bias (6,)."""
+        self._check_open()
         n = n_samples or self.spec.bias_samples
         acc = np.zeros(6)
         t_next = self.clock.now()
@@ -238,12 +243,17 @@ class Adapter:
         return self.calibration.bias.copy()
 
     def hold(self) -> None:
-        """Stop where the arm is (cancels a move)."""
+        """Stop where the arm is (cancels a move). Nothing to do after close()."""
+        if self._closed:
+            return
         self._cancel_move()
         self.safety.hold()
 
     def estop(self) -> None:
-        """Emergency stop: held and disabled at once; the next command raises EStopStop."""
+        """Emergency stop: held and disabled at once; the next command raises EStopStop.
+        Nothing to do after close() (the arm was left held and disabled)."""
+        if self._closed:
+            return
         self._cancel_move()
         self.safety.estop()
         self._enabled = False
@@ -251,28 +261,33 @@ class Adapter:
     # ---- queries ---------------------------------------------------------------------
     def measured_js(self) -> tuple[np.ndarray, float]:
         """(q (nq,) rad or m, t s) measured joint positions."""
+        self._check_open()
         r = self.safety.read_state(self.timeout)
         return r.q.copy(), r.t
 
     def measured_jv(self) -> tuple[np.ndarray, float]:
         """(qd (nq,) /s, t s) measured joint velocities."""
+        self._check_open()
         r = self.safety.read_state(self.timeout)
         return r.qd.copy(), r.t
 
     def measured_cp(self) -> tuple[np.ndarray, float]:
         """(4x4 pose of the tip in the base frame, t s), from the measured joints."""
+        self._check_open()
         r = self.safety.read_state(self.timeout)
         return self.safety.fk(r.q).copy(), r.t
 
     def measured_cf(self) -> tuple[np.ndarray, float]:
         """(wrench (6,) [f N; tau N m], t s): what the environment exerts on the tool,
         bias removed, base axes, torque about the tip centre."""
+        self._check_open()
         js = self.safety.read_state(self.timeout)
         w = self.safety.read_wrench(self.timeout)
         return self.safety.tip_wrench(js.q, w.wrench), w.t
 
     def setpoint_js(self) -> tuple[np.ndarray, float]:
         """(last joint setpoint sent, its time); the measured position if none yet."""
+        self._check_open()
         q, t = self.safety.setpoint
         if q is None:
             return self.measured_js()
@@ -281,7 +296,8 @@ class Adapter:
     # ---- motion commands ---------------------------------------------------------------
     def _check_open(self) -> None:
         if self._closed:
-            raise StateError(f"{self.spec.name} adapter is closed; connect() again")
+            raise StateError(f"{self.spec.name} adapter is closed: its readings would be stale and it "
+                             "takes no commands; connect() again")
 
     def _check_motion(self, what: str) -> None:
         self._check_open()

@@ -140,6 +140,8 @@ def connect(platform: str, backend: Union[str, Backend] = "sim", tissue: Any = N
             scene = None
         else:
             scene = Scene.default(robot)
+    if tissue is not None:
+        check_tissue(tissue, scene)
     if isinstance(backend, str):
         if clock is None:
             clock = WallClock() if realtime else SimClock()
@@ -153,3 +155,24 @@ def connect(platform: str, backend: Union[str, Backend] = "sim", tissue: Any = N
         be = FaultInjector(be, faults)
     return cls(robot, be, scene=scene, calibration=calibration, safety=safety,
                workspace=workspace, log=log, timeout=timeout, auto_enable=auto_enable)
+
+def check_tissue(tissue: Any, scene: Any = None) -> float:
+    """SetupError unless `tissue.stiffness_at` is callable and gives one finite stiffness
+    >= 0 (N/m) at one test point (1, 2) m: the centre of the scene's organ chart, or (0, 0)
+    without one. Returns that stiffness. `connect` calls it, so that a wrong tissue fails
+    at connect time, not at the first contact."""
+    f = getattr(tissue, "stiffness_at", None)
+    if not callable(f):
+        raise SetupError(f"tissue must have a method stiffness_at(uv (N, 2) m) -> (N,) N/m (e.g. a "
+                         f"palpation.Phantom), got {type(tissue).__name__}")
+    surface = getattr(scene, "surface", None)
+    uv = np.asarray(getattr(surface, "centre_uv", (0.0, 0.0)), dtype=float).reshape(1, 2)
+    try:
+        k = np.asarray(f(uv), dtype=float).reshape(-1)
+    except Exception as e:       # the tissue is user code: any failure is a set-up error
+        raise SetupError(f"tissue.stiffness_at failed at the test point uv = {uv[0].tolist()} m "
+                         f"({type(e).__name__}: {e}); it must map (N, 2) chart points to (N,) N/m") from e
+    if k.size != 1 or not (np.isfinite(k[0]) and k[0] >= 0):
+        raise SetupError(f"tissue.stiffness_at(uv) at the test point uv = {uv[0].tolist()} m gave "
+                         f"{k.tolist()}; it must give one finite stiffness >= 0 (N/m) per point")
+    return float(k[0])
