@@ -156,6 +156,7 @@ def connect(platform: str, backend: Union[str, Backend] = "sim", tissue: Any = N
     return cls(robot, be, scene=scene, calibration=calibration, safety=safety,
                workspace=workspace, log=log, timeout=timeout, auto_enable=auto_enable)
 
+
 def check_tissue(tissue: Any, scene: Any = None) -> float:
     """SetupError unless `tissue.stiffness_at` is callable and gives one finite stiffness
     >= 0 (N/m) at one test point (1, 2) m: the centre of the scene's organ chart, or (0, 0)
