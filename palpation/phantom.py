@@ -31,10 +31,12 @@ SIDE_RANGE = (0.005, 1.0)
 MAX_STIFFNESS_RANGE = (0.01, 100.0)
 
 BUNDLED = ("2tumors",)
+_CSV_OVERRIDE = "load it with Phantom.from_csv(path, check_units=False)"
 
 
-def _check_stiffness_units(values: np.ndarray, where: str) -> None:
-    """PhantomError unless the largest value lies in MAX_STIFFNESS_RANGE (relative units)."""
+def _check_stiffness_units(values: np.ndarray, where: str, override: str) -> None:
+    """PhantomError unless the largest value lies in MAX_STIFFNESS_RANGE (relative units);
+    the message starts with `where` and ends with `override` (how to skip the check)."""
     lo, hi = MAX_STIFFNESS_RANGE
     top = float(values.max())
     if lo <= top <= hi:
@@ -43,7 +45,7 @@ def _check_stiffness_units(values: np.ndarray, where: str) -> None:
            "a map in kN/mm or MPa: rescale it so the host tissue is near 1")
     raise PhantomError(f"{where}the largest stiffness is {top:g}, outside the plausible {lo:g} to {hi:g} for "
                        f"relative units (host tissue ~0.2-1, inclusions ~2-10; x {STIFFNESS_SCALE:g} = N/m); "
-                       f"for {fix}, or pass check_units=False for unusual tissue")
+                       f"for {fix}, or {override} for unusual tissue")
 
 
 @dataclass
@@ -100,7 +102,7 @@ class Phantom:
                 raise PhantomError(f"extent {ext[0]:g} x {ext[1]:g} m is not a phantom's size (each side "
                                    f"{1000 * lo:g} mm to {hi:g} m): give it in metres (78 mm is 0.078), "
                                    "or pass check_units=False for an unusual map")
-            _check_stiffness_units(ph.values, "")
+            _check_stiffness_units(ph.values, "", "pass check_units=False")
         return ph
 
     @classmethod
@@ -167,9 +169,9 @@ class Phantom:
             if not (lo <= xs[-1] <= hi and lo <= ys[-1] <= hi):
                 raise PhantomError(f"{path}: the map spans {xs[-1]:g} x {ys[-1]:g} mm, not a phantom's size "
                                    f"({lo:g} to {hi:g} mm a side): x_mm and y_mm are millimetres (metres x "
-                                   "1000, micrometres / 1000), or pass check_units=False for an unusual map")
+                                   f"1000, micrometres / 1000), or {_CSV_OVERRIDE} for an unusual map")
             i = int(np.argmax(k))
-            _check_stiffness_units(values, f"{path}:{lines[i]}: ")
+            _check_stiffness_units(values, f"{path}:{lines[i]}: ", _CSV_OVERRIDE)
         kw.setdefault("name", path.stem)
         return cls.from_array(values, (xs[-1] / 1000.0, ys[-1] / 1000.0), check_units=False, **kw)
 

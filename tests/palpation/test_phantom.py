@@ -138,7 +138,7 @@ def test_csv_coordinates_in_metres_or_micrometres_are_refused(tmp_path, scale, k
     f = write_csv(tmp_path / "m.csv", [[repr(float(v)) for v in r] for r in rows])
     with pytest.raises(PhantomError, match=key) as e:
         Phantom.from_csv(f)
-    assert str(f) in str(e.value) and "check_units=False" in str(e.value)
+    assert str(f) in str(e.value) and "Phantom.from_csv(path, check_units=False)" in str(e.value)
     assert Phantom.from_csv(f, check_units=False).extent == pytest.approx(
         tuple(scale * np.array(ph.extent)), rel=1e-9)
 
