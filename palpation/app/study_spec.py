@@ -37,6 +37,7 @@ from ..algorithms import ALGORITHMS
 from ..errors import ConfigError, PalpationError
 from ..phantom import BUNDLED, Phantom
 from ..options import SearchOptions
+from ..loop import make_planner
 from ..search import MODES, prepare_search
 
 __all__ = ["PROTOCOLS", "PhantomSpec", "StudySpec", "protocol_spec", "load_spec", "spec_from_dict",
@@ -252,7 +253,8 @@ def check_cells(spec: StudySpec) -> None:
     """Build the search of every (phantom, algorithm) cell at the first seed, as a worker
     would, so that what only a search checks (an acquisition parameter, a start outside
     the phantom, regions beyond the memory limit, lengthscale "auto" with an algorithm
-    that cannot follow it) is refused before anything is written. Generated phantoms
+    that cannot follow it, a planner that does not fit the chart) is refused before
+    anything is written. Generated phantoms
     share their extent over seeds, so the first seed stands for all. Raises ConfigError
     naming the cell."""
     seed = spec.seeds[0]
@@ -260,6 +262,8 @@ def check_cells(spec: StudySpec) -> None:
         phantom = ph.make(seed)
         for alg in spec.algorithms:
             try:
-                prepare_search(phantom, alg, spec.mode, spec.budget, seed, **spec.parameters)
+                state, _ = prepare_search(phantom, alg, spec.mode, spec.budget, seed, **spec.parameters)
+                if spec.mode == "continuous":
+                    make_planner(state)         # what the planner checks against the extent
             except PalpationError as e:
                 raise ConfigError(f"phantom {ph.key!r} with algorithm {alg!r}: {e}") from None

@@ -367,3 +367,11 @@ def test_a_study_that_finished_no_run_gives_way_to_the_corrected_one(tmp_path, m
     assert json.loads((out / "spec.json").read_text()) == fixed.to_json()
     with pytest.raises(ConfigError, match=r"different spec.*budget"):
         run_study(tiny(), out, workers=1, progress=False)
+
+
+def test_a_continuous_planner_that_does_not_fit_the_chart_is_refused_before_writing(tmp_path):
+    spec = spec_from_dict({"phantoms": ["2tumors"], "algorithms": ["unc"], "mode": "continuous", "budget": 3,
+                           "parameters": {"planner": {"measure_rate": 0.1}}})   # 5 x 1 s plans: 0.5 samples
+    with pytest.raises(ConfigError, match=r"phantom '2tumors' with algorithm 'unc': measure_rate 0.1 gives no"):
+        run_study(spec, tmp_path / "c", workers=1, progress=False)
+    assert not (tmp_path / "c").exists()
