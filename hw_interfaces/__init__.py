@@ -12,23 +12,25 @@ from .base import Adapter, CRTKArm, OperatingState, PlatformSpec
 from .calibration import SensorMount, ToolCalibration
 from .clock import Clock, SimClock, WallClock
 from .dryrun import DryRunReport, dry_run
-from .errors import (SAFETY_STOPS, AccelerationLimitStop, BackendTimeout, CommandError,
-                     ConfigLimitStop, EStopStop, ForceCapStop, HardwareError,
+from .errors import (SAFETY_STOPS, AccelerationLimitStop, BackendTimeout, CollisionStop,
+                     CommandError, ConfigLimitStop, EStopStop, ForceCapStop, HardwareError,
                      JointLimitStop, LogFormatError, MotionCancelled, MotionTimeout,
-                     NonFiniteCommandStop, RecoveryStop, SafetyStop, SensorFaultStop,
-                     SetupError, StaleDataStop, StateError, VelocityLimitStop, WatchdogStop,
-                     WorkspaceStop)
+                     NonFiniteCommandStop, NoSafeRetraction, PlanningError, RecoveryStop,
+                     SafetyStop, SensorFaultStop, SetupError, StaleDataStop, StateError,
+                     VelocityLimitStop, WatchdogStop, WorkspaceStop)
 from .faults import FaultConfig, FaultInjector
 from .guards import DepthAdmittance, ForceGuard, TickGuard
 from .log import Log, McapLog, read_log
 from .motion import MoveHandle
+from .planner import MotionPlanner
 from .platforms import (BACKENDS, PLATFORMS, IndustrialArm, IrepArm, PsmArm, connect,
                         register_backend)
+from .retract import retract
 from .safety import SafetyConfig, SafetyLayer
 from .sim import SimBackend, SimParams
 
 __all__ = [
-    "connect", "dry_run", "read_log", "register_backend",
+    "connect", "dry_run", "read_log", "register_backend", "retract", "MotionPlanner",
     "TickGuard", "ForceGuard", "DepthAdmittance",
     "Adapter", "IndustrialArm", "PsmArm", "IrepArm", "CRTKArm", "OperatingState",
     "PlatformSpec", "PLATFORMS", "BACKENDS",
@@ -37,8 +39,9 @@ __all__ = [
     "SafetyLayer", "SafetyConfig", "SensorMount", "ToolCalibration",
     "Clock", "SimClock", "WallClock", "MoveHandle", "DryRunReport", "Log", "McapLog",
     "HardwareError", "SetupError", "CommandError", "StateError", "BackendTimeout",
-    "MotionTimeout", "MotionCancelled", "LogFormatError", "SafetyStop", "SAFETY_STOPS",
-    "JointLimitStop", "VelocityLimitStop", "AccelerationLimitStop", "ConfigLimitStop",
-    "NonFiniteCommandStop", "WorkspaceStop", "ForceCapStop", "RecoveryStop", "WatchdogStop",
-    "StaleDataStop", "SensorFaultStop", "EStopStop",
+    "MotionTimeout", "MotionCancelled", "PlanningError", "LogFormatError", "SafetyStop",
+    "SAFETY_STOPS", "JointLimitStop", "VelocityLimitStop", "AccelerationLimitStop",
+    "ConfigLimitStop", "NonFiniteCommandStop", "WorkspaceStop", "CollisionStop", "ForceCapStop",
+    "RecoveryStop", "WatchdogStop", "StaleDataStop", "SensorFaultStop", "EStopStop",
+    "NoSafeRetraction",
 ]

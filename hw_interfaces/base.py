@@ -29,6 +29,7 @@ from .clock import Clock
 from .errors import HardwareError, SetupError, StateError
 from .log import McapLog
 from .motion import MoveHandle, plan_move
+from .planner import MotionPlanner, at_period
 from .safety import SafetyConfig, SafetyLayer
 from .sim import SimParams
 
@@ -126,7 +127,9 @@ class Adapter:
         self.timeout = float(timeout)
         self.auto_enable = auto_enable
         self.safety = SafetyLayer(backend, robot, safety, self.calibration,
-                                  arm_name=spec.arm_name, log=log)
+                                  arm_name=spec.arm_name, log=log, scene=scene)
+        # the motions the adapter makes of its own accord (homing; hw_interfaces.retract)
+        self.planner: Optional[MotionPlanner] = None if scene is None else MotionPlanner(robot, scene)
         self._enabled = False
         self._paused = False
         self._homed = False
@@ -222,8 +225,20 @@ class Adapter:
         self._log_state()
 
     def home(self, timeout: Optional[float] = None) -> None:
-        """Move to `robot.q_home`, then bias the F/T sensor there (out of contact)."""
-        self.move_jp(self.robot.q_home).wait(timeout)
+        """Move to `robot.q_home` by a planned motion (`MotionPlanner.homing`: up the tool
+        axis when near the organ, then a move checked against the scene; streamed through
+        the safety layer; PlanningError, nothing sent, when there is no safe one; a
+        move_jp without a scene), then bias the F/T sensor there (out of contact)."""
+        q0, _ = self.setpoint_js()
+        if self.planner is None:
+            self.move_jp(self.robot.q_home).wait(timeout)
+        elif np.max(np.abs(q0 - self.robot.q_home)) > self.safety.config.rest_deadband:
+            self._check_motion("home")
+            traj = self.planner.homing(q0)
+            self._cancel_move()
+            self._move = MoveHandle(self, self.robot.q_home, at_period(traj, self.period),
+                                    self.spec.settle_tol)
+            self._move.wait(timeout)
         self.bias_sensor()
         self._homed = True
         self._log_state()

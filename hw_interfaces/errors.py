@@ -10,11 +10,12 @@ Hierarchy::
       BackendTimeout       the backend did not answer in time            (TimeoutError)
       MotionTimeout        move_jp(...).wait(timeout) ran out of time    (TimeoutError)
       MotionCancelled      a move was pre-empted by another command
+      PlanningError        the motion planner found no safe motion, or did not answer in time
       LogFormatError       a file that is not an MCAP log                (ValueError)
       SafetyStop           the safety layer stopped the arm; `cause` names why
         JointLimitStop, VelocityLimitStop, AccelerationLimitStop, ConfigLimitStop,
-        NonFiniteCommandStop, WorkspaceStop, ForceCapStop, RecoveryStop,
-        WatchdogStop, StaleDataStop, SensorFaultStop, EStopStop
+        NonFiniteCommandStop, WorkspaceStop, CollisionStop, ForceCapStop, RecoveryStop,
+        WatchdogStop, StaleDataStop, SensorFaultStop, EStopStop, NoSafeRetraction
 
 Every class here derives from `HardwareError` (and builtin exception types) only: a
 hardware stop is not a `robots` error. Catch `JointLimitStop` (or `SafetyStop`) for a
@@ -52,6 +53,12 @@ class MotionTimeout(HardwareError, TimeoutError):
 
 class MotionCancelled(HardwareError):
     """A move was pre-empted (another command, hold, a safety stop) before it finished."""
+
+
+class PlanningError(HardwareError):
+    """The adapter's motion planner (`hw_interfaces.planner`) found no safe motion (the
+    IK, the timing or the checks of `robots` refused it) or did not answer within its
+    timeout; nothing was sent."""
 
 
 class LogFormatError(HardwareError, ValueError):
@@ -110,6 +117,12 @@ class WorkspaceStop(SafetyStop):
     cause = "workspace"
 
 
+class CollisionStop(SafetyStop):
+    """A command that puts a robot link closer to a scene body than the collision limit."""
+
+    cause = "collision"
+
+
 class ForceCapStop(SafetyStop):
     """The measured contact force exceeded the platform's force cap (or the recovery cap
     while recovering); the arm is held where it is. `enable()` re-arms into recovery."""
@@ -148,8 +161,16 @@ class EStopStop(SafetyStop):
     cause = "estop"
 
 
+class NoSafeRetraction(SafetyStop):
+    """After a stop, no safe retraction: re-arming was refused, the planner found none or
+    did not answer in time, or the retraction was stopped too. The arm holds where it is
+    (FAULT); the message says why and what to do."""
+
+    cause = "no_safe_retraction"
+
+
 SAFETY_STOPS: tuple[type[SafetyStop], ...] = (
     JointLimitStop, VelocityLimitStop, AccelerationLimitStop, ConfigLimitStop,
-    NonFiniteCommandStop, WorkspaceStop, ForceCapStop, RecoveryStop, WatchdogStop,
-    StaleDataStop, SensorFaultStop, EStopStop,
+    NonFiniteCommandStop, WorkspaceStop, CollisionStop, ForceCapStop, RecoveryStop,
+    WatchdogStop, StaleDataStop, SensorFaultStop, EStopStop, NoSafeRetraction,
 )

@@ -8,7 +8,9 @@ commands (`send_joint_command`, refused with a SafetyStop, the arm held):
   (the step from the previous setpoint must be reachable within one control period at
   v_max), acceleration limits (finite difference of those velocities, a_max), the
   robot's configuration constraints (`robot.config_constraints`), the workspace box of
-  the tip (base frame).
+  the tip (base frame), the distance of every robot link to the scene's bodies (with a
+  scene: below `collision_margin` -> CollisionStop; the tip's contact with the organ is
+  not a pair).
   A command is also refused (StaleDataStop) when the latest reading is older than
   `stale_periods` periods: nothing is forwarded on readings that stopped coming.
 every control tick (the backend's tick callback; `stop within one control period`):
@@ -21,8 +23,11 @@ e-stop (`estop()`): held and disabled.
 The layer only checks: it never generates motion. A stop (every cause, the force cap
 included) holds the arm where it is, logs a /arm/safety event, flushes the log and puts
 the layer in FAULT. A stop found by a command is raised at once; one found on a tick is
-raised by the next command. Commands in FAULT raise StateError until `reset()` (the
-adapter's `enable()`) re-arms the layer.
+raised by the next command; one found outside the layer (`stop()`: no safe retraction,
+see `hw_interfaces.retract`) is recorded and logged the same way. Commands in FAULT
+raise StateError until `reset()` (the adapter's `enable()`) re-arms the layer. The
+motions that follow a stop (the retraction, homing) are planned by
+`hw_interfaces.planner` off the tick and streamed through these same checks.
 
 Recovery from an over-force. Re-arming while the contact force is still above
 `force_cap` (after a ForceCapStop, or any stop in contact; above the cap less
@@ -49,16 +54,17 @@ import math
 import operator
 import threading
 from dataclasses import dataclass
-from typing import Optional
+from typing import Any, Optional
 
 import numpy as np
 
+from robots.collision import DistanceModel
 from robots.robot import Robot
 
 from .backend import Backend, JointReading, Tick, WrenchReading
 from .calibration import ToolCalibration
-from .errors import (AccelerationLimitStop, CommandError, ConfigLimitStop, EStopStop,
-                     ForceCapStop, HardwareError, JointLimitStop, NonFiniteCommandStop,
+from .errors import (AccelerationLimitStop, CollisionStop, CommandError, ConfigLimitStop,
+                     EStopStop, ForceCapStop, HardwareError, JointLimitStop, NonFiniteCommandStop,
                      RecoveryStop, SafetyStop, SensorFaultStop, SetupError, StaleDataStop,
                      StateError, VelocityLimitStop, WatchdogStop, WorkspaceStop)
 from .log import McapLog
@@ -79,6 +85,8 @@ class SafetyConfig:
     `recovery_hysteresis`: the recovering state ends when the force is under
     (1 - recovery_hysteresis) x force_cap, so that sensor noise while the force passes
     the cap does not stop a retraction in progress.
+    `collision_margin` (m): with a scene, a command that puts a robot link closer than
+    this to a scene body is refused (0: touching; plans keep `scene.margin`).
     """
 
     force_cap: float
@@ -91,6 +99,7 @@ class SafetyConfig:
     recovery_cap: Optional[float] = None
     recovery_tolerance: float = 1e-4
     recovery_hysteresis: float = 0.1
+    collision_margin: float = 0.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.force_cap) and self.force_cap > 0):
@@ -107,6 +116,9 @@ class SafetyConfig:
         if not 0.0 <= self.recovery_hysteresis < 1.0:
             raise SetupError(f"SafetyConfig: recovery_hysteresis must be in [0, 1), got "
                              f"{self.recovery_hysteresis}")
+        if not math.isfinite(self.collision_margin):
+            raise SetupError(f"SafetyConfig: collision_margin must be a finite length (m), got "
+                             f"{self.collision_margin}")
 
 
 def all_finite(x: np.ndarray) -> bool:
@@ -125,11 +137,12 @@ def _first_over(values: list[float], limits: list[float]) -> Optional[int]:
 
 
 class SafetyLayer:
-    """Backend-shaped guard around `backend` (see the module docstring)."""
+    """Backend-shaped guard around `backend` (see the module docstring). `scene` (a
+    robots.Scene, optional): the bodies of the collision check."""
 
     def __init__(self, backend: Backend, robot: Robot, config: SafetyConfig,
                  calibration: ToolCalibration, *, arm_name: str = "arm",
-                 log: Optional[McapLog] = None) -> None:
+                 log: Optional[McapLog] = None, scene: Any = None) -> None:
         if backend.n_joints != robot.nq:
             raise CommandError(f"backend has {backend.n_joints} joints but robot "
                                f"{robot.name!r} has {robot.nq}; pair matching ones")
@@ -170,6 +183,8 @@ class SafetyLayer:
         self._v_lim = (robot.v_max * config.velocity_margin).tolist()   # /s
         self._a_lim = (robot.a_max * config.acceleration_margin
                        + robot.j_max * self.period).tolist()            # /s^2
+        dm = None if scene is None else DistanceModel.from_scene(robot, scene)
+        self._distances = dm if dm is not None and dm.n_pairs else None  # own Pinocchio data
         self._topics = {k: f"/{arm_name}/{k}" for k in
                         ("measured_js", "measured_cp", "measured_cf", "servo_jp", "safety")}
         self._frame_id = f"{arm_name}_base"
@@ -229,6 +244,12 @@ class SafetyLayer:
                 pass  # a dead backend cannot be held; the stop is still recorded
             self._log_event(exc.t, exc.cause, exc.message, "FAULT")
             return exc
+
+    def stop(self, exc: SafetyStop) -> SafetyStop:
+        """Hold the arm for a stop found outside the layer (e.g. no safe retraction):
+        recorded in `events`, logged on /<arm>/safety, FAULT until reset(). Returns `exc`
+        for the caller to raise."""
+        return self._trip(exc, pending=False)
 
     def _log_event(self, t: float, cause: str, message: str, state: str) -> None:
         self.transitions.append((t, cause, state))
@@ -378,6 +399,8 @@ class SafetyLayer:
             raise self._trip(WorkspaceStop(
                 f"command puts the tip at {[round(x, 4), round(y, 4), round(z, 4)]} m, outside "
                 f"the workspace box {box}; refused and held", t, tip=[x, y, z]), pending=False)
+        if self._distances is not None:
+            self._check_collision(q, t)
         if self._recovering:
             (px, py, pz), (ux, uy, uz) = self._rec_p, self._rec_dir
             d = (x - px) * ux + (y - py) * uy + (z - pz) * uz
@@ -390,6 +413,20 @@ class SafetyLayer:
                     "held: call enable() and retract along the measured force (away from the "
                     "tissue) until it is back under the cap", t, displacement=d,
                     force=self._rec_force), pending=False)
+
+    def _check_collision(self, q: np.ndarray, t: float) -> None:
+        """Raise (after tripping) if a robot link of `q` is closer than collision_margin
+        to a scene body."""
+        with self._lock:
+            d = self._distances.distances(q)
+        k = int(np.argmin(d))
+        if d[k] < self.config.collision_margin:
+            link, body = self._distances.pair_names[k]
+            raise self._trip(CollisionStop(
+                f"command puts {link!r} {d[k] * 1e3:.2f} mm from {body!r} (limit "
+                f"{self.config.collision_margin * 1e3:.2f} mm); refused and held: plan with "
+                "the scene's collision dampers (robots.lift_path, robots.transfer)", t,
+                distance=float(d[k]), pair=(link, body)), pending=False)
 
     def check_command(self, q: np.ndarray, t: float) -> None:
         """Raise (after tripping) if `q` may not be sent now (static checks, then velocity,

@@ -9,7 +9,7 @@ Guarded probe (discrete): approach from `approach_height`, press along the surfa
 normal towards `depth_limit` at `press_speed`, until the measured normal force reaches
 `force_target` (a `hw_interfaces.guards.ForceGuard`: the stream ends, the arm holds)
 or the depth limit, whichever comes first; then a planned retraction up the tool axis
-(`robots.lift_retract`). Stiffness: the least-squares line through force against
+(`hw_interfaces.retract`). Stiffness: the least-squares line through force against
 indentation over the loading curve (:func:`palpation.sensing.stiffness_fit`, with its
 standard error), the indentation being r - height of the MEASURED tip centre above the
 surface (r = tip radius) and the force the calibrated `measured_cf` along the normal.
@@ -24,12 +24,20 @@ zero-intercept slope sum(delta f) / sum(delta^2) over `window` seconds of contac
 around the tick where the executed path reaches the planner's sample (matched by arc
 length). Points are reported where the tip measured them, times on the adapter's clock.
 
+Transfers: between probe tops a hover above the organ (`robots.transfer.lift_hover`);
+to any other start (from home, between continuous plans) a planned move on the tip's
+straight line (`robots.transfer.lift_transfer`, IK with the collision dampers, checked
+not to dip into the tissue), at `transfer_speed` when it starts near the organ, else as
+fast as half the joint limits allow. Both stream through the safety layer's checks; a
+transfer that cannot be planned makes the action "unreachable" (nothing moved).
+
 Stops: a plan the IK cannot lift is "unreachable" (nothing moved). A safety stop ends
-the action, never the search: the arm is re-armed (`enable()`, into recovery while
-the force is still over the cap), retracts up the tool axis by a planned, checked
-trajectory, and the action is reported "stopped" with what it measured before the
-stop. When re-arming or the retraction fails, or after `max_stops` stops, the action
-is "aborted": the loop ends, the search keeps its data.
+the action, never the search: `hw_interfaces.retract` re-arms the arm (`enable()`,
+into recovery while the force is still over the cap), plans the retraction up the
+tool axis off the servo tick and streams it through the checks, and the action is
+reported "stopped" with what it measured before the stop. When there is no safe
+retraction (the arm then holds, and a NoSafeRetraction event is logged), or after
+`max_stops` stops, the action is "aborted": the loop ends, the search keeps its data.
 """
 from __future__ import annotations
 
@@ -38,12 +46,12 @@ from typing import Any, Optional
 
 import numpy as np
 
-from hw_interfaces import dry_run
+from hw_interfaces import dry_run, retract
 from hw_interfaces.errors import HardwareError, SafetyStop
 from hw_interfaces.guards import DepthAdmittance, ForceGuard
-from robots import lift_path, lift_retract
+from robots import lift_path
 from robots.errors import RobotError
-from robots.transfer import lift_hover
+from robots.transfer import lift_hover, lift_transfer
 
 from ..errors import PalpationError
 from ..executor import Measurements
@@ -119,7 +127,6 @@ class RobotExecutor:
         self.force_chunks: list[np.ndarray] = []  # |measured_cf force|
         self.path_chunks: list[np.ndarray] = []   # measured tip chart points in contact (scene)
         self.tip_chunks: list[np.ndarray] = []    # measured tip centres in contact (base)
-        self.transfer_q: list[np.ndarray] = []    # move_jp setpoints between trajectories
         self.stops: list[str] = []
         self.fit_se: list[float] = []             # standard errors of the probes' stiffness fits (N/m)
         self.missed = 0
@@ -239,17 +246,21 @@ class RobotExecutor:
         return uv, np.where(inside, delta, -1.0), f_n
 
     def _execute(self, traj: Any, guard: Any = None) -> tuple[Optional[Any], str, str]:
-        """Move to the trajectory's start (move_jp), stream it (with `guard`), keep the data.
-        Returns (DryRunReport or None, status, reason): "ok", or after a safety stop the
-        recovery's "stopped" / "aborted" (the report then holds what ran before the stop)."""
+        """Transfer to the trajectory's start (`_transfer`), stream it (with `guard`), keep the
+        data. Returns (DryRunReport or None, status, reason): "ok", "unreachable" (no safe
+        transfer, nothing moved), or after a safety stop the recovery's "stopped" /
+        "aborted" (the report then holds what ran before the stop)."""
         arm = self.arm
         rep = None
         try:
             q_now, _ = arm.setpoint_js()
             if np.max(np.abs(q_now - traj.q[0])) > arm.safety.config.rest_deadband:
-                h = arm.move_jp(traj.q[0])
-                self.transfer_q.append(h.setpoints[::10])
-                h.wait()
+                status, reason = self._transfer(q_now, traj.q[0])
+                if status != "ok":
+                    return None, status, reason
+            if arm.log is not None:   # the plan, a line in Foxglove's 3-D panel (replaced by the next)
+                a = arm.spec.arm_name
+                arm.log.scene_path(arm.clock.now(), f"/{a}/planned_path", traj.tip, f"{a}_base")
             rep = dry_run(arm, traj, guard=guard)
         except SafetyStop as e:
             return None, *self._recover(str(getattr(e, "cause", "safety")))
@@ -260,34 +271,49 @@ class RobotExecutor:
             return rep, *self._recover(str(rep.stop.cause))
         return rep, "ok", ""
 
+    def _transfer(self, q0: np.ndarray, q1: np.ndarray) -> tuple[str, str]:
+        """A planned move from the setpoint `q0` to `q1` (robots.transfer.lift_transfer),
+        streamed through the checks: at `transfer_speed` when it starts near the organ
+        (within approach_height + 1 mm of the probe tops' height), else as fast as half
+        the joint limits allow. "unreachable" when it cannot be planned."""
+        s = self.settings
+        _, h = self.scene.surface.project(self.robot.fk(q0)[:3, 3][None])
+        near = float(h[0]) <= self.r + s.approach_height + 1e-3
+        try:
+            tr = lift_transfer(self.robot, self.scene, q0, q1, s.transfer_speed if near else None)
+        except RobotError as e:
+            return "unreachable", f"no safe transfer to the action's start: {' '.join(str(e).split())}"
+        rep = dry_run(self.arm, tr)
+        self._keep(rep)
+        if rep.stop is not None:
+            return self._recover(str(rep.stop.cause))
+        self.q = np.array(rep.q_cmd[-1])
+        return "ok", ""
+
     def _recover(self, cause: str) -> tuple[str, str]:
-        """After a safety stop: re-arm, retract up the tool axis by a planned trajectory."""
+        """After a safety stop: the planned retraction (`_retract`), re-armed first."""
         self.stops.append(cause)
         if len(self.stops) > self.settings.max_stops:
             return "aborted", (f"{len(self.stops)} safety stops (last: {cause}); the search ends: check "
                                "the depth, speed and force cap settings")
-        try:
-            self.arm.clock.sleep(0.2)
-            self.arm.enable()
-        except HardwareError as e:
-            return "aborted", f"safety stop ({cause}) and re-arming failed: {e}; the arm holds"
+        self.arm.clock.sleep(0.2)
         status, reason = self._retract()
         return ("stopped", f"safety stop: {cause}; retracted and re-armed") if status == "ok" else (status, reason)
 
     def _retract(self) -> tuple[str, str]:
-        """A planned retraction up the tool axis from the held setpoint to the probe tops'
-        height (`approach_height` above the surface; at least 0.5 mm)."""
+        """A planned retraction up the tool axis (hw_interfaces.retract; re-armed first after
+        a stop) from the last setpoint to the probe tops' height (`approach_height` above
+        the surface; at least 0.5 mm). "aborted" when there is none: the arm holds and the
+        NoSafeRetraction event says why."""
+        q_hold = self.arm.safety.setpoint[0]
+        q_hold = self.q if q_hold is None else q_hold
+        _, h = self.scene.surface.project(self.robot.fk(q_hold)[:3, 3][None])
+        height = max(5e-4, self.r + self.settings.approach_height - float(h[0]))
         try:
-            q_hold, _ = self.arm.setpoint_js()
-            _, h = self.scene.surface.project(self.robot.fk(q_hold)[:3, 3][None])
-            height = max(5e-4, self.r + self.settings.approach_height - float(h[0]))
-            tr = lift_retract(self.robot, self.scene, q_hold, height=height, speed=self.settings.probe_speed)
-            rep = dry_run(self.arm, tr)
-        except (RobotError, HardwareError) as e:
-            return "aborted", f"no safe retraction ({' '.join(str(e).split())}); the arm holds where it stopped"
+            rep = retract(self.arm, height, speed=self.settings.probe_speed)
+        except HardwareError as e:
+            return "aborted", " ".join(str(e).split())
         self._keep(rep)
-        if rep.stop is not None:
-            return "aborted", f"the retraction was stopped too ({rep.stop.cause}); the arm holds"
         self.q = np.array(rep.q_cmd[-1])
         return "ok", ""
 
@@ -301,13 +327,16 @@ class RobotExecutor:
         c = delta > 0
         self.path_chunks.append(uv[c][::5])
         self.tip_chunks.append(rep.tip[c][::5])
+        if self.arm.log is not None:   # what ran, kept beside the earlier paths in the log's scene
+            a = self.arm.spec.arm_name
+            self.arm.log.scene_path(self.arm.clock.now(), f"/{a}/executed_path", rep.tip, f"{a}_base", keep=True)
 
     # -- summary figures
     def violations(self, every: int = 10) -> dict:
         """Joint-limit and collision checks of every executed sample (every `every`-th
         for the configuration and distance checks)."""
         robot, scene = self.robot, self.scene
-        Q = np.vstack(self.q_chunks + self.transfer_q) if self.q_chunks else np.zeros((0, robot.nq))
+        Q = np.vstack(self.q_chunks) if self.q_chunks else np.zeros((0, robot.nq))
         tol = 1e-5
         out_lim = int(np.sum(np.any((Q < robot.q_min - tol) | (Q > robot.q_max + tol), axis=1)))
         sub = Q[::every]
