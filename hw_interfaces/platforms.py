@@ -83,8 +83,7 @@ def _sim_factory(adapter_cls: type[Adapter], robot: Robot, *, clock: Clock, scen
                       tissue=tissue, seed=seed, q0=q0)
 
 
-register_backend("sim", _sim_factory, summary="simulated arm, tissue and F/T sensor (in process)",
-                 options={"sim_params": "a SimParams (delay, lag, noise) instead of the platform's"})
+register_backend("sim", _sim_factory, summary="simulated arm, tissue and F/T sensor (in process)")
 
 
 def platform_class(platform: str) -> type[Adapter]:

@@ -3,9 +3,13 @@ exit non-zero (2 for bad input), never a traceback.
 
     palpate demo                       # simulated UR5, AAS, continuous, bundled phantom -> runs/<id>/
     palpate run --robot dvrk_psm --algorithm aas --mode continuous --budget 60 --out runs
-    palpate run --config settings.toml # the same settings from a TOML file (flags override it)
-    palpate view runs/<id>             # (re)writes runs/<id>/scene.html and prints its path
-    palpate replay runs/<id>/log.mcap  # duration, samples per topic, max force, safety events
+    palpate run --config runs/latest/settings.toml   # repeat a run (flags override the file)
+    palpate run --robot dvrk_psm --backend ros --address http://10.0.0.5:11311
+    palpate dryrun --robot ur5 --backend rtde --address 192.168.1.10   # a short search over the wire
+    palpate view runs/latest           # (re)writes runs/<id>/scene.html and prints its path
+    palpate replay runs/latest/log.mcap  # duration, samples per topic, max force, safety events
+
+`runs/latest` points at the newest run directory under runs/.
 """
 from __future__ import annotations
 
@@ -15,29 +19,46 @@ import webbrowser
 from pathlib import Path
 
 from hw_interfaces.errors import HardwareError
+from hw_interfaces.registry import BACKENDS, backend_info, backends_for
 from robots.errors import RobotError
 
 from ..errors import PalpationError
 from .replay import render_replay, replay_summary
-from .session import SessionInterrupted, run_session
-from .settings import Settings
+from .session import SessionInterrupted, check_out_dir, run_session
+from .settings import ROBOTS, Settings
 from .study import register as _register_study
 from .viewer import write_scene_html
 
 #: demo settings: the full loop on the simulated UR5 (about a minute here)
 DEMO = {"robot": "ur5", "algorithm": "aas", "mode": "continuous", "budget": None, "time_budget": 90.0}
 
+#: dry-run settings: a whole short search (three guarded probes) over the backend (a real
+#: transport runs on the wall clock; "sim" on the simulated clock, a rehearsal of the
+#: code path); flags override them, and they override a --config file's
+DRYRUN = {"algorithm": "aas", "mode": "discrete", "budget": 3, "time_budget": None, "reach_grid": (5, 5)}
 
-def _session(settings: Settings, label: str) -> int:
+#: flags of `run` and `dryrun` that are settings of the same name
+SETTING_FLAGS = ("robot", "algorithm", "mode", "budget", "time_budget", "max_budget", "max_time_budget", "phantom",
+                 "backend", "address", "seed", "out", "depth", "speed")
+
+
+def _describe_start(settings: Settings, label: str) -> None:
     budget = " and ".join(b for b in (f"{settings.budget} measurements" if settings.budget else "",
                                       f"{settings.time_budget:g} s of robot time" if settings.time_budget else "") if b)
+    wire = settings.backend + (f" at {settings.address}" if settings.address else "")
     print(f"palpate {label}: {settings.algorithm.upper()} {settings.mode}, {budget}, "
-          f"{settings.robot} ({settings.backend}), phantom {settings.phantom!r}", flush=True)
+          f"{settings.robot} ({wire}), phantom {settings.phantom!r}", flush=True)
+
+
+def _session(settings: Settings, label: str):
+    check_out_dir(settings.out)                # before anything is printed or written
+    _describe_start(settings, label)
     res = run_session(settings, out=settings.out, progress=True)
     print(res.describe())
     print(f"report: {res.run_dir}/report.html")
-    print("        (scene.html, stiffness_map.png, summary.json, settings.json, recall.csv, log.mcap)")
-    return 0
+    print("        (scene.html, stiffness_map.png, summary.json, settings.toml, recall.csv, log.mcap)")
+    print(f"repeat: palpate run --config {res.run_dir}/settings.toml")
+    return res
 
 
 def _demo(args: argparse.Namespace) -> int:
@@ -45,20 +66,82 @@ def _demo(args: argparse.Namespace) -> int:
     if over:                                   # a budget given replaces the demo's
         over.setdefault("budget", None), over.setdefault("time_budget", None)
     st = Settings(**{**DEMO, "seed": args.seed, "out": args.out, **over})
-    return _session(st, "demo")
+    _session(st, "demo")
+    return 0
+
+
+def _settings(args: argparse.Namespace, defaults: dict | None = None) -> Settings:
+    """Settings of `run` / `dryrun`: the --config file (if any), then `defaults`, then the
+    flags given. A --backend naming another backend than the file's drops the file's
+    [backend] table (its address and options were for that backend)."""
+    given = {k: getattr(args, k) for k in SETTING_FLAGS if getattr(args, k) is not None}
+    if args.organ_offset is not None:
+        given["organ_offset"] = args.organ_offset
+    fixed = {**(defaults or {}), **given}
+    if args.time_budget is not None and args.budget is None:   # a time budget alone: no count
+        fixed["budget"] = None
+    if not args.config:
+        return Settings.from_dict(fixed, source="flags")
+    data = Settings.from_toml(args.config).as_dict()
+    if "backend" in given and backend_info(given["backend"]).name != data["backend"]:
+        for k in ("address", "backend_options", "stale_periods", "watchdog_periods"):
+            data.pop(k)
+    return Settings.from_dict({**data, **fixed}, source=args.config)
 
 
 def _run(args: argparse.Namespace) -> int:
-    flags = {k: getattr(args, k) for k in ("robot", "algorithm", "mode", "budget", "time_budget", "phantom", "backend",
-                                            "seed", "out", "depth", "speed")}
-    if args.organ_offset is not None:
-        flags["organ_offset"] = args.organ_offset
-    st = Settings.from_toml(args.config, **flags) if args.config else \
-        Settings.from_dict({}, source="flags", **flags)
-    if args.time_budget is not None and args.budget is None:   # a time budget alone: no count
-        st.budget = None
-        st.validate()
-    return _session(st, "run")
+    _session(_settings(args), "run")
+    return 0
+
+
+def _dryrun(args: argparse.Namespace) -> int:
+    st = _settings(args, DRYRUN)
+    res = _session(st, "dryrun")
+    s = res.summary
+    if s["servo_ticks"]:
+        print(f"servo loop: {s['servo_ticks']} ticks at {s['servo_rate_Hz']:.1f} Hz, period error p99 "
+              f"{s['period_error_p99_s'] * 1e3:.3f} ms, max {s['period_error_max_s'] * 1e3:.3f} ms")
+    bad = {k: s[k] for k in ("n_safety_events", "joint_limit_violations", "collision_violations") if s[k]}
+    if s["measurements"] < (st.budget or 1):
+        bad["measurements short of the budget"] = st.budget - s["measurements"]
+    if bad:
+        print(f"dry run FAILED over {st.backend}: " + ", ".join(f"{k} {v}" for k, v in bad.items())
+              + (f"; {s['ended_early']}" if s.get("ended_early") else ""))
+        return 1
+    print(f"dry run passed over {st.backend}: {s['measurements']} measurements, 0 safety events, "
+          "0 joint-limit and 0 collision violations")
+    return 0
+
+
+def _backend_help() -> str:
+    backends_for("ur5")                      # loads the registered transports
+    return "; ".join(f"{n} ({', '.join(b.platforms) if b.platforms else 'any robot'}"
+                     + (f"; address: {b.address}" if b.address else "") + ")" for n, b in BACKENDS.items())
+
+
+def _add_setting_flags(r: argparse.ArgumentParser, defaults: dict) -> None:
+    """The flags `run` and `dryrun` share (settings of the same names)."""
+    dflt = lambda k, v: defaults.get(k, v)  # noqa: E731
+    r.add_argument("--config", metavar="FILE.toml",
+                   help="settings file (keys as the flags, plus [search], [planner], [backend]); a run "
+                        "directory's settings.toml repeats that run")
+    r.add_argument("--robot", help=f"{', '.join(ROBOTS)} (default ur5)")
+    r.add_argument("--algorithm", help="aas, lse, unc, ei or random (default aas)")
+    r.add_argument("--mode", help=f"continuous or discrete (default {dflt('mode', 'continuous')})")
+    r.add_argument("--budget", type=int, help=f"number of measurements (default {dflt('budget', 60)})")
+    r.add_argument("--time-budget", type=float, help="seconds of robot time (instead of or beside --budget)")
+    r.add_argument("--max-budget", type=int, help="raise the cap on --budget (default 2000 measurements)")
+    r.add_argument("--max-time-budget", type=float, help="raise the cap on --time-budget (default 600 s)")
+    r.add_argument("--phantom", metavar="NAME|FILE.csv", help="bundled phantom or CSV map x_mm,y_mm,stiffness")
+    r.add_argument("--backend", help=f"how to reach the robot (default sim): {_backend_help()}")
+    r.add_argument("--address", help="what the backend connects to (see --backend); other backend options "
+                                     "go in the settings file's [backend] table")
+    r.add_argument("--out", help="parent directory of the run directory (default runs)")
+    r.add_argument("--seed", type=int)
+    r.add_argument("--depth", type=float, help="indentation, m (default from the force cap)")
+    r.add_argument("--speed", type=float, help="tip speed along the organ, m/s (default per robot)")
+    r.add_argument("--organ-offset", type=float, nargs=3, metavar=("DX", "DY", "DZ"),
+                   help="shift of the organ from the robot's default placement, m (base frame)")
 
 
 def _view(args: argparse.Namespace) -> int:
@@ -91,31 +174,28 @@ def build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("demo", help="the full loop on the simulated UR5 (AAS, continuous, bundled phantom)",
                        description="The full loop on the simulated UR5: AAS, continuous palpation, the bundled "
                                    "phantom; writes runs/<id>/ and prints where.")
-    d.add_argument("--budget", type=int, default=None, help="measurements (default: none, a time budget)")
+    d.add_argument("--budget", type=int, default=None,
+                   help="measurements, 1 to 2000 (default: none, a time budget)")
     d.add_argument("--time-budget", type=float, default=None,
                    help=f"seconds of robot time (default {DEMO['time_budget']:g})")
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("--out", default="runs", help="parent directory of the run directory (default runs)")
     d.set_defaults(func=_demo)
 
-    r = sub.add_parser("run", help="one session with any robot, algorithm and mode",
+    r = sub.add_parser("run", help="one session with any robot, algorithm, mode and backend",
                        description="One palpation session. Settings from flags or a TOML file (--config); "
-                                   "flags override the file. Writes <out>/<id>/.")
-    r.add_argument("--config", metavar="FILE.toml", help="settings file (keys as the flags, plus [search], [planner])")
-    r.add_argument("--robot", help="ur5, dvrk_psm or irep (default ur5)")
-    r.add_argument("--algorithm", help="aas, lse, unc, ei or random (default aas)")
-    r.add_argument("--mode", help="continuous or discrete (default continuous)")
-    r.add_argument("--budget", type=int, help="number of measurements (default 60)")
-    r.add_argument("--time-budget", type=float, help="seconds of robot time (instead of or beside --budget)")
-    r.add_argument("--phantom", metavar="NAME|FILE.csv", help="bundled phantom or CSV map x_mm,y_mm,stiffness")
-    r.add_argument("--backend", help="hardware backend (default sim)")
-    r.add_argument("--out", help="parent directory of the run directory (default runs)")
-    r.add_argument("--seed", type=int)
-    r.add_argument("--depth", type=float, help="indentation, m (default from the force cap)")
-    r.add_argument("--speed", type=float, help="tip speed along the organ, m/s (default per robot)")
-    r.add_argument("--organ-offset", type=float, nargs=3, metavar=("DX", "DY", "DZ"),
-                   help="shift of the organ from the robot's default placement, m (base frame)")
+                                   "flags override the file. Writes <out>/<id>/ (and <out>/latest).")
+    _add_setting_flags(r, {})
     r.set_defaults(func=_run)
+
+    w = sub.add_parser("dryrun", help="a whole short search over a backend (hardware in the loop)",
+                       description="Hardware in the loop: a short AAS search (3 guarded discrete probes "
+                                   "unless told otherwise) through the adapter, its safety layer and the "
+                                   "backend at its servo rate (a real transport on the wall clock). Prints how "
+                                   "the servo loop kept time and exits 1 when a safety event or a violation "
+                                   "happened or the budget was not measured. Writes <out>/<id>/.")
+    _add_setting_flags(w, DRYRUN)
+    w.set_defaults(func=_dryrun)
 
     v = sub.add_parser("view", help="write (and open) the meshcat scene of a finished run",
                        description="Rebuild DIR/scene.html (robot, organ coloured by the estimate, executed "
@@ -150,7 +230,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"palpate {args.command}: error: {msg}", file=sys.stderr)
         return 2
     except SessionInterrupted as e:
-        print(f"palpate {args.command}: interrupted; what was measured is in {e.result.run_dir}", file=sys.stderr)
+        print(f"palpate {args.command}: interrupted; what was measured is in {e.run_dir}", file=sys.stderr)
         return 130
     except KeyboardInterrupt:
         print(f"palpate {args.command}: interrupted", file=sys.stderr)

@@ -117,7 +117,7 @@ def write_run(res: SearchResult, phantom: Phantom, out: Path, extra: dict | None
                "measurements": int(len(res.values)),
                "recall": float(res.recall[-1]) if len(res.recall) else 0.0,
                "precision": float(res.precision[-1]) if len(res.precision) else 0.0, "f1": res.f1,
-               "true_regions": int(res.truth.sum()), "found_regions": int(res.found.sum()),
+               "true_regions": int(res.truth.sum()), "flagged_regions": int(res.found.sum()),
                "path_length_m": path_len} | (extra or {})
     (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2))
     return summary

@@ -15,7 +15,8 @@ One turn of the loop (DESIGN.md, "The flow of one search"):
    indentation only, so the tip stays on the surface between plans);
 3. execute it through the platform adapter (`hw_interfaces.connect`, simulated backend
    by default, MCAP log in the run directory), streaming at the servo rate on the
-   adapter's clock (the simulated clock runs faster than real time);
+   adapter's clock (the simulated clock runs faster than real time; a real transport,
+   "ros", "rtde", "udp", runs on the wall clock);
 4. stiffness from what the robot MEASURED: the indentation is r - height of the
    measured tip centre (`measured_cp` projected on the surface, r = tip radius) and the
    force is the calibrated `measured_cf` along the surface normal. A discrete press
@@ -44,14 +45,23 @@ collision) become a restricted :class:`palpation.obstacles.Mask` for the planner
 are excluded from the discrete candidates. No reachable cell at all is an error
 (the organ is out of reach).
 
+Order. Everything that can be refused is checked before anything is written: the
+settings, the output directory, the phantom, the robot and its reach, the search
+options, the backend and its options (built, not yet connected). Then the run directory
+is made with `settings.toml` (what `palpate run --config` reads to repeat the run), and
+`<out>/latest` points at it. Whatever ends the session after that (the budget, a fault,
+Ctrl-C at any point) leaves a `summary.json`; an interrupted session raises
+SessionInterrupted naming the directory.
+
 This module is the application layer: it imports `robots` and `hw_interfaces`.
 """
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Optional
 
@@ -59,35 +69,40 @@ import numpy as np
 from tqdm import tqdm
 
 from hw_interfaces import connect
+from hw_interfaces.base import default_workspace
+from hw_interfaces.clock import SimClock, WallClock
 from hw_interfaces.errors import HardwareError
 from hw_interfaces.faults import FaultConfig
+from hw_interfaces.platforms import make_backend, platform_class
+from hw_interfaces.safety import SafetyConfig
 from robots import load_robot
 from robots.reachability import probe_reachability
 
 from ..errors import ConfigError, InfeasiblePlanError
 from ..loop import SearchState, run_loop
-from ..options import PLANNER_PRESETS
 from ..phantom import BUNDLED, Phantom
 from ..search import SearchResult, prepare_search, search_result
 from .executor import ExecutorSettings, RobotExecutor, SessionError, press_speed
 from .placement import ScaledTissue, build_scene
 from .reachability import reach_mask
 from .report import new_run_dir, write_session
-from .settings import SESSION_PLANNER, Settings
+from .settings import Settings
 
 __all__ = ["SessionError", "SessionInterrupted", "SessionResult", "ScaledTissue", "run_session", "load_phantom",
-           "build_scene", "default_depth"]
+           "build_scene", "default_depth", "check_out_dir"]
 
 #: Search defaults of a robot session: GP noise sd (relative units) for measured values.
 SESSION_SEARCH: dict[str, Any] = {"noise_sd": 0.03, "position_sd": 1e-4}
 
 
 class SessionInterrupted(KeyboardInterrupt):
-    """Ctrl-C during a session: the run directory was written with what was measured
-    (`result`), then the interrupt goes on."""
+    """Ctrl-C during a session: the run directory `run_dir` was written with what was
+    measured (`result`, None when the interrupt came before or after the loop: then
+    `summary.json` is a partial summary), then the interrupt goes on."""
 
-    def __init__(self, result: "SessionResult") -> None:
-        super().__init__(f"interrupted; what was measured is in {result.run_dir}")
+    def __init__(self, run_dir: Path, result: "SessionResult | None" = None) -> None:
+        super().__init__(f"interrupted; what was measured is in {run_dir}")
+        self.run_dir = Path(run_dir)
         self.result = result
 
 
@@ -111,7 +126,7 @@ class SessionResult:
         hits = round(s["recall"] * s["true_regions"])
         t9 = s.get("time_to_recall_0.9_s")
         return (f"{s['robot']}: recall {s['recall']:.2f}, precision {s['precision']:.2f} ({hits} of "
-                f"{s['true_regions']} true regions found, {s['found_regions'] - hits} false alarm(s)) after "
+                f"{s['true_regions']} true regions found, {s['flagged_regions'] - hits} false alarm(s)) after "
                 f"{s['measurements']} measurements, path {s['path_length_m'] * 1e3:.0f} mm on the organ, "
                 f"{s['robot_time_s']:.0f} s robot time ({s['wall_time_s']:.0f} s here); recall first reached "
                 + (f"0.9 at {t9:.1f} s\n" if t9 is not None else "0.9: never\n") +
@@ -155,14 +170,17 @@ def run_session(settings: Settings | None = None, phantom: Phantom | None = None
     settings: a Settings, or keyword settings (robot=, algorithm=, mode=, budget=, ...).
     phantom: the phantom to touch (default: settings.phantom). faults: inject faults
     between the safety layer and the backend (hw_interfaces.FaultConfig; a drill).
-    Raises SessionError (out of reach, repeated safety stops), ConfigError (settings),
-    robots / hw_interfaces errors for model or hardware faults.
+    Raises SessionError (out of reach, repeated safety stops), ConfigError (settings,
+    output directory), robots / hw_interfaces errors for model or hardware faults,
+    SessionInterrupted on Ctrl-C after the run directory exists.
     """
     if settings is None:
         settings = Settings(**kw)
     elif kw:
         settings = Settings.from_dict(settings.as_dict(), **kw)
     wall0 = time.perf_counter()
+    if out is not None:
+        check_out_dir(out)
     ph = load_phantom(phantom if phantom is not None else settings.phantom)
     robot = load_robot(settings.robot)
     scene, scale = build_scene(robot, ph.extent, settings.organ_offset, settings.margin)
@@ -177,8 +195,7 @@ def run_session(settings: Settings | None = None, phantom: Phantom | None = None
     mask = reach_mask(reach, scale)
 
     opts = {**SESSION_SEARCH, **settings.search, "depth": depth, "tip_radius": robot.tip_radius * scale,
-            "planner": {**(SESSION_PLANNER if settings.time_budget is None else PLANNER_PRESETS["dense"]),
-                        **settings.planner}}
+            "planner": settings.planner_table()}
     if callback is not None or progress:
         opts["callback"] = _callbacks(callback, _progress(settings.budget, settings.time_budget)
                                       if progress else None)
@@ -188,26 +205,65 @@ def run_session(settings: Settings | None = None, phantom: Phantom | None = None
                                   time_budget=settings.time_budget, **opts)
     allowed = None if mask is None or settings.mode == "continuous" \
         else mask.signed_distance(state.belief.grid.points) > 0
-    run_dir = None
-    if out is not None:
-        run_dir = new_run_dir(out, f"{robot.name}-{settings.algorithm}-{settings.mode}")
+    sim = settings.backend == "sim"
+    backend = make_backend(robot.name, settings.backend, robot,
+                           clock=SimClock() if sim else WallClock(), scene=scene,
+                           tissue=ScaledTissue(ph, scale) if sim else None, seed=settings.seed,
+                           **settings.factory_kwargs())
+    safety = safety_config(settings, robot, scene)
+    run_dir = None if out is None else start_run_dir(out, f"{robot.name}-{settings.algorithm}-{settings.mode}",
+                                                     settings)
     log = None if run_dir is None else run_dir / "log.mcap"
-    ended, interrupted = None, False
-    with connect(robot.name, backend=settings.backend, tissue=ScaledTissue(ph, scale), scene=scene,
-                 robot=robot, seed=settings.seed, log=log, faults=faults) as arm:
-        ex = RobotExecutor(arm, robot, scene, scale, ph.stiffness_scale,
-                           executor_settings(settings, robot, arm, depth, state.position_sd))
-        try:
-            run_loop(state, ex, start, allowed)
-        except (InfeasiblePlanError, SessionError, HardwareError) as e:
-            ended = f"{type(e).__name__}: {' '.join(str(e).split())}"     # the search ends; its data stays
-        except KeyboardInterrupt:
-            ended, interrupted = "interrupted by the user (Ctrl-C)", True
-        finally:
-            robot_time = ex.time
-            sim_time = arm.clock.now()
-            events = [str(getattr(e, "cause", e)) for e in arm.safety.events]
-            max_force = float(arm.safety.max_force)
+    ended, interrupted, ex = None, False, None
+    phase = "connecting to the robot"
+    try:
+        with connect(robot.name, backend=backend, scene=scene, robot=robot, log=log, faults=faults,
+                     safety=safety) as arm:
+            ex = RobotExecutor(arm, robot, scene, scale, ph.stiffness_scale,
+                               executor_settings(settings, robot, arm, depth, state.position_sd))
+            if arm.log is not None:   # the estimate after each belief update: a foxglove.Grid (N/m) in the log
+                g, k = state.belief.grid, state.phantom.stiffness_scale
+                state.options = replace(state.options, callback=_callbacks(state.options.callback, lambda st: (
+                    arm.log.stiffness_grid(arm.clock.now(), g.x, g.y, st.belief.mean_map() * k,
+                                           sd=np.sqrt(st.belief.post.var).reshape(g.shape) * k))))
+            phase = "palpating"
+            try:
+                run_loop(state, ex, start, allowed)
+            except (InfeasiblePlanError, SessionError, HardwareError) as e:
+                ended = f"{type(e).__name__}: {' '.join(str(e).split())}"     # the search ends; its data stays
+            except KeyboardInterrupt:
+                ended, interrupted = "interrupted by the user (Ctrl-C)", True
+            finally:
+                robot_time = ex.time
+                sim_time = arm.clock.now()
+                events = [str(getattr(e, "cause", e)) for e in arm.safety.events]
+                max_force = float(arm.safety.max_force)
+                period = arm.period
+            phase = "leaving the robot safe"
+        phase = "writing the run directory"
+        result = _result(settings, state, ex, ph, robot, reach, scale, depth, ended, robot_time, sim_time,
+                         events, max_force, period, run_dir, wall0)
+        if run_dir is not None:
+            result.files = write_session(result, ph, robot, scene, run_dir)
+    except KeyboardInterrupt:
+        if run_dir is None:
+            raise
+        write_partial_summary(run_dir, settings, state, f"interrupted by the user (Ctrl-C) while {phase}")
+        raise SessionInterrupted(run_dir) from None
+    except (HardwareError, SessionError) as e:
+        if run_dir is not None and not (run_dir / "summary.json").exists():
+            write_partial_summary(run_dir, settings, state, f"{type(e).__name__} while {phase}: "
+                                  f"{' '.join(str(e).split())}")
+        raise
+    if interrupted:
+        raise SessionInterrupted(result.run_dir, result)
+    return result
+
+
+def _result(settings: Settings, state: SearchState, ex: RobotExecutor, ph: Phantom, robot: Any, reach: Any,
+            scale: float, depth: float, ended: Optional[str], robot_time: float, sim_time: float,
+            events: list, max_force: float, period: float, run_dir: Optional[Path], wall0: float) -> SessionResult:
+    """The SessionResult of a finished loop: search result, summary figures, executed data."""
     path = np.vstack(ex.path_chunks) * scale if settings.mode == "continuous" and ex.path_chunks else None
     res = search_result(state, robot_time, path=path)
     viol = ex.violations()
@@ -217,7 +273,7 @@ def run_session(settings: Settings | None = None, phantom: Phantom | None = None
         "robot": robot.name, "backend": settings.backend, "algorithm": settings.algorithm,
         "mode": settings.mode, "phantom": ph.name, "measurements": int(state.n),
         "recall": last(res.recall), "precision": last(res.precision), "f1": float(res.f1),
-        "true_regions": int(res.truth.sum()), "found_regions": int(res.found.sum()),
+        "true_regions": int(res.truth.sum()), "flagged_regions": int(res.found.sum()),
         "path_length_m": float(np.sum(on_organ)) if settings.mode == "continuous" else 0.0,
         "chart_scale": scale, "depth_m": depth, "duration_s": float(sim_time),
         "robot_time_s": float(robot_time), "time_budget_s": settings.time_budget,
@@ -229,6 +285,7 @@ def run_session(settings: Settings | None = None, phantom: Phantom | None = None
         "ended_early": ended,
         "reachable_fraction": reach.fraction, "missed_measurements": ex.missed,
         "stops": list(ex.stops), "fit_se_median_N_per_m": float(np.median(ex.fit_se)) if ex.fit_se else None,
+        **servo_figures(ex.t_chunks, period),
         **viol,
     }
     executed = {
@@ -238,12 +295,80 @@ def run_session(settings: Settings | None = None, phantom: Phantom | None = None
         "q_final": ex.q_chunks[-1][-1] if ex.q_chunks else robot.q_home,
         "points_uv": np.array(state.points), "reach_ok": reach.ok,
     }
-    result = SessionResult(res, summary, settings, executed, reach.ok, scale, run_dir)
-    if run_dir is not None:
-        result.files = write_session(result, ph, robot, scene, run_dir)
-    if interrupted:
-        raise SessionInterrupted(result)
-    return result
+    return SessionResult(res, summary, settings, executed, reach.ok, scale, run_dir)
+
+
+def servo_figures(t_chunks: list[np.ndarray], period: float) -> dict:
+    """How the streamed trajectories kept time (ticks on the adapter's clock): the number
+    of ticks, the achieved rate (Hz) and the p99 / max |tick period - nominal| (s)."""
+    d = np.concatenate([np.diff(t) for t in t_chunks if len(t) > 1]) if t_chunks else np.zeros(0)
+    if not d.size:
+        return {"servo_ticks": 0, "servo_rate_Hz": None, "period_error_p99_s": None, "period_error_max_s": None}
+    err = np.abs(d - period)
+    return {"servo_ticks": int(sum(len(t) for t in t_chunks)), "servo_rate_Hz": float(1.0 / d.mean()),
+            "period_error_p99_s": float(np.percentile(err, 99)), "period_error_max_s": float(err.max())}
+
+
+def safety_config(settings: Settings, robot: Any, scene: Any) -> Optional[SafetyConfig]:
+    """The platform's safety limits with the settings' stale / watchdog tolerances, or
+    None (the adapter's defaults) when the settings change neither."""
+    if settings.stale_periods is None and settings.watchdog_periods is None:
+        return None
+    spec = platform_class(robot.name).spec
+    return SafetyConfig(force_cap=robot.force_cap,
+                        workspace=default_workspace(robot, scene, spec.workspace_margin),
+                        watchdog_periods=settings.watchdog_periods or spec.watchdog_periods,
+                        stale_periods=settings.stale_periods or spec.stale_periods)
+
+
+def check_out_dir(out: str | Path) -> Path:
+    """ConfigError saying what to fix when run directories cannot be made under `out`
+    (a file in the way, no permission); nothing is created here."""
+    p = Path(out)
+    base = p
+    while not base.exists() and base != base.parent:
+        base = base.parent
+    if not base.is_dir():
+        where = "is a file" if base == p else f"is under {base}, a file"
+        raise ConfigError(f"the output directory (--out) {p} {where}, not a directory; give a directory "
+                          "(it is made if missing), e.g. --out runs")
+    if not os.access(base, os.W_OK | os.X_OK):
+        raise ConfigError(f"the output directory (--out) {p}: no permission to write in {base}; give a "
+                          "directory you can write, e.g. --out runs")
+    return p
+
+
+def start_run_dir(out: str | Path, tag: str, settings: Settings) -> Path:
+    """A fresh out/<id>/ holding settings.toml, with out/latest pointing at it (when
+    `latest` is free or already such a link)."""
+    try:
+        run_dir = new_run_dir(out, tag)
+    except OSError as e:
+        raise ConfigError(f"cannot make a run directory under the output directory (--out) {out}: "
+                          f"{e.strerror or e}; give a directory you can write, e.g. --out runs") from None
+    (run_dir / "settings.toml").write_text(settings.to_toml())
+    latest = Path(out) / "latest"
+    if latest.is_symlink() or not latest.exists():
+        tmp = Path(out) / f".latest-{os.getpid()}"
+        try:
+            tmp.unlink(missing_ok=True)
+            tmp.symlink_to(run_dir.name, target_is_directory=True)
+            tmp.replace(latest)               # atomic: never a moment without `latest`
+        except OSError:
+            tmp.unlink(missing_ok=True)       # a file system without symlinks: no `latest`
+    return run_dir
+
+
+def write_partial_summary(run_dir: Path, settings: Settings, state: SearchState, why: str) -> Path:
+    """summary.json of a session that did not finish: why it ended, its settings and the
+    measurements taken so far (points in the phantom chart, m; values in phantom units)."""
+    s = {"robot": settings.robot, "backend": settings.backend, "algorithm": settings.algorithm,
+         "mode": settings.mode, "phantom": settings.phantom, "complete": False, "ended_early": why,
+         "measurements": int(state.n), "points_m": np.asarray(state.points).reshape(-1, 2).tolist(),
+         "values": [float(v) for v in state.values]}
+    path = Path(run_dir) / "summary.json"
+    path.write_text(json.dumps(s, indent=2))
+    return path
 
 
 def executor_settings(settings: Settings, robot: Any, arm: Any, depth: float,
@@ -275,14 +400,19 @@ def _callbacks(*cbs: Optional[Callable]) -> Callable:
 
 
 def _progress(budget: Optional[int], time_budget: Optional[float]) -> Callable:
-    """A progress bar in measurements, or in seconds of robot time under a time budget."""
+    """A progress bar in measurements, or in seconds of robot time under a time budget,
+    drawn from the first measurement on (nothing is printed before the loop runs)."""
     timed = time_budget is not None
     total = time_budget if timed else budget
-    bar = tqdm(total=total, unit="s" if timed else "meas", leave=False, file=sys.stderr, desc="palpating",
-               mininterval=1.0,
-               bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} {unit} [{elapsed}{postfix}]" if timed else None)
+    bars: list = []
 
     def cb(state) -> None:
+        if not bars:
+            bars.append(tqdm(total=total, unit="s" if timed else "meas", leave=False, file=sys.stderr,
+                             desc="palpating", mininterval=1.0,
+                             bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} {unit} [{elapsed}{postfix}]"
+                             if timed else None))
+        bar = bars[0]
         done = min(state.t[-1], total) if timed else state.n
         bar.set_postfix(recall=f"{state.recall[-1]:.2f}", refresh=False)   # drawn by update, at most 1 Hz
         bar.update(done - bar.n)

@@ -1,10 +1,13 @@
 """Settings of one palpation session (`palpate run`): from flags, a TOML file, or both.
 
 A TOML file holds the same names as the `palpate run` flags (underscores, SI units),
-plus two optional tables, ``[search]`` (options of :func:`palpation.run_search`, e.g.
-``tau``, ``lengthscale``, ``regions``) and ``[planner]`` (the continuous planner:
+plus three optional tables, ``[search]`` (options of :func:`palpation.run_search`, e.g.
+``tau``, ``lengthscale``, ``regions``), ``[planner]`` (the continuous planner:
 ``v_min``, ``v_max`` m/s, ``w_max`` rad/s, ``n_primitives``, ``primitive_duration`` s,
-``measure_rate`` Hz, ``n_samples``, ``n_iterations``, ``n_components``)::
+``measure_rate`` Hz, ``n_samples``, ``n_iterations``, ``n_components``) and
+``[backend]`` (``name``, ``address``, the silence the safety layer tolerates on the
+wire, ``stale_periods`` and ``watchdog_periods`` in control periods, and the backend's
+own options: ``palpate run --help`` lists them per backend)::
 
     robot = "dvrk_psm"
     algorithm = "aas"
@@ -19,9 +22,20 @@ plus two optional tables, ``[search]`` (options of :func:`palpation.run_search`,
     [planner]
     v_max = 0.008
 
-Every key is checked: an unknown key (a typo) raises ConfigError naming it and the
-closest valid key; a value of the wrong type or range raises ConfigError naming the key.
-Flags given on the command line override the file.
+    [backend]
+    name = "ros"                 # sim (default), ros, rtde, udp: the registered backends
+    address = "http://10.0.0.5:11311"
+    arm_name = "PSM1"
+
+(``backend = "sim"`` and ``address = ...`` at the top level, the flags' names, work too.)
+Without a ``budget``, a file that gives a ``time_budget`` is budgeted in robot time
+only. Every run directory holds the ``settings.toml`` of its run (`Settings.to_toml`),
+which this module reads back to the same settings.
+
+Every key is checked before anything is written: an unknown key (a typo) raises
+ConfigError naming it and the closest valid key; a value of the wrong type or range
+raises ConfigError naming the key. Flags given on the command line override the file (a
+``--backend`` naming another backend than the file's replaces its ``[backend]`` table).
 """
 from __future__ import annotations
 
@@ -31,9 +45,14 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+import tomli_w
+
+from hw_interfaces.errors import SetupError
+from hw_interfaces.registry import backend_info, backends_for, check_fits, factory_options
+
 from ..algorithms import ALGORITHMS
 from ..errors import ConfigError
-from ..options import PlannerOptions, SearchOptions
+from ..options import PLANNER_PRESETS, PlannerOptions, SearchOptions
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -41,7 +60,15 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 ROBOTS = ("ur5", "dvrk_psm", "irep")
-BACKENDS = ("sim",)
+
+#: caps of one session unless raised (max_budget, max_time_budget): the belief's memory
+#: grows with the square of the measurements (about 1.7 GB at 5000, docs/benchmarks.md,
+#: belief_growth) and the log with robot time
+MAX_BUDGET = 2000
+MAX_TIME_BUDGET = 600.0
+
+#: [backend] keys of every backend (the others are the backend's own options)
+BACKEND_KEYS = ("name", "address", "stale_periods", "watchdog_periods")
 
 #: Planner defaults of a robot session (phantom chart): faster primitives and one
 #: measurement every 2 s of plan, i.e. samples up to 16 mm apart, which reached recall
@@ -73,8 +100,14 @@ class Settings:
     robot: "ur5" | "dvrk_psm" | "irep". algorithm: "aas" | "lse" | "unc" | "ei" | "random".
     mode: "continuous" | "discrete". budget: measurements; time_budget: s of robot time
     (either or both; a continuous search under a time budget palpates with the planner's
-    "dense" preset). phantom: bundled name or CSV.
-    backend: "sim". seed: of every random draw. out: parent directory of runs/<id>/.
+    "dense" preset). max_budget, max_time_budget: the caps a budget may not exceed
+    (raise them on purpose). phantom: bundled name or CSV.
+    backend: a registered backend that can drive the robot ("sim", "ros", "rtde",
+    "udp": `hw_interfaces.registry`); address: what the backend connects to (None for
+    sim); backend_options: its further options; stale_periods, watchdog_periods: the
+    safety layer's tolerance of a silent wire / a stalled command stream in control
+    periods (None: the platform's). seed: of every random draw. out: parent directory
+    of runs/<id>/.
     depth: indentation (m); None = min(3 mm, 0.6 x force cap / the phantom's largest
     stiffness). speed: tool speed of a discrete probe's approach (m/s); None = 5 mm/s.
     organ_offset: (3,) m shift of the organ from `Scene.default(robot)` (base frame).
@@ -96,8 +129,14 @@ class Settings:
     mode: str = "continuous"
     budget: int | None = 60
     time_budget: float | None = None
+    max_budget: int = MAX_BUDGET
+    max_time_budget: float = MAX_TIME_BUDGET
     phantom: str = "2tumors"
     backend: str = "sim"
+    address: str | None = None
+    backend_options: dict = field(default_factory=dict)
+    stale_periods: int | None = None
+    watchdog_periods: int | None = None
     seed: int = 0
     out: str = "runs"
     depth: float | None = None
@@ -123,13 +162,8 @@ class Settings:
         _choice("robot", self.robot, ROBOTS)
         _choice("algorithm", self.algorithm, tuple(ALGORITHMS))
         _choice("mode", self.mode, ("continuous", "discrete"))
-        _choice("backend", self.backend, BACKENDS)
-        if self.budget is not None:
-            self.budget = _int("budget", self.budget, lo=1)
-        if self.time_budget is not None:
-            self.time_budget = _float("time_budget", self.time_budget, 1.0, 86400.0)
-        if self.budget is None and self.time_budget is None:
-            raise ConfigError("give a budget (measurements) or a time_budget (seconds of robot time)")
+        self._validate_backend()
+        self._validate_budgets()
         self.seed = _int("seed", self.seed, lo=0)
         if not isinstance(self.phantom, (str, Path)) or not str(self.phantom):
             raise ConfigError(f"settings key 'phantom' must be a bundled phantom name or a CSV path, "
@@ -165,15 +199,80 @@ class Settings:
                 self.planner[key] = _int(f"planner.{key}", v, lo=1)
             else:
                 self.planner[key] = _float(f"planner.{key}", v, 0.0, 100.0)
-        PlannerOptions.coerce({**SESSION_PLANNER, **self.planner})   # v_min < v_max, rates > 0, ...
-        SearchOptions.from_kwargs(dict(self.search))                  # ranges, before anything runs
+        PlannerOptions.coerce(self.planner_table())      # v_min < v_max, rates > 0, ...
+        SearchOptions.from_kwargs(dict(self.search))     # ranges, before anything runs
         return self
+
+    def _validate_budgets(self) -> None:
+        self.max_budget = _int("max_budget", self.max_budget, lo=1)
+        self.max_time_budget = _float("max_time_budget", self.max_time_budget, 1.0, 7 * 86400.0)
+        if self.budget is not None:
+            self.budget = _int("budget", self.budget, lo=1)
+            if self.budget > self.max_budget:
+                raise ConfigError(f"settings key 'budget': {self.budget} measurements is more than a session "
+                                  f"may take (max_budget = {self.max_budget}: the belief's memory grows with "
+                                  "the square of the measurements); give a smaller budget, or raise max_budget "
+                                  "(--max-budget) on purpose")
+        if self.time_budget is not None:
+            self.time_budget = _float("time_budget", self.time_budget, 1.0, float("inf"))
+            if self.time_budget > self.max_time_budget:
+                raise ConfigError(f"settings key 'time_budget': {self.time_budget:g} s of robot time is more "
+                                  f"than a session may take (max_time_budget = {self.max_time_budget:g} s); give "
+                                  "a shorter time budget, or raise max_time_budget (--max-time-budget) on purpose")
+        if self.budget is None and self.time_budget is None:
+            raise ConfigError("give a budget (measurements) or a time_budget (seconds of robot time)")
+
+    def _validate_backend(self) -> None:
+        try:
+            info = backend_info(str(self.backend))
+        except SetupError as e:
+            raise ConfigError(f"settings key 'backend': {str(e).split(' (or pass')[0]}; "
+                              f"for {self.robot}: {', '.join(backends_for(self.robot))}") from None
+        try:
+            check_fits(info, self.robot)
+        except SetupError as e:
+            raise ConfigError(f"settings key 'backend': {e}") from None
+        self.backend = info.name
+        if self.address is not None:
+            if not isinstance(self.address, str) or not self.address.strip():
+                raise ConfigError(f"settings key 'address' must be a non-empty string, got {self.address!r}")
+            self.address = self.address.strip()
+        if not isinstance(self.backend_options, dict):
+            raise ConfigError(f"settings key 'backend' must be a backend name or a table, got "
+                              f"{self.backend_options!r}")
+        for k in self.backend_options:
+            if k not in info.options:      # a typo of a shared key, or another backend's option
+                _unknown({k: None}, BACKEND_KEYS + tuple(info.options), "backend.")
+                raise ConfigError(f"settings key 'backend.{k}': backend {info.name!r} has no such option; "
+                                  f"its options: {', '.join(info.options) or 'none'}")
+        for key in ("stale_periods", "watchdog_periods"):
+            v = getattr(self, key)
+            if v is not None:
+                setattr(self, key, _int(f"backend.{key}", v, lo=1))
+        try:
+            self.factory_kwargs()
+        except SetupError as e:
+            key = "address" if "address" in str(e) else "backend"
+            raise ConfigError(f"settings key {key!r}: {e}") from None
+
+    def factory_kwargs(self) -> dict:
+        """The backend factory's keyword options (from `address` and `backend_options`)."""
+        return factory_options(self.backend, self.robot, self.address, self.backend_options)
+
+    def planner_table(self) -> dict:
+        """The planner options the session runs with: its defaults (SESSION_PLANNER, or
+        the "dense" preset under a time budget) updated by the [planner] table."""
+        base = SESSION_PLANNER if self.time_budget is None else PLANNER_PRESETS["dense"]
+        return {**base, **self.planner}
 
     # ------------------------------------------------------------------ sources
     @classmethod
     def from_toml(cls, path: str | Path, **overrides: Any) -> "Settings":
         """Settings from a TOML file; `overrides` (not None) replace its values."""
         path = Path(path)
+        if path.is_dir():
+            raise ConfigError(f"settings file {path} is a directory; give the TOML file itself "
+                              f"(e.g. {path / 'settings.toml'})")
         if not path.is_file():
             raise ConfigError(f"settings file {path} does not exist")
         try:
@@ -184,41 +283,80 @@ class Settings:
 
     @classmethod
     def from_dict(cls, data: dict, source: str = "settings", **overrides: Any) -> "Settings":
-        """Settings from a mapping (the TOML layout); `overrides` (not None) win."""
+        """Settings from a mapping (the TOML layout, or `as_dict`'s); `overrides` (not
+        None) win."""
         names = [f.name for f in fields(cls)]
         try:
-            _unknown(data, tuple(names), "")
+            merged = _flatten_backend(dict(data))
+            _unknown(merged, tuple(names), "", exclude=("backend_options",))
         except ConfigError as e:
             raise ConfigError(f"{source}: {e}") from None
-        merged = dict(data)
         for k, v in overrides.items():
             if k not in names:
                 raise ConfigError(f"unknown setting {k!r}; valid settings: {', '.join(names)}")
             if v is not None:
-                if k in ("search", "planner"):
+                if k in ("search", "planner", "backend_options"):
                     merged[k] = {**merged.get(k, {}), **v}
                 else:
                     merged[k] = v
+        if merged.get("time_budget") is not None and "budget" not in merged:
+            merged["budget"] = None          # a time budget alone: no measurement count
         try:
             return cls(**merged)
         except ConfigError as e:
             raise ConfigError(f"{source}: {e}") from None
 
     def as_dict(self) -> dict:
-        """Plain (JSON/TOML-ready) values."""
+        """Plain (JSON-ready) values, one key per field."""
         d = asdict(self)
         d["organ_offset"] = list(self.organ_offset)
         d["reach_grid"] = list(self.reach_grid)
         return d
 
+    def to_toml(self) -> str:
+        """The settings as a TOML file that `from_toml` (`palpate run --config`) reads back to
+        the same settings: every value given (None ones left out; without a budget, the
+        time budget alone), the backend as a [backend] table."""
+        d = {k: v for k, v in self.as_dict().items() if v is not None and v != {}
+             and k not in ("backend", "address", "backend_options", "stale_periods", "watchdog_periods")}
+        if self.budget is None:
+            d.pop("budget", None)
+        backend = {"name": self.backend, "address": self.address, "stale_periods": self.stale_periods,
+                   "watchdog_periods": self.watchdog_periods, **self.backend_options}
+        d["backend"] = {k: v for k, v in backend.items() if v is not None}
+        tables = {k: d.pop(k) for k in ("search", "planner", "backend") if k in d}
+        head = "# palpate settings: palpate run --config THIS_FILE repeats the run (flags override)\n"
+        return head + tomli_w.dumps({**d, **tables})
+
 
 # ---------------------------------------------------------------------- checks
-def _unknown(data: dict, valid: tuple[str, ...], prefix: str) -> None:
+def _flatten_backend(data: dict) -> dict:
+    """The TOML layout's [backend] table as fields: name -> backend, address,
+    stale_periods, watchdog_periods, the rest -> backend_options."""
+    table = data.get("backend")
+    if not isinstance(table, dict):
+        return data
+    table = dict(table)
+    data["backend"] = table.pop("name", "sim")
+    for k in ("address", "stale_periods", "watchdog_periods"):
+        if k in table:
+            if data.get(k) is not None:
+                raise ConfigError(f"settings key '{k}' is given twice, at the top and in [backend]; keep one")
+            data[k] = table.pop(k)
+    data["backend_options"] = {**data.get("backend_options", {}), **table}
+    return data
+
+
+def _unknown(data: dict, valid: tuple[str, ...], prefix: str, exclude: tuple[str, ...] = ()) -> None:
+    """ConfigError for the first key of `data` not in `valid` (the closest valid one named);
+    `exclude`: valid keys not offered as suggestions."""
+    shown = tuple(v for v in valid if v not in exclude)
     for k in data:
         if k not in valid:
-            close = difflib.get_close_matches(str(k), valid, n=1)
+            close = difflib.get_close_matches(str(k), shown, n=1)
             hint = f" (did you mean '{prefix}{close[0]}'?)" if close else ""
-            raise ConfigError(f"unknown settings key '{prefix}{k}'{hint}; valid keys: {', '.join(prefix + v for v in valid)}")
+            raise ConfigError(f"unknown settings key '{prefix}{k}'{hint}; valid keys: "
+                              f"{', '.join(prefix + v for v in shown) or 'none'}")
 
 
 def _choice(key: str, v: Any, choices: tuple[str, ...]) -> None:

@@ -124,7 +124,7 @@ def test_sixty_measurements_per_robot(robot, capsys):
         s = run_session(robot=robot, mode="continuous", budget=60, seed=seed).summary
         with capsys.disabled():
             print(f"\n{robot} seed {seed}: " + json.dumps({k: s[k] for k in (
-                "recall", "precision", "found_regions", "true_regions", "max_force_N", "force_cap_N",
+                "recall", "precision", "flagged_regions", "true_regions", "max_force_N", "force_cap_N",
                 "joint_limit_violations", "collision_violations", "n_safety_events", "min_clearance_m",
                 "path_length_m", "duration_s", "wall_time_s", "depth_m", "chart_scale")}))
         assert s["joint_limit_violations"] == 0 and s["collision_violations"] == 0
