@@ -4,6 +4,7 @@
 |--------------|----------|-------------|-----------------------------------|-------------------------------|----------|
 | "ros"        | dvrk_ros | dvrk_psm    | ROS master URI, http://HOST:11311 | CRTK topics over ROS 1 (rospy) | dvrk_ros |
 | "rtde"       | ur_rtde  | ur5         | the robot's IP address            | ur_rtde servoJ / rtde_receive + ATI Net F/T (RDT over UDP) | ur_rtde |
+| "ros2"       |          | dvrk_psm, ur5 | DOMAIN[:/NAMESPACE] (ROS 2 domain id) | CRTK / ur_robot_driver topics over ROS 2 DDS (cyclonedds) | ros2 |
 | "udp"        | irep_udp | any (the IREP's) | HOST[:PORT] of the controller (port 49200) | our IREP UDP protocol (docs/transports.md) | irep_udp |
 
 Importing this package registers the three with `hw_interfaces.registry` (their
@@ -14,6 +15,7 @@ replaced by a WallClock).
 """
 from ..registry import host_port, register_backend
 from . import dvrk_ros as _ros
+from . import ros2 as _ros2
 from . import ur_rtde as _rtde
 from .ati_netft import NetFTClient
 from .dvrk_ros import DvrkRosBackend, dvrk_ros_factory
@@ -42,6 +44,9 @@ register_backend("ros", dvrk_ros_factory, platforms=("dvrk_psm",), aliases=("dvr
 register_backend("rtde", ur_rtde_factory, platforms=("ur5",), aliases=("ur_rtde",),
                  summary="UR controller over ur_rtde, F/T over ATI Net F/T",
                  address="the robot's IP address", parse_address=_rtde_address, options=_rtde.OPTIONS)
+register_backend("ros2", _ros2.ros2_factory, platforms=_ros2.PLATFORMS,
+                 summary="dVRK CRTK topics / UR driver topics over ROS 2 (DDS, no ROS install)",
+                 address=_ros2.ADDRESS, parse_address=_ros2.parse_address, options=_ros2.OPTIONS)
 register_backend("udp", irep_udp_factory, aliases=("irep_udp",),
                  summary="our IREP UDP protocol", address=f"HOST[:PORT] (port {IREP_PORT})",
                  parse_address=_irep_address,
