@@ -73,7 +73,7 @@ def _demo(args: argparse.Namespace) -> int:
 def _settings(args: argparse.Namespace, defaults: dict | None = None) -> Settings:
     """Settings of `run` / `dryrun`: the --config file (if any), then `defaults`, then the
     flags given. A --backend naming another backend than the file's drops the file's
-    [backend] table (its address and options were for that backend)."""
+    address and backend options (they were for that backend)."""
     given = {k: getattr(args, k) for k in SETTING_FLAGS if getattr(args, k) is not None}
     if args.organ_offset is not None:
         given["organ_offset"] = args.organ_offset
@@ -84,8 +84,7 @@ def _settings(args: argparse.Namespace, defaults: dict | None = None) -> Setting
         return Settings.from_dict(fixed, source="flags")
     data = Settings.from_toml(args.config).as_dict()
     if "backend" in given and backend_info(given["backend"]).name != data["backend"]:
-        for k in ("address", "backend_options", "stale_periods", "watchdog_periods"):
-            data.pop(k)
+        data["address"], data["backend_options"] = None, {}
     return Settings.from_dict({**data, **fixed}, source=args.config)
 
 

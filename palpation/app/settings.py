@@ -48,7 +48,7 @@ from typing import Any
 import tomli_w
 
 from hw_interfaces.errors import SetupError
-from hw_interfaces.registry import backend_info, backends_for, check_fits, factory_options
+from hw_interfaces.registry import BACKENDS, backend_info, backends_for, check_fits, factory_options
 
 from ..algorithms import ALGORITHMS
 from ..errors import ConfigError
@@ -241,10 +241,14 @@ class Settings:
             raise ConfigError(f"settings key 'backend' must be a backend name or a table, got "
                               f"{self.backend_options!r}")
         for k in self.backend_options:
-            if k not in info.options:      # a typo of a shared key, or another backend's option
-                _unknown({k: None}, BACKEND_KEYS + tuple(info.options), "backend.")
-                raise ConfigError(f"settings key 'backend.{k}': backend {info.name!r} has no such option; "
-                                  f"its options: {', '.join(info.options) or 'none'}")
+            if k in info.options:
+                continue
+            owners = [n for n, b in BACKENDS.items() if k in b.options]
+            if owners:                     # another backend's option
+                raise ConfigError(f"settings key 'backend.{k}' is an option of backend {owners[0]!r}, not of "
+                                  f"{info.name!r}: name the backend ([backend] name = \"{owners[0]}\" or "
+                                  f"--backend {owners[0]}) or remove the key")
+            _unknown({k: None}, BACKEND_KEYS + tuple(info.options), "backend.")   # a typo
         for key in ("stale_periods", "watchdog_periods"):
             v = getattr(self, key)
             if v is not None:
