@@ -43,6 +43,7 @@ Version 1 (24-byte header, 32-bit sender session ids, no handshake) is not accep
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import hmac
 import os
@@ -82,12 +83,20 @@ ENABLE_BODY = struct.Struct(">B")
 
 
 class Key:
-    """Key material (the shared key or a session key) that never shows in a repr or log."""
+    """Key material (the shared key or a session key) that never shows in a repr or log.
+    `tag(data)`: the first TAG_SIZE bytes of HMAC-SHA256(key, data), from a keyed state
+    computed once (a copy per datagram costs about two thirds of a fresh `hmac.digest`)."""
 
-    __slots__ = ("value",)
+    __slots__ = ("value", "_hmac")
 
     def __init__(self, value: bytes) -> None:
         self.value = bytes(value)
+        self._hmac = hmac.new(self.value, digestmod=hashlib.sha256)
+
+    def tag(self, data: bytes) -> bytes:
+        h = self._hmac.copy()
+        h.update(data)
+        return h.digest()[:TAG_SIZE]
 
     def __repr__(self) -> str:
         return "Key(<hidden>)"
@@ -135,6 +144,7 @@ def session_key(key: Key, client_nonce: bytes, server_nonce: bytes) -> Key:
     return Key(hmac.digest(key.value, b"IREP2 session" + client_nonce + server_nonce, "sha256"))
 
 
+@functools.lru_cache(maxsize=8)
 def state_body(n: int) -> struct.Struct:
     """Payload struct of a STATE datagram for `n` joints."""
     return struct.Struct(f">II{n}d{n}d6d")
@@ -161,15 +171,14 @@ def pack(type_: int, n_joints: int, seq: int, session: int, t: float, payload: b
     if key is None:
         return head + payload
     body = head + payload
-    return body + hmac.digest(key.value, body, "sha256")[:TAG_SIZE]
+    return body + key.tag(body)
 
 
 def verify(data: bytes, key: Key) -> bool:
     """`data` carries F_AUTH and a tag that `key` produced."""
     if len(data) < HEADER.size + TAG_SIZE or not data[9] & F_AUTH:  # data[8:10]: flags
         return False
-    return hmac.compare_digest(hmac.digest(key.value, data[:-TAG_SIZE], "sha256")[:TAG_SIZE],
-                               data[-TAG_SIZE:])
+    return hmac.compare_digest(key.tag(data[:-TAG_SIZE]), data[-TAG_SIZE:])
 
 
 _SIZES = {HELLO: HELLO_BODY.size, ENABLE: ENABLE_BODY.size, WELCOME: WELCOME_BODY.size,
