@@ -297,9 +297,6 @@ class DvrkRosBackend:
             os.environ["ROS_MASTER_URI"] = self.master_uri
         if self.ros_ip is not None:
             os.environ["ROS_IP"] = self.ros_ip
-        if not os.environ.get("ROS_MASTER_URI"):
-            raise SetupError("backend 'ros': no ROS master given: pass the address "
-                             "(--address http://HOST:11311) or set ROS_MASTER_URI")
         rospy.init_node(self.node_name, anonymous=True, disable_signals=True)
 
     def close(self) -> None:
@@ -398,6 +395,9 @@ def dvrk_ros_factory(adapter_cls, robot, *, clock: Clock, scene=None, tissue=Non
     if wrench_topic is not None and not (isinstance(wrench_topic, str) and wrench_topic.startswith("/")):
         raise SetupError(f"ros backend: wrench_topic must be a topic name starting with '/', got "
                          f"{wrench_topic!r}")
+    if master_uri is None and not os.environ.get("ROS_MASTER_URI"):
+        raise SetupError("backend 'ros': no ROS master given: pass its address (palpate run --address "
+                         "http://HOST:11311, or master_uri=) or set ROS_MASTER_URI")
     import_rospy()
     return DvrkRosBackend(arm_name or adapter_cls.spec.arm_name, n_joints=robot.nq,
                           period=1.0 / adapter_cls.spec.servo_rate, clock=clock,

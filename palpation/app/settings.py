@@ -199,7 +199,10 @@ class Settings:
                 self.planner[key] = _int(f"planner.{key}", v, lo=1)
             else:
                 self.planner[key] = _float(f"planner.{key}", v, 0.0, 100.0)
-        PlannerOptions.coerce(self.planner_table())      # v_min < v_max, rates > 0, ...
+        try:
+            PlannerOptions.coerce(self.planner_table())  # v_min < v_max, rates > 0, ...
+        except ConfigError as e:
+            raise ConfigError(f"settings table [planner]: {e}") from None
         SearchOptions.from_kwargs(dict(self.search))     # ranges, before anything runs
         return self
 

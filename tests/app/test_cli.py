@@ -4,6 +4,7 @@ import json
 
 import pytest
 
+from hw_interfaces.registry import backends_for
 from palpation.app import cli
 
 
@@ -19,7 +20,7 @@ def _bad(capsys, argv, *needles):
     return lines[0]
 
 
-@pytest.mark.parametrize("cmd", [[], ["demo"], ["run"], ["view"], ["replay"]])
+@pytest.mark.parametrize("cmd", [[], ["demo"], ["run"], ["dryrun"], ["view"], ["replay"]])
 def test_help(cmd, capsys):
     assert cli.main(cmd + ["--help"]) == 0
     assert "usage: palpate" in capsys.readouterr().out
@@ -128,3 +129,142 @@ def test_settings_errors_name_the_key(data, needle):
 
 def test_usage_error_is_one_line(capsys):
     _bad(capsys, ["run", "--budget", "many"], "--budget", "invalid int value")
+
+
+# ---- bad input caught before anything is written (#16 item 5) -------------------------------
+def _nothing_written(out):
+    assert not out.exists() or not any(out.iterdir()), sorted(out.iterdir())
+
+
+@pytest.mark.parametrize("argv,needles", [
+    (["demo", "--budget", "0"], ["'budget'", ">= 1", "got 0"]),
+    (["demo", "--budget", "1000000"], ["1000000 measurements", "max_budget = 2000", "raise max_budget"]),
+    (["run", "--budget", "1000000"], ["max_budget = 2000", "--max-budget"]),
+    (["run", "--time-budget", "86400"], ["max_time_budget = 600", "--max-time-budget"]),
+    (["run", "--robot", "dvrk_psm", "--backend", "rtde"], ["'rtde' drives ur5 only", "for dvrk_psm use one of: "
+                                                           + ", ".join(backends_for("dvrk_psm"))]),
+    (["run", "--robot", "ur5", "--backend", "ros", "--address", "10.0.0.5"], ["'ros' drives dvrk_psm only"]),
+    (["run", "--backend", "sim", "--address", "10.0.0.5"], ["'sim' takes no address"]),
+    (["run", "--robot", "irep", "--backend", "udp", "--address", "10.0.0.5:99999"], ["'address'", "99999",
+                                                                                     "HOST[:PORT]"]),
+    (["run", "--robot", "dvrk_psm", "--backend", "ros", "--address", "ftp://10.0.0.5"], ["http://"]),
+    (["run", "--backend", "rose"], ["unknown backend 'rose'", "did you mean 'ros'"]),
+    (["dryrun", "--robot", "ur5", "--backend", "rtde"], ["pass host=", "--address"]),
+])
+def test_bad_flags_one_line_nothing_written(argv, needles, tmp_path, capsys):
+    out = tmp_path / "runs"
+    _bad(capsys, argv + ["--out", str(out)], *needles)
+    _nothing_written(out)
+
+
+def test_a_larger_cap_is_accepted_on_purpose():
+    from palpation.app.settings import Settings
+    assert Settings(budget=1_000_000, max_budget=2_000_000).budget == 1_000_000
+    assert Settings(time_budget=3600.0, budget=None, max_time_budget=7200.0).time_budget == 3600.0
+
+
+def test_ros_without_a_master_is_refused_before_anything_is_written(tmp_path, capsys, monkeypatch):
+    monkeypatch.delenv("ROS_MASTER_URI", raising=False)
+    out = tmp_path / "runs"
+    _bad(capsys, ["run", "--robot", "dvrk_psm", "--backend", "ros", "--out", str(out)], "no ROS master",
+         "--address")
+    _nothing_written(out)
+
+
+@pytest.mark.parametrize("toml,needles", [
+    ("[planner]\nv_min = 0.02\n", ["[planner]", "v_min", "v_max"]),
+    ("time_budget = 20\n[planner]\nv_min = 0.02\n", ["[planner]", "v_min", "v_max"]),   # the dense preset
+    ("[planner]\nmeasure_rate = 0\n", ["planner.measure_rate"]),
+    ("[planner]\nprimitive_duration = 0\n", ["planner.primitive_duration"]),
+    ("[planner]\nw_max = 0\n", ["planner.w_max"]),
+    ("robot = \"dvrk_psm\"\n[backend]\nname = \"ros\"\narm_nam = \"PSM2\"\n",
+     ["backend.arm_nam", "did you mean 'backend.arm_name'"]),
+    ("[backend]\nnetft_host = \"10.0.0.2\"\n", ["backend.netft_host", "option of backend 'rtde'"]),
+    ("[backend]\nstale_periods = 0\n", ["backend.stale_periods", ">= 1"]),
+    ("address = \"x\"\n[backend]\nname = \"udp\"\naddress = \"y\"\n", ["'address' is given twice"]),
+])
+def test_bad_settings_file_one_line_in_its_own_key_names(toml, needles, tmp_path, capsys):
+    cfg = tmp_path / "s.toml"
+    cfg.write_text('robot = "irep"\nbudget = 2\n' + toml if "robot" not in toml else toml)
+    out = tmp_path / "runs"
+    line = _bad(capsys, ["run", "--config", str(cfg), "--out", str(out)], *needles)
+    assert "PlannerOptions" not in line and "primitive_duration=" not in line
+    _nothing_written(out)
+
+
+def test_out_and_config_errors_say_what_to_fix(tmp_path, capsys):
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    _bad(capsys, ["run", "--out", str(afile)], "is a file, not a directory", "give a directory")
+    _bad(capsys, ["run", "--out", str(afile / "sub")], f"is under {afile}, a file", "give a directory")
+    assert afile.read_text() == "x" and sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
+    _bad(capsys, ["run", "--config", str(tmp_path)], "is a directory", "settings.toml")
+    for line in capsys.readouterr():
+        assert "Errno" not in line
+
+
+# ---- a newcomer's path (#16 item 7) ---------------------------------------------------------
+def test_settings_toml_round_trip():
+    import tomllib
+    from palpation.app.settings import Settings
+    cases = [Settings(),
+             Settings(robot="irep", budget=None, time_budget=20.0, backend="udp", address="10.0.0.2:5000",
+                      stale_periods=100, backend_options={"connect_timeout": 1.5}, search={"tau": 0.4},
+                      planner={"v_max": 0.01}, depth=0.001, organ_offset=(0.0, 0.001, -0.002)),
+             Settings(robot="dvrk_psm", backend="ros", address="http://10.0.0.5:11311",
+                      backend_options={"arm_name": "PSM2"}, out="/tmp/a \"quoted\" dir", phantom="my map.csv")]
+    for st in cases:
+        text = st.to_toml()
+        back = Settings.from_dict(tomllib.loads(text))
+        assert back == st, text
+    import re
+    assert "[backend]" in cases[1].to_toml() and not re.search(r"^budget =", cases[1].to_toml(), re.M)
+
+
+def test_run_then_repeat_from_its_settings_toml(tmp_path, capsys):
+    """A run directory's settings.toml repeats the run: the same settings, and on the
+    simulated (seeded) robot the same measurements."""
+    out1, out2 = tmp_path / "a", tmp_path / "b"
+    cfg = tmp_path / "first.toml"
+    cfg.write_text('robot = "ur5"\nmode = "discrete"\nbudget = 2\nseed = 4\nreach_grid = [5, 5]\n'
+                   '[search]\nlengthscale = 0.012\n')
+    assert cli.main(["run", "--config", str(cfg), "--out", str(out1)]) == 0
+    first = (out1 / "latest").resolve()
+    assert f"repeat: palpate run --config {out1}/" in capsys.readouterr().out
+    assert cli.main(["run", "--config", str(first / "settings.toml"), "--out", str(out2)]) == 0
+    second = (out2 / "latest").resolve()
+    st1 = json.loads((first / "settings.json").read_text())["session"]
+    st2 = json.loads((second / "settings.json").read_text())["session"]
+    assert st1 == {**st2, "out": str(out1)} and st1["search"] == {"lengthscale": 0.012}
+    rows = [(d / "recall.csv").read_text() for d in (first, second)]
+    assert rows[0] == rows[1]
+    s1, s2 = (json.loads((d / "summary.json").read_text()) for d in (first, second))
+    assert "found_regions" not in s1 and s1["flagged_regions"] == s2["flagged_regions"]
+
+
+def test_interrupted_run_leaves_a_summary_and_says_where(tmp_path):
+    """Ctrl-C (SIGINT) as soon as the run directory exists: exit 130, the path on stderr,
+    and the directory holds settings.toml and a summary.json saying why it ended."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[2]
+    out = tmp_path / "runs"
+    p = subprocess.Popen([sys.executable, "-m", "palpation.app.cli", "run", "--mode", "discrete", "--budget", "50",
+                          "--out", str(out)], cwd=str(tmp_path), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True, env=dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONPATH=str(root)))
+    t_end = time.monotonic() + 240
+    while not (out / "latest" / "log.mcap").exists():
+        assert p.poll() is None and time.monotonic() < t_end, p.communicate()
+        time.sleep(0.05)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    run_dir = (out / "latest").resolve()
+    assert err.strip().splitlines()[-1].endswith(f"interrupted; what was measured is in {run_dir}"), err
+    s = json.loads((run_dir / "summary.json").read_text())
+    assert "interrupted by the user" in s["ended_early"] and s["measurements"] < 50
+    assert (run_dir / "settings.toml").is_file()
