@@ -268,3 +268,41 @@ def test_interrupted_run_leaves_a_summary_and_says_where(tmp_path):
     s = json.loads((run_dir / "summary.json").read_text())
     assert "interrupted by the user" in s["ended_early"] and s["measurements"] < 50
     assert (run_dir / "settings.toml").is_file()
+
+
+def _readme_blocks(lang: str) -> list[str]:
+    import re
+    from pathlib import Path
+    return re.findall(rf"```{lang}\n(.*?)```", (Path(__file__).resolve().parents[2] / "README.md").read_text(), re.S)
+
+
+def test_readme_commands_work_as_written_after_a_demo(tmp_path, capsys, monkeypatch):
+    """After a demo (short here) in a fresh directory, the README's `palpate` lines parse
+    as written, those on runs/latest run as written, and the venv puts `palpate` on the PATH."""
+    import shlex
+    import shutil
+    import sys
+    from pathlib import Path
+    block = next(b for b in _readme_blocks("sh") if "palpate view" in b)
+    lines = [ln.split("#")[0].strip() for ln in block.splitlines() if ln.strip()]
+    assert lines[0] == "source .venv/bin/activate"
+    assert shutil.which("palpate", path=str(Path(sys.executable).parent))   # the venv's bin holds it
+    commands = [shlex.split(ln) for ln in lines[1:]]
+    assert all(c[0] == "palpate" for c in commands)
+    parser = cli.build_parser()
+    for c in commands:
+        parser.parse_args(c[1:])
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["demo", "--budget", "2"]) == 0
+    for c in commands:
+        if any("runs/latest" in a for a in c):
+            assert cli.main(c[1:]) == 0, (c, capsys.readouterr().err)
+    assert len([d for d in Path("runs").iterdir() if not d.is_symlink()]) == 2     # demo + its repeat
+
+
+def test_readme_settings_example_is_valid():
+    import tomllib
+    from palpation.app.settings import Settings
+    (block,) = _readme_blocks("toml")
+    st = Settings.from_dict(tomllib.loads(block))
+    assert st.robot == "dvrk_psm" and st.backend == "sim" and st.planner == {"v_max": 0.01}
