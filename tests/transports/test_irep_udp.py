@@ -14,6 +14,7 @@ from hw_interfaces import (BackendTimeout, OperatingState, SafetyStop, SetupErro
                            StaleDataStop, StateError, connect, dry_run, read_log)
 from hw_interfaces.transports import IrepUdpBackend, PeerRestartedError
 from hw_interfaces.transports import irep_proto as P
+from hw_interfaces.transports.irep_server import UniformStiffness
 from robots import Scene, lift_path
 
 
@@ -215,6 +216,6 @@ def test_no_server_is_a_timeout_and_bad_options():
         connect("irep", backend="irep_udp", port=port, connect_timeout=0.2)
     assert time.monotonic() - t0 < 2.0
     with pytest.raises(SetupError, match="robot side"):
-        connect("irep", backend="irep_udp", port=port, tissue=object())
+        connect("irep", backend="irep_udp", port=port, tissue=UniformStiffness(800.0))
     with pytest.raises(SetupError, match="unknown options"):
         connect("irep", backend="irep_udp", port=port, baud=9600)
