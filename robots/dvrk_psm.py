@@ -16,10 +16,11 @@ Frames
   theta = q + offset (revolute), d = q + offset (prismatic). Each URDF joint's
   <origin> is RotX(alpha) TransX(a) RotZ(offset) TransZ(d) (revolute) or
   RotX(alpha) TransX(a) TransZ(offset) (prismatic), its axis z.
-- `tool_tip`: the dVRK's own tool-tip frame (what a real measured_cp reports):
-  frame 6 times the tool-tip offset [R_tt | (0, 0.0102, 0)] with
-  R_tt = [[0,-1,0],[0,0,1],[-1,0,0]]: z along the closed jaws, origin at the jaw
-  tips, 10.2 mm past the wrist-yaw axis.
+- `tool_tip`: frame 6 times [R_tt | (0, 0.0102, 0)] with R_tt = [[0,-1,0],[0,0,1],[-1,0,0]]
+  (the LND 400006's tooltip_offset): z along the closed jaws, origin at the jaw tips,
+  10.2 mm past the wrist-yaw axis. A real dVRK's measured_cp is frame 6 times
+  [R_tt | 0] (the tool file's offset is a rotation only), 10.2 mm short of this;
+  hw_interfaces.transports.dvrk_ros converts between the two at the edge.
 - `tip`: the palpation sphere's centre, `tip_radius` further along tool_tip's z
   (the sphere sits in front of the closed jaws), same axes as tool_tip.
 
