@@ -1,6 +1,7 @@
 """ATI Net F/T RDT client against our fake sensor on 127.0.0.1."""
 from __future__ import annotations
 
+import socket
 import struct
 import time
 
@@ -98,3 +99,19 @@ def test_no_sensor_is_a_timeout():
         with NetFTClient("127.0.0.1", s.port) as c:
             with pytest.raises(BackendTimeout, match="no Net F/T sample"):
                 c.latest(timeout=0.1)
+
+
+def test_sensor_absent_then_present():
+    """The socket is connected to the sensor: with nothing listening, the kernel reports
+    each request as refused; the client shrugs that off and streams once the sensor is up."""
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()  # a port nobody listens on
+    with NetFTClient("127.0.0.1", port, restart_periods=20) as c:
+        assert c._sock.getpeername() == ("127.0.0.1", port)
+        with pytest.raises(BackendTimeout, match="no Net F/T sample"):
+            c.latest(timeout=0.1)
+        with FakeNetFT(lambda: W, port=port):
+            assert wait_until(lambda: c.n_received > 10, 3.0)
+            np.testing.assert_allclose(c.read().wrench, W, atol=1e-6)
