@@ -1,22 +1,38 @@
-"""Servo-loop timing of the dry run (hardware in the loop) per platform.
+"""What the robot sees of the servo loop: when each command reaches the backend.
 
-Runs a lifted palpation trajectory (robots.lift.lift_path; a synthetic smooth joint
-trajectory where lifting fails) through adapter + safety layer + simulated backend on
-the wall clock at the platform's servo rate (500 Hz UR5, 1 kHz dVRK PSM and IREP), with
-the MCAP log on, and reports the achieved rate and the period error |dt - T| (p50, p99,
-max). Anchor, same run: the same loop paced by one time.sleep per tick alone (no
-slicing, no final spin).
-Target: the nominal rate held and p99 period error < 0.5 ms.
+Per platform (UR5 at 500 Hz, dVRK PSM and IREP at 1 kHz) a lifted palpation line
+(robots.lift.lift_path; a smooth synthetic joint trajectory where lifting fails) is
+streamed through adapter + safety layer + simulated backend on the wall clock, the
+MCAP log on. The backend is wrapped so that every command is stamped (perf_counter,
+and the servo thread's CPU clock) the moment it reaches the backend's
+send_joint_command. Figures per run, over the streamed ticks:
 
-Beside the jitter (which other load on the machine moves), the CPU cost of one tick is
-measured directly: the loop body of the dry run (servo_jp, measured_js, measured_cf, one
-simulated control tick with the safety monitor and the log) on a simulated clock, so
-nothing waits; the median over the ticks of the servo thread's CPU time, and the log
-writer thread's CPU time per tick (the two share the interpreter lock). The per-tick
-cost of the tick guards (hw_interfaces.guards: ForceGuard, DepthAdmittance with a nonzero
-offset) is timed apart with timeit on the same trajectory (best of 5).
+- latency: arrival - the loop's own deadline for that tick (s);
+- jitter: |arrival interval - T| (s), what a controller expecting one command per period
+  sees; p50 / p99 / max of both;
+- rate: ticks per second of arrivals (a loop that drifts shows it here);
+- CPU per tick of the servo thread, its sleep-then-spin included (thread_time between
+  the first and the last arrival), and that as a share of the period.
 
-    .venv/bin/python benchmarks/servo_loop.py [--quick] [--runs N] [--seconds S]
+Ours: hw_interfaces.dryrun.dry_run on a WallClock (absolute deadlines t0 + k T, slept
+in slices of <= 0.5 ms to 0.3 ms before the deadline, then a spin). Anchor, same
+adapter set-up and per-tick work (measured_js, measured_cf, servo_jp of the same
+samples, inside the same clock.servo_section): ur_rtde's initPeriod / waitPeriod loop
+on Linux (RTDEUtility::waitPeriod): the cycle starts when the last wait returned, one
+absolute sleep (Python's time.sleep is clock_nanosleep with TIMER_ABSTIME) to the cycle
+end minus 300 us minus the time the cycle's work took, then a spin to the cycle end
+(its own deadline). Runs alternate ours and the anchor (order rotated); per figure the
+median over runs. Both run with SCHED_FIFO when the process may ask for it (--no-rt:
+never).
+
+Beside it: the CPU of the loop body alone (on a simulated clock, nothing waits) and the
+per-tick cost of the tick guards (ForceGuard, DepthAdmittance), as before.
+
+Targets per platform: p99 arrival jitter <= 100 us at 1 kHz and <= 200 us at 500 Hz,
+at least level with the waitPeriod anchor (ours' p99 jitter <= the anchor's), every run
+completed; the CPU share is reported.
+
+    .venv/bin/python benchmarks/servo_loop.py [--quick] [--runs 3] [--seconds 4] [--no-rt]
 """
 import os
 import sys
@@ -26,18 +42,23 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import argparse  # noqa: E402
 import gc  # noqa: E402
-import json  # noqa: E402
-import math  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 from types import SimpleNamespace  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from hw_interfaces import (DepthAdmittance, ForceGuard, HardwareError, SimClock,  # noqa: E402
-                           WallClock, connect, dry_run)
-from hw_interfaces.clock import request_realtime_priority  # noqa: E402
+from _timing import load_average  # noqa: E402
+from _verdict import check, finish  # noqa: E402
+from hw_interfaces import DepthAdmittance, ForceGuard, HardwareError, SimClock, WallClock, connect, dry_run  # noqa: E402
+from hw_interfaces.backend import BackendWrapper  # noqa: E402
+from hw_interfaces.clock import request_realtime_priority, servo_section  # noqa: E402
 from hw_interfaces.dryrun import resample  # noqa: E402
+from hw_interfaces.platforms import make_backend  # noqa: E402
+
+PLATFORMS = ("ur5", "dvrk_psm", "irep")
+JITTER_TARGET = {500.0: 200e-6, 1000.0: 100e-6}      # p99 arrival jitter (s) by servo rate
+SLACK = 300e-6                                        # ur_rtde's SLACK_TIME_IN_MICROS
 
 
 class UniformTissue:
@@ -48,17 +69,42 @@ class UniformTissue:
         return np.full(len(uv), self.k)
 
 
+class StampingClock(WallClock):
+    """A WallClock that remembers the deadline it last slept to (clock seconds)."""
+
+    last_target = float("nan")
+
+    def sleep_until(self, t: float) -> None:
+        self.last_target = t
+        super().sleep_until(t)
+
+
+class ArrivalRecorder(BackendWrapper):
+    """Stamps every command as it reaches the backend: perf_counter, the caller's thread CPU
+    time, and the deadline the loop was keeping (the clock's last target, perf_counter s)."""
+
+    def __init__(self, inner, clock: StampingClock) -> None:
+        super().__init__(inner)
+        self.stamp_clock = clock
+        self.arrival, self.cpu, self.deadline = [], [], []
+
+    def send_joint_command(self, q: np.ndarray) -> None:
+        self.arrival.append(time.perf_counter())
+        self.cpu.append(time.thread_time())
+        self.deadline.append(self.stamp_clock._t0 + self.stamp_clock.last_target)
+        self.inner.send_joint_command(q)
+
+
 def trajectory(platform: str, seconds: float):
-    """A lifted palpation line across the chart centre, else a smooth synthetic one, at
-    the platform's servo rate and at most `seconds` long. Returns (trajectory, source)."""
+    """A lifted palpation line across the chart centre, else a smooth synthetic one, at the
+    platform's servo rate and at most `seconds` long. Returns (trajectory, source, servo rate Hz)."""
     arm = connect(platform)
     r, T = arm.robot, arm.period
     src = "lift_path"
     try:
         from robots.lift import lift_path
         e = np.array(arm.scene.surface.extent)
-        tr = lift_path(r, arm.scene, np.array([[0.3, 0.5], [0.7, 0.5]]) * e, depth=0.002,
-                       speed=0.01)
+        tr = lift_path(r, arm.scene, np.array([[0.3, 0.5], [0.7, 0.5]]) * e, depth=0.002, speed=0.01)
         t, q = tr.t, tr.q
     except Exception as exc:  # noqa: BLE001 - report and fall back
         src = f"synthetic ({type(exc).__name__})"
@@ -66,34 +112,92 @@ def trajectory(platform: str, seconds: float):
         amp = np.minimum(0.01 * (r.q_max - r.q_min), 0.2 * r.v_max / (np.pi * 0.5))
         q = r.q_home + amp * (1 - np.cos(2 * np.pi * 0.5 * t))[:, None] / 2
     finally:
+        rate = float(arm.servo_rate)
         arm.close()
     if abs(np.diff(t[:2])[0] - T) > 1e-9:
         q = resample(t, q, T)
         t = t[0] + T * np.arange(len(q))
     m = min(len(t), int(seconds / T) + 1)
-    return SimpleNamespace(t=t[:m], q=q[:m]), src
+    return SimpleNamespace(t=t[:m], q=q[:m]), src, rate
 
 
-def one_run(platform: str, traj, clock: WallClock, log_dir: str):
-    """One dry run of `traj` on `clock` (the DryRunReport, or None if it failed before
-    streaming)."""
-    arm = connect(platform, tissue=UniformTissue(400.0), clock=clock,
-                  log=os.path.join(log_dir, f"{platform}_{clock.spin_margin}.mcap"))
+def _arm(platform: str, log_path: str):
+    """An adapter over the simulated backend on a StampingClock, its commands recorded."""
+    from robots.load import load_robot
+    from robots.scene import Scene
+    robot = load_robot(platform)
+    scene = Scene.default(robot)
+    clock = StampingClock()
+    tissue = UniformTissue(400.0)
+    rec = ArrivalRecorder(make_backend(platform, "sim", robot, clock=clock, scene=scene, tissue=tissue), clock)
+    return connect(platform, backend=rec, tissue=tissue, scene=scene, robot=robot, log=log_path), rec
+
+
+def wait_period(t_cycle_start: float, dt: float) -> None:
+    """ur_rtde's RTDEUtility::waitPeriod on Linux (perf_counter is CLOCK_MONOTONIC)."""
+    app = time.perf_counter() - t_cycle_start
+    if app < dt:
+        end = t_cycle_start + int(dt * 1000) / 1000.0
+        rest = end - (SLACK + app) - time.perf_counter()
+        if rest > 0:
+            time.sleep(rest)
+        while time.perf_counter() < end:
+            pass
+
+
+def waitperiod_run(arm, rec: ArrivalRecorder, traj) -> int:
+    """The anchor loop: initPeriod, the tick's work, waitPeriod. Returns the ticks streamed."""
+    q, T, clock = traj.q, arm.period, arm.clock
+    arm.move_jp(q[0]).wait()
+    gc.collect()
+    with servo_section():
+        t_start = deadline = time.perf_counter()
+        for k in range(len(q)):
+            clock.last_target = deadline - clock._t0         # the end of the last cycle: this tick's deadline
+            arm.measured_js()
+            arm.measured_cf()
+            arm.servo_jp(q[k])
+            wait_period(t_start, T)
+            deadline = t_start + int(T * 1000) / 1000.0
+            t_start = time.perf_counter()
+    arm.hold()
+    return len(q)
+
+
+def figures(rec: ArrivalRecorder, m: int, T: float) -> dict:
+    """Latency, jitter, rate and CPU of the last m arrivals (the stream)."""
+    a = np.array(rec.arrival[-m:])
+    lat = a - np.array(rec.deadline[-m:])
+    jit = np.abs(np.diff(a) - T)
+    cpu = (rec.cpu[-1] - rec.cpu[-m]) / (m - 1)
+    pct = lambda x, p: float(np.percentile(x, p))  # noqa: E731
+    return {"latency_p50": pct(lat, 50), "latency_p99": pct(lat, 99), "latency_max": float(lat.max()),
+            "jitter_p50": pct(jit, 50), "jitter_p99": pct(jit, 99), "jitter_max": float(jit.max()),
+            "rate_hz": (m - 1) / (a[-1] - a[0]), "cpu_per_tick": cpu, "cpu_share": cpu / T}
+
+
+def one_run(platform: str, traj, side: str, log_dir: str, i: int):
+    """One streamed run of `traj`, ours (dry_run) or the anchor; its figures, or None."""
+    arm, rec = _arm(platform, os.path.join(log_dir, f"{platform}_{side}_{i}.mcap"))
     try:
         with arm:
-            return dry_run(arm, traj)
-    except HardwareError as exc:  # e.g. homing or the approach move stopped by a stall
-        print(f"  {platform}: run failed before streaming: {type(exc).__name__}: {exc}")
+            if side == "ours":
+                rep = dry_run(arm, traj)
+                m, ok = rep.n_ticks, rep.ok and rep.completed
+            else:
+                m, ok = waitperiod_run(arm, rec, traj), True
+    except HardwareError as exc:
+        print(f"  {platform} {side}: run failed: {type(exc).__name__}: {exc}")
         return None
+    if m < 3:
+        return None
+    return dict(figures(rec, m, arm.period), completed=bool(ok), ticks=m)
 
 
-def tick_cost(platform: str, traj, log_dir: str, n_max: int = 3000) -> tuple[float, float]:
-    """(median CPU s of the servo thread per tick, log writer CPU s per tick): the dry
-    run's loop body over (up to `n_max` samples of) `traj` on a simulated clock, with the
-    log on and the garbage collector off. The GIL switch interval is the default 5 ms (not
-    the dry run's 0.1 ms): a loop that never sleeps would otherwise hand the lock to the
-    writer thread several times a tick, and each handoff costs both threads CPU that a
-    paced loop, which sleeps most of the period while the writer works, does not pay."""
+def tick_cost(platform: str, traj, log_dir: str, n_max: int = 3000) -> float:
+    """Median CPU s of the dry run's loop body per tick on a simulated clock (nothing waits),
+    log on, collector off; the GIL switch interval the default 5 ms (a loop that never
+    sleeps would otherwise hand the lock to the log writer several times a tick)."""
     arm = connect(platform, tissue=UniformTissue(400.0), clock=SimClock(),
                   log=os.path.join(log_dir, f"{platform}_cost.mcap"))
     with arm:
@@ -106,8 +210,6 @@ def tick_cost(platform: str, traj, log_dir: str, n_max: int = 3000) -> tuple[flo
         switch = sys.getswitchinterval()
         sys.setswitchinterval(5e-3)
         try:
-            arm.log.flush()
-            w0 = arm.log.writer_cpu_time
             t0 = clock.now() + T
             for k in range(len(q)):
                 c0 = time.thread_time()
@@ -116,13 +218,11 @@ def tick_cost(platform: str, traj, log_dir: str, n_max: int = 3000) -> tuple[flo
                 arm.measured_js()
                 arm.measured_cf()
                 cpu[k] = time.thread_time() - c0
-            arm.log.flush()
-            writer = (arm.log.writer_cpu_time - w0) / len(q)
         finally:
             sys.setswitchinterval(switch)
             gc.enable()
         arm.hold()
-    return float(np.median(cpu)), writer
+    return float(np.median(cpu))
 
 
 def guard_cost(platform: str, traj, n: int = 20000) -> tuple[float, float]:
@@ -150,85 +250,64 @@ def guard_cost(platform: str, traj, n: int = 20000) -> tuple[float, float]:
         for k in range(m):
             adm.command(k, q[k], w)
     reps = max(1, n // m)
-    t_fg = min(timeit.repeat(run_fg, number=reps, repeat=5)) / (reps * m)
-    t_adm = min(timeit.repeat(run_adm, number=reps, repeat=5)) / (reps * m)
-    return t_fg, t_adm
+    return (min(timeit.repeat(run_fg, number=reps, repeat=5)) / (reps * m),
+            min(timeit.repeat(run_adm, number=reps, repeat=5)) / (reps * m))
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="short smoke run")
+    ap.add_argument("--quick", action="store_true", help="one short run per side (smoke run)")
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--seconds", type=float, default=4.0, help="trajectory length per run")
-    ap.add_argument("--no-rt", action="store_true",
-                    help="do not ask for SCHED_FIFO priority (time-sharing scheduler)")
+    ap.add_argument("--no-rt", action="store_true", help="do not ask for SCHED_FIFO priority")
     a = ap.parse_args()
     rt = False if a.no_rt else request_realtime_priority()
-    print(f"SCHED_FIFO real-time priority: {'on' if rt else 'off'}; load average "
-          f"{os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
-    runs, seconds = (1, 0.2) if a.quick else (a.runs, a.seconds)
-    out = {}
-    ok_all = True
+    print(f"SCHED_FIFO real-time priority: {'on' if rt else 'off'}; load average {load_average()} on "
+          f"{os.cpu_count()} cores")
+    runs, seconds = (1, 0.5) if a.quick else (a.runs, a.seconds)
+    out, verdicts = {}, []
     with tempfile.TemporaryDirectory() as d:
-        for platform in ("ur5", "dvrk_psm", "irep"):
-            traj, src = trajectory(platform, seconds)
-            ours, anchor = [], []
-            for _ in range(runs):
-                ours.append(one_run(platform, traj, WallClock(), d))  # sleep in slices, spin
-                anchor.append(one_run(platform, traj, WallClock(spin_margin=0.0,
-                                                                max_sleep=math.inf), d))
-            tick_cpu, log_cpu = tick_cost(platform, traj, d)
-            fg_cpu, adm_cpu = guard_cost(platform, traj)
-            n_failed = sum(x is None for x in ours)
-            ours = [x for x in ours if x is not None]
-            anchor = [x for x in anchor if x is not None]
-            if not ours or not anchor:
-                print(f"{platform:9s} every run failed")
-                out[platform] = {"pass": False, "achieved_rate": 0.0, "period_error_p50": np.inf,
-                                 "period_error_p99": np.inf, "period_error_max": np.inf,
-                                 "anchor_period_error_p99": np.inf}
-                ok_all = False
-                continue
-            med = lambda reps, k: float(np.median([getattr(x, k) for x in reps]))  # noqa: E731
-            fig = {k: med(ours, k) for k in ("achieved_rate", "period_error_p50",
-                                             "period_error_p99", "period_error_max",
-                                             "max_tracking_error", "max_tip_error", "max_force")}
-            fig["anchor_period_error_p99"] = med(anchor, "period_error_p99")
-            fig["ratio"] = fig["anchor_period_error_p99"] / max(fig["period_error_p99"], 1e-9)
-            fig["nominal_rate"] = ours[0].nominal_rate
-            fig["completed"] = all(x.ok for x in ours) and n_failed == 0
-            fig["trajectory"] = src
-            fig["tick_cpu"], fig["log_cpu"] = tick_cpu, log_cpu
-            fig["force_guard_cpu"], fig["admittance_cpu"] = fg_cpu, adm_cpu
-            fig["pass"] = bool(fig["completed"]
-                               and abs(fig["achieved_rate"] / fig["nominal_rate"] - 1) < 0.01
-                               and fig["period_error_p99"] < 5e-4)
-            ok_all &= fig["pass"]
+        for platform in PLATFORMS:
+            traj, src, rate = trajectory(platform, seconds)
+            res = {"ours": [], "waitperiod": []}
+            for i in range(runs):
+                for side in (("ours", "waitperiod") if i % 2 == 0 else ("waitperiod", "ours")):
+                    res[side].append(one_run(platform, traj, side, d, i))
+            fig = {"nominal_rate": rate, "trajectory": src, "ticks": len(traj.q)}
+            for side, rs in res.items():
+                good = [r for r in rs if r is not None]
+                fig[side] = ({k: float(np.median([r[k] for r in good])) for k in good[0] if k not in
+                              ("completed", "ticks")} if good else None)
+                fig[f"{side}_completed"] = len(good) == len(rs) and all(r["completed"] for r in good)
+            fig["tick_work_cpu"] = tick_cost(platform, traj, d)
+            fig["force_guard_cpu"], fig["admittance_cpu"] = guard_cost(platform, traj)
             out[platform] = fig
-            print(f"{platform:9s} {fig['nominal_rate']:6.0f} Hz nominal: achieved "
-                  f"{fig['achieved_rate']:8.2f} Hz, period error p50 "
-                  f"{fig['period_error_p50'] * 1e6:6.1f} us, p99 {fig['period_error_p99'] * 1e6:6.1f} us, "
-                  f"max {fig['period_error_max'] * 1e6:7.1f} us | anchor (sleep only) p99 "
-                  f"{fig['anchor_period_error_p99'] * 1e6:6.1f} us, ratio {fig['ratio']:.1f} | "
-                  f"tick CPU {tick_cpu * 1e6:5.1f} us + log writer {log_cpu * 1e6:5.1f} us "
-                  f"(guards: force {fg_cpu * 1e6:.2f} us, admittance {adm_cpu * 1e6:.2f} us) | "
-                  f"tracking {fig['max_tracking_error']:.2e}, tip {fig['max_tip_error'] * 1e3:.3f} mm, "
-                  f"force {fig['max_force']:.2f} N [{src}] {'PASS' if fig['pass'] else 'FAIL'}")
-    worst = max(out.values(), key=lambda f: f["period_error_p99"])
-    print(json.dumps({
-        "benchmark": "servo_loop", "ours": worst["period_error_p99"],
-        "anchor": worst["anchor_period_error_p99"], "unit": "s (p99 period error, worst platform)",
-        "ratio": worst["anchor_period_error_p99"] / max(worst["period_error_p99"], 1e-9),
-        "target": "nominal rate (500 Hz UR5, 1 kHz PSM/IREP) and p99 period error < 0.5 ms",
-        "pass": bool(ok_all), "sched_fifo": rt, "load_average": os.getloadavg()[0],
-        "platforms": {p: {"rate_hz": f["achieved_rate"], "p50_s": f["period_error_p50"],
-                          "p99_s": f["period_error_p99"], "max_s": f["period_error_max"],
-                          "anchor_p99_s": f["anchor_period_error_p99"],
-                          "tick_cpu_s": f.get("tick_cpu"), "log_cpu_s": f.get("log_cpu"),
-                          "force_guard_cpu_s": f.get("force_guard_cpu"),
-                          "admittance_cpu_s": f.get("admittance_cpu"),
-                          "pass": f["pass"]}
-                      for p, f in out.items()}}))
+            o, w = fig["ours"], fig["waitperiod"]
+            target = JITTER_TARGET[rate]
+            for side, f in (("ours", o), ("waitperiod", w)):
+                if f is None:
+                    print(f"{platform:9s} {side}: every run failed")
+                    continue
+                print(f"{platform:9s} {rate:5.0f} Hz {side:10s} arrivals: latency p50 {f['latency_p50'] * 1e6:6.1f} "
+                      f"p99 {f['latency_p99'] * 1e6:6.1f} max {f['latency_max'] * 1e6:7.1f} us | jitter p50 "
+                      f"{f['jitter_p50'] * 1e6:6.1f} p99 {f['jitter_p99'] * 1e6:6.1f} max {f['jitter_max'] * 1e6:7.1f} "
+                      f"us | rate {f['rate_hz']:8.2f} Hz | servo thread CPU {f['cpu_per_tick'] * 1e6:6.1f} us/tick "
+                      f"({f['cpu_share'] * 100:4.1f} % of the period, spin included)")
+            print(f"{'':9s} loop body alone {fig['tick_work_cpu'] * 1e6:.1f} us CPU/tick; guards: force "
+                  f"{fig['force_guard_cpu'] * 1e6:.2f} us, admittance {fig['admittance_cpu'] * 1e6:.2f} us [{src}]")
+            verdicts.append(check(f"{platform} p99 arrival jitter (ours)", o and o["jitter_p99"], "<=", target, "s"))
+            verdicts.append(check(f"{platform} ours p99 jitter - waitPeriod anchor's",
+                                  (o["jitter_p99"] - w["jitter_p99"]) if o and w else None, "<=", 0.0, "s"))
+            verdicts.append(check(f"{platform} every run of ours completed", fig["ours_completed"], "is", True))
+    worst = max(PLATFORMS, key=lambda p: (out[p]["ours"] or {"jitter_p99": np.inf})["jitter_p99"])
+    wo, ww = out[worst]["ours"], out[worst]["waitperiod"]
+    finish({"benchmark": "servo_loop", "ours": wo and wo["jitter_p99"], "anchor": ww and ww["jitter_p99"],
+            "unit": "s (p99 arrival jitter, worst platform)",
+            "ratio": (ww["jitter_p99"] / max(wo["jitter_p99"], 1e-9)) if wo and ww else None,
+            "anchor_name": "ur_rtde waitPeriod loop, same per-tick work", "worst_platform": worst,
+            "sched_fifo": rt, "runs": runs, "seconds": seconds, "load_average": load_average(),
+            "target": "p99 arrival jitter <= 100 us at 1 kHz, <= 200 us at 500 Hz, <= the waitPeriod anchor's",
+            "platforms": out}, verdicts)
 
 
 if __name__ == "__main__":

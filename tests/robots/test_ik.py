@@ -264,3 +264,32 @@ def test_broad_phase_on_links_away_from_the_tip():
         np.testing.assert_allclose(G, G_ref, atol=1e-9)
         rows_upper_arm += bool(np.isfinite(h[1]))
     assert dm.pair_names[1] == ("upper_arm_link", "block") and 0 < rows_upper_arm < 300
+
+
+def test_restarts_escape_local_minima_of_one_seed():
+    """Random reachable UR5 poses (FK of joint vectors drawn within the limits) that one
+    local solve from the nominal seed cannot reach are reached with random restarts,
+    within the tolerance and the limits; an unreachable target still raises, after every
+    attempt."""
+    robot = load_robot("ur5")
+    rng = np.random.default_rng(3)
+    nominal = 0.5 * (robot.q_min + robot.q_max)
+    ik = DiffIK(robot, None, dt=0.2)
+    stuck = []
+    while len(stuck) < 3:
+        T = robot.fk(robot.q_min + (robot.q_max - robot.q_min) * rng.random(robot.nq))
+        target = (T[:3, 3].copy(), T[:3, 2].copy())
+        try:
+            solve_ik(robot, None, target, nominal, tol_pos=1e-5, tol_ang=1e-5, ik=ik)
+        except UnreachableError:
+            stuck.append(target)
+    for i, (p, z) in enumerate(stuck):
+        q = solve_ik(robot, None, (p, z), nominal, tol_pos=1e-5, tol_ang=1e-5, ik=ik, restarts=30, rng=i)
+        T = robot.fk(q)
+        assert np.linalg.norm(T[:3, 3] - p) <= 1e-5 and np.arccos(np.clip(T[:3, 2] @ z, -1, 1)) <= 1e-5
+        assert np.all(q >= robot.q_min) and np.all(q <= robot.q_max)
+    with pytest.raises(UnreachableError, match=r"\(4 attempts\)"):
+        solve_ik(robot, None, (np.array([3.0, 0.0, 0.5]), np.array([0, 0, -1.0])), nominal, ik=ik,
+                 restarts=3, rng=0)
+    with pytest.raises(ValueError, match="restarts"):
+        solve_ik(robot, None, stuck[0], nominal, restarts=-1)
