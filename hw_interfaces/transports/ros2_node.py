@@ -161,20 +161,27 @@ class Ros2Node:
         return r
 
     def _receive(self) -> None:
-        """The receive thread: wait for data on any reader, take it, call back."""
+        """The receive thread: wait for data on any reader, take it, and call back in the
+        order the writers wrote it (source timestamps, across topics), so that the latest
+        sample of one stream (joints) is never ahead of another's (wrench) by a batch."""
         timeout = self._util.duration(milliseconds=50)
         while not self._closing:
             self._waitset.wait(timeout)
             with self._lock:
                 subs = list(self._readers)
+            batch = []
             for reader, cond, callback in subs:
                 if self._closing or not cond.is_triggered():
                     continue
+                for s in reader.take(N=self.reader_depth):
+                    info = s.sample_info
+                    if info.valid_data:
+                        batch.append((info.source_timestamp, len(batch), callback, s,
+                                      info.publication_handle))
+            batch.sort(key=lambda b: b[:2])
+            for _, _, callback, s, writer in batch:
                 try:
-                    for s in reader.take(N=self.reader_depth):
-                        info = s.sample_info
-                        if info.valid_data:
-                            callback(s, info.publication_handle)
+                    callback(s, writer)
                 except Exception as exc:  # noqa: BLE001 - a bad callback must not stop the rest
                     self.n_callback_errors += 1
                     self.last_callback_error = exc

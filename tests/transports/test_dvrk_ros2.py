@@ -4,6 +4,8 @@ loopback interface only (ros2kit: Cyclone DDS configured for lo, a domain id of 
 run's own)."""
 from __future__ import annotations
 
+import subprocess
+import sys
 from dataclasses import replace
 
 import numpy as np
@@ -11,6 +13,7 @@ import pytest
 
 import conformance as C
 from ros2kit import NodeProcess, loopback_env, tolerant_safety
+from wirekit import ROOT
 from hw_interfaces import (BackendTimeout, OperatingState, SafetyStop, SetupError,
                            StaleDataStop, StateError, connect, dry_run, read_log)
 from hw_interfaces.transports import PeerRestartedError
@@ -158,3 +161,28 @@ def test_no_node_is_a_timeout_and_bad_options(dds):
         connect("dvrk_psm", backend="ros2", master_uri="http://x:11311")
     with pytest.raises(SetupError, match="ur5"):
         connect("irep", backend="ros2")
+
+
+@pytest.mark.slow  # measured stiffness 3-7 % low over ros2 here (load 11 on 2 cores): see #17
+def test_palpate_dryrun_over_ros2_against_the_fake_psm_node(dds, tmp_path):
+    """The full short session: `palpate dryrun --robot dvrk_psm --backend ros2` (its own
+    process) against the fake PSM node touching the phantom on the organ the session
+    places, checked like the other transports' dry runs (tests/app/test_dryrun_wire.py)."""
+    sys.path.insert(0, str(ROOT / "tests" / "app"))
+    from test_dryrun_wire import TOLERANT, check_wire_run  # the other transports' checks
+    dds = dds.other(3)
+    node = NodeProcess(dds, "fakes.psm_node_ros2", "--phantom", "2tumors", duration=240)
+    try:
+        cfg = tmp_path / "wire.toml"
+        cfg.write_text(TOLERANT)
+        out = tmp_path / "runs"
+        env = {k: v for k, v in dds.env.items() if k != "ROS_DOMAIN_ID"}  # the address says
+        r = subprocess.run([sys.executable, "-m", "palpation.app.cli", "dryrun", "--robot",
+                            "dvrk_psm", "--backend", "ros2", "--address", str(dds.domain_id),
+                            "--config", str(cfg), "--out", str(out)], env=env, cwd=str(tmp_path),
+                           capture_output=True, text=True, timeout=300)
+    finally:
+        node.kill()
+    assert r.returncode == 0, r.stdout + r.stderr[-3000:]
+    assert "dry run passed over" in r.stdout, r.stdout
+    check_wire_run((out / "latest").resolve(), "dvrk_psm", "ros2")
