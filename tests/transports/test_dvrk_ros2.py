@@ -186,3 +186,12 @@ def test_palpate_dryrun_over_ros2_against_the_fake_psm_node(dds, tmp_path):
     assert r.returncode == 0, r.stdout + r.stderr[-3000:]
     assert "dry run passed over" in r.stdout, r.stdout
     check_wire_run((out / "latest").resolve(), "dvrk_psm", "ros2")
+
+
+def test_address_is_domain_and_namespace():
+    from hw_interfaces.transports.ros2 import parse_address
+    assert parse_address("42:/lab") == {"domain_id": 42, "namespace": "/lab"}
+    assert parse_address(" 0 ") == {"domain_id": 0}
+    for bad in ("x", "500", "-1:/a"):
+        with pytest.raises(ValueError, match="domain id"):
+            parse_address(bad)
