@@ -1,13 +1,24 @@
 """`palpate replay`: what an MCAP log of a run says (duration, samples per topic, the
 largest measured contact force, safety events), and an optional re-rendering of the
-measured tip path in a meshcat page."""
+measured tip path in a meshcat page.
+
+The log is streamed (`hw_interfaces.LogStream`: one chunk in memory at a time, memory flat
+however long the run) with a progress bar in bytes on a terminal; only the messages a
+figure needs are decoded (the wrench for the force, the safety events, the last joint
+state, every 10th tip pose for the path).
+"""
 from __future__ import annotations
 
+import math
+import sys
+from collections import Counter
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
+from tqdm import tqdm
 
-from hw_interfaces import read_log
+from hw_interfaces.log import LogStream
 from robots import Scene, load_robot, viz
 
 from ..errors import ConfigError
@@ -16,36 +27,83 @@ from .placement import build_scene
 #: arm name in the log topics -> robot name
 ARMS = {"UR5": "ur5", "PSM1": "dvrk_psm", "IREP": "irep"}
 
+#: keep every this many tip poses for the rendered path, and only those at least this far
+#: (m) from the last kept one
+TIP_EVERY, TIP_SPACING = 10, 2e-4
 
-def replay_summary(path: str | Path) -> dict:
+
+def replay_summary(path: str | Path, progress: Optional[bool] = None) -> dict:
     """{"duration_s", "samples" {topic: n}, "max_force_N", "safety_events" [cause], "arm",
-    "complete", "text"} of the log at `path`. Raises LogFormatError (not an MCAP file)
-    or ConfigError (no messages)."""
-    log = read_log(path)
-    if not log:
-        raise ConfigError(f"{path}: the log holds no messages (empty or cut before the first chunk)")
-    ts = [np.asarray(c["t"], float) for c in log.values() if "t" in c and len(c["t"])]
-    t0 = min(float(t.min()) for t in ts)
-    t1 = max(float(t.max()) for t in ts)
-    samples = {topic: int(len(next(iter(c.values())))) for topic, c in sorted(log.items())}
-    arm = next((a for a in ARMS if any(t.startswith(f"/{a}/") for t in log)), None)
+    "complete", "text", "q_last" (the last measured joints or None), "tip" ((N, 3) measured
+    tip path, m, base frame)} of the log at `path`, read as a stream. progress: a bar on
+    stderr (None: when stderr is a terminal). Raises LogFormatError (not an MCAP file) or
+    ConfigError (no messages)."""
+    stream = LogStream(path)
+    counts: Counter = Counter()
+    t0, t1 = np.inf, -np.inf
     max_f = 0.0
     events: list[str] = []
-    for topic, c in log.items():
-        if topic.endswith("/measured_cf") and all(f"force.{k}" in c for k in "xyz"):
-            f = np.column_stack([np.asarray(c[f"force.{k}"], float) for k in "xyz"])
-            max_f = max(max_f, float(np.linalg.norm(f, axis=1).max()))
-        if topic.endswith("/safety") and "cause" in c:
-            events += [str(x) for x in c["cause"]]
-    lines = [f"log {path}: {'complete' if log.complete else 'TRUNCATED (read up to the last complete record)'}, "
-             f"{log.n_messages} messages, arm {arm or '?'}",
+    last_js: dict[str, tuple] = {}          # arm -> (topic, data) of the last joint state
+    tips: dict[str, list] = {}              # arm -> kept tip positions
+    bar = tqdm(total=stream.size, unit="B", unit_scale=True, desc="reading log", leave=False,
+               file=sys.stderr, mininterval=0.5, disable=None if progress is None else not progress)
+    pos = 0
+    for top, msg in stream:
+        name = top.topic
+        n = counts[name] = counts[name] + 1
+        if stream.position != pos:
+            bar.update(stream.position - pos)
+            pos = stream.position
+        if top.columns is None:
+            continue
+        cols = None
+        if top.encoding == "json":             # an old JSON log: `t` is in the message
+            cols = top.columns(msg.data)
+            t = float(cols["t"]) if "t" in cols else stream.t(msg.log_time)
+        else:
+            t = stream.t(msg.log_time)
+        t0, t1 = min(t0, t), max(t1, t)
+        arm = name.split("/")[1] if name.count("/") >= 2 else ""
+        leaf = name.rsplit("/", 1)[-1]
+        if leaf == "measured_cf":
+            c = cols or top.columns(msg.data)
+            if "force.x" in c:
+                max_f = max(max_f, math.hypot(c["force.x"], c["force.y"], c["force.z"]))
+        elif leaf == "safety":
+            c = cols or top.columns(msg.data)
+            if "cause" in c:
+                events.append(str(c["cause"]))
+        elif leaf == "measured_js":
+            last_js[arm] = (top, msg.data)
+        elif leaf == "measured_cp" and (n - 1) % TIP_EVERY == 0:
+            c = cols or top.columns(msg.data)
+            if "pose.position.x" in c:
+                p = (c["pose.position.x"], c["pose.position.y"], c["pose.position.z"])
+                kept = tips.setdefault(arm, [])
+                if not kept or math.dist(p, kept[-1]) >= TIP_SPACING:
+                    kept.append(p)
+    bar.close()
+    if not counts:
+        raise ConfigError(f"{path}: the log holds no messages (empty or cut before the first chunk)")
+    arm = next((a for a in ARMS if any(t.startswith(f"/{a}/") for t in counts)), None)
+    q_last = None
+    if arm in last_js:
+        top, data = last_js[arm]
+        q_last = np.asarray(top.columns(data)["position"], float)
+    tip = np.array(tips.get(arm, []), dtype=float).reshape(-1, 3)
+    samples = dict(sorted(counts.items()))
+    if not np.isfinite(t0):
+        t0 = t1 = 0.0
+    lines = [f"log {path}: {'complete' if stream.complete else 'TRUNCATED (read up to the last complete record)'}, "
+             f"{sum(counts.values())} messages, arm {arm or '?'}",
              f"duration {t1 - t0:.3f} s (t = {t0:.3f} .. {t1:.3f} s)",
              "samples per topic:"]
     lines += [f"  {topic:32s} {n}" for topic, n in samples.items()]
     lines.append(f"max contact force {max_f:.3f} N")
     lines.append(f"safety events: {len(events)}" + (f" ({', '.join(events)})" if events else ""))
     return {"duration_s": t1 - t0, "samples": samples, "max_force_N": max_f, "safety_events": events,
-            "arm": arm, "complete": bool(log.complete), "text": "\n".join(lines), "log": log}
+            "arm": arm, "complete": bool(stream.complete), "text": "\n".join(lines),
+            "q_last": q_last, "tip": tip}
 
 
 def render_replay(path: str | Path, info: dict | None = None, out: str | Path | None = None) -> Path:
@@ -55,8 +113,7 @@ def render_replay(path: str | Path, info: dict | None = None, out: str | Path | 
     info = info or replay_summary(path)
     if info["arm"] is None:
         raise ConfigError(f"{path}: no known arm in the topics ({', '.join(ARMS)}); cannot render")
-    log, arm = info["log"], info["arm"]
-    robot = load_robot(ARMS[arm])
+    robot = load_robot(ARMS[info["arm"]])
     data = Path(path).parent / "executed.npz"
     if data.is_file():
         d = np.load(data)
@@ -67,13 +124,8 @@ def render_replay(path: str | Path, info: dict | None = None, out: str | Path | 
         scene = Scene.default(robot)
     vis = viz.recorder()
     viz.show_scene(vis, scene)
-    js = log.get(f"/{arm}/measured_js", {})
-    q = np.asarray(js["position"][-1], float) if "position" in js and len(js["position"]) else robot.q_home
-    viz.show_robot(vis, robot, q)
-    cp = log.get(f"/{arm}/measured_cp", {})
-    if all(f"pose.position.{k}" in cp for k in "xyz"):
-        p = np.column_stack([np.asarray(cp[f"pose.position.{k}"], float) for k in "xyz"])[::10]
-        if len(p) >= 2:
-            viz.show_path(vis, p, name="measured_tip")
+    viz.show_robot(vis, robot, info["q_last"] if info["q_last"] is not None else robot.q_home)
+    if len(info["tip"]) >= 2:
+        viz.show_path(vis, info["tip"], name="measured_tip")
     target = Path(out) if out is not None else Path(path).with_name("replay.html")
     return viz.save_html(vis, target)
