@@ -2,8 +2,9 @@
 
 `retract(arm, height)`:
 
-1. a stopped arm (FAULT) is re-armed (`enable()`; into recovery while the contact
-   force is still over the cap, see `hw_interfaces.safety`);
+1. a stopped arm (FAULT) holds for `settle` seconds (fresh readings of the held arm, not
+   the sample that stopped it), then is re-armed (`enable()`; into recovery while the
+   contact force is still over the cap, see `hw_interfaces.safety`);
 2. the retraction is planned from where the arm holds, off the servo tick, while the
    arm keeps holding (`arm.planner.retraction`: up the tool axis, IK with the joint
    limits and the collision dampers, timed like any trajectory);
@@ -24,13 +25,16 @@ from .errors import HardwareError, NoSafeRetraction, PlanningError, StateError
 __all__ = ["retract"]
 
 
-def retract(arm: Any, height: float, speed: Optional[float] = None) -> DryRunReport:
+def retract(arm: Any, height: float, speed: Optional[float] = None,
+            settle: float = 0.2) -> DryRunReport:
     """Retract the tip `height` (m) up the tool axis from where `arm` (an Adapter) holds,
-    at `speed` (m/s, default the planner's). Returns the retraction's DryRunReport (ok);
-    raises NoSafeRetraction (the arm held) as the module docstring says."""
+    at `speed` (m/s, default the planner's), re-armed after `settle` s when stopped.
+    Returns the retraction's DryRunReport (ok); raises NoSafeRetraction (the arm held)
+    as the module docstring says."""
     safety = arm.safety
     try:
         if safety.fault is not None:
+            arm.clock.sleep(settle)
             arm.enable()
         q_hold, _ = arm.setpoint_js()
         if arm.planner is None:

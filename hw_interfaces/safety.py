@@ -185,6 +185,12 @@ class SafetyLayer:
                        + robot.j_max * self.period).tolist()            # /s^2
         dm = None if scene is None else DistanceModel.from_scene(robot, scene)
         self._distances = dm if dm is not None and dm.n_pairs else None  # own Pinocchio data
+        # |d_k(q) - d_k(q_ref)| <= sum_j w_j |q_j - q_ref_j|, w the column maxima of
+        # speed_bounds (rigid robots; m per joint unit): between two full computations a
+        # command within the slack of the last one needs none
+        self._reach = (dm.speed_bounds.max(axis=0).tolist() if self._distances is not None
+                       and np.all(np.isfinite(dm.speed_bounds)) else None)
+        self._d_ref: Optional[tuple[list[float], float]] = None   # (q_ref, min d - limit)
         self._topics = {k: f"/{arm_name}/{k}" for k in
                         ("measured_js", "measured_cp", "measured_cf", "servo_jp", "safety")}
         self._frame_id = f"{arm_name}_base"
@@ -228,9 +234,13 @@ class SafetyLayer:
 
     # ---- stops -----------------------------------------------------------------
     def _trip(self, exc: SafetyStop, pending: bool) -> SafetyStop:
-        """Hold the arm, record and log the stop; FAULT until reset()."""
+        """Hold the arm, record and log the stop; FAULT until reset(). The same cause found
+        again while in FAULT (a NaN sample seen by the tick, then by a read) is the stop
+        already recorded: it is returned, not recorded twice."""
         with self._lock:
             first = self.fault is None
+            if not first and type(exc) is type(self.fault):
+                return self.fault
             if first:
                 self.fault = exc
                 if pending:
@@ -416,11 +426,19 @@ class SafetyLayer:
 
     def _check_collision(self, q: np.ndarray, t: float) -> None:
         """Raise (after tripping) if a robot link of `q` is closer than collision_margin
-        to a scene body."""
+        to a scene body. Computed in full only when the bound from the last full
+        computation (speed_bounds) does not already keep every pair above the limit."""
+        limit = self.config.collision_margin
         with self._lock:
+            ref, w = self._d_ref, self._reach
+            if ref is not None and w is not None:
+                moved = sum(wj * abs(x - x0) for wj, x, x0 in zip(w, q.tolist(), ref[0]))
+                if moved <= ref[1]:
+                    return
             d = self._distances.distances(q)
-        k = int(np.argmin(d))
-        if d[k] < self.config.collision_margin:
+            k = int(np.argmin(d))
+            self._d_ref = (q.tolist(), float(d[k]) - limit)
+        if d[k] < limit:
             link, body = self._distances.pair_names[k]
             raise self._trip(CollisionStop(
                 f"command puts {link!r} {d[k] * 1e3:.2f} mm from {body!r} (limit "

@@ -296,7 +296,6 @@ class RobotExecutor:
         if len(self.stops) > self.settings.max_stops:
             return "aborted", (f"{len(self.stops)} safety stops (last: {cause}); the search ends: check "
                                "the depth, speed and force cap settings")
-        self.arm.clock.sleep(0.2)
         status, reason = self._retract()
         return ("stopped", f"safety stop: {cause}; retracted and re-armed") if status == "ok" else (status, reason)
 
