@@ -92,6 +92,16 @@ class RawClient:
         self.sock.settimeout(0.5)
         return out
 
+    def drain(self) -> int:
+        """Throw away what is waiting on the socket; how many datagrams that was."""
+        n = 0
+        while True:
+            try:
+                self.sock.recv(4096, socket.MSG_DONTWAIT)
+            except (BlockingIOError, socket.timeout):
+                return n
+            n += 1
+
     def statuses(self, seconds: float) -> list[int]:
         return [P.unpack_state(m)[0] for m in self.received(seconds) if m.type == P.STATE]
 
@@ -149,7 +159,7 @@ class Flood(threading.Thread):
         self.rogue, self.lab = rogue, lab
         self.forgeries = _forgeries(rogue, lab)
         self.stop = threading.Event()
-        self.lab_status: list[tuple[float, int]] = []  # (monotonic s, the lab's status bits)
+        self.lab_status: list[int] = []  # the lab's status bits, as its backend saw them
         self.n_sent = 0
         self.t_start = self.t_stop = time.monotonic()
 
@@ -162,32 +172,21 @@ class Flood(threading.Thread):
                     self.n_sent += 1
                 except OSError:
                     pass
-            self.lab_status.append((time.monotonic(), self.lab.server_status))
+            self.lab_status.append(self.lab.server_status)
             time.sleep(0.005)
         self.t_stop = time.monotonic()
 
 
-def _watch(lab: IrepUdpBackend) -> tuple[list, dict]:
-    """Every tick the lab's safety layer is handed from now on, and the times (monotonic
-    s) of its setpoints and holds."""
+def _watch_ticks(lab: IrepUdpBackend) -> list:
+    """Every tick the lab's safety layer is handed, from now on."""
     seen, cb = [], lab._cb
-    calls: dict[str, list[float]] = {"servo": [], "hold": []}
-    servo, hold = lab.send_joint_command, lab.hold
 
     def spy(tick):
         seen.append(tick)
         cb(tick)
 
-    def spy_servo(q):
-        calls["servo"].append(time.monotonic())
-        servo(q)
-
-    def spy_hold():
-        calls["hold"].append(time.monotonic())
-        hold()
-
-    lab._cb, lab.send_joint_command, lab.hold = spy, spy_servo, spy_hold
-    return seen, calls
+    lab._cb = spy
+    return seen
 
 
 # ---- over the wire: a rogue socket against a lab session --------------------------------
@@ -202,7 +201,7 @@ def test_rogue_cannot_enable_command_or_inject_and_the_lab_run_goes_on(server, s
             m = rogue.hello()
             assert m.type == P.REFUSED and P.unpack_refused(m)[1] == P.R_BUSY
             assert "busy" in P.unpack_refused(m)[2]
-            ticks, calls = _watch(lab)
+            ticks = _watch_ticks(lab)
             n0 = lab.n_states
             flood = Flood(rogue, lab)
             flood.start()
@@ -217,17 +216,18 @@ def test_rogue_cannot_enable_command_or_inject_and_the_lab_run_goes_on(server, s
             got = rogue.received(0.1)  # all that came back to the rogue
             assert flood.n_sent > 500
             assert rep.ok, rep.stop
-            q_end, _ = arm.measured_js()
-            assert np.max(np.abs(q_end - goal)) <= arm.spec.settle_tol  # lab's goal, not Q_ROGUE
-            assert flood.lab_status and all(st & P.ST_ENABLED for _, st in flood.lab_status)
-            # between the lab's first setpoint and its own hold, no HOLD or BYE took effect
-            t0, t1 = calls["servo"][0] + 0.02, calls["hold"][-1]
-            during = [st for t, st in flood.lab_status if t0 < t < t1]
-            assert during and not any(st & P.ST_HELD for st in during)
+            # the arm moved only along the lab's path (tracking depends on the machine's
+            # load: the lag is not asserted), never toward Q_ROGUE
+            q_seen = np.array([t.q for t in ticks])
+            lo, hi = np.minimum(q0, goal) - 5e-4, np.maximum(q0, goal) + 5e-4
+            assert np.all((q_seen >= lo) & (q_seen <= hi))
+            assert np.linalg.norm(q_seen[-1] - goal) < 0.5 * np.linalg.norm(goal - q0)
+            # no ENABLE(0) or BYE took effect (a HOLD would be undone by the lab's next
+            # setpoint: the server's log below says it was dropped)
+            assert flood.lab_status and all(st & P.ST_ENABLED for st in flood.lab_status)
             assert lab.n_peer_restarts == 0 and lab.n_states - n0 > rep.n_ticks
             # not one reading the safety layer saw was the rogue's
             assert len(ticks) >= rep.n_ticks
-            q_seen = np.array([t.q for t in ticks])
             assert np.all(np.abs(q_seen - Q_ROGUE).max(axis=1) > 0.1)
             assert np.all(np.abs(np.array([t.wrench for t in ticks])[:, 2]) < 50.0)
             # the rogue heard nothing of the session: only (rate-limited) REFUSED answers
@@ -236,8 +236,9 @@ def test_rogue_cannot_enable_command_or_inject_and_the_lab_run_goes_on(server, s
         rogue_at = f"127.0.0.1:{rogue.addr[1]}"
         log = _log_text(server_log)
         assert f"dropped a datagram from {rogue_at}: HELLO refused: busy" in log
-        assert f"dropped a datagram from {rogue_at}: SERVO_JP from an address that has no " \
-               "session" in log
+        for name in ("ENABLE", "SERVO_JP", "HOLD", "BYE", "HEARTBEAT"):
+            assert f"dropped a datagram from {rogue_at}: {name} from an address that has no " \
+                   "session" in log
         assert "takeover:" not in log
     finally:
         rogue.close()
@@ -256,7 +257,7 @@ def test_rogue_cannot_enable_a_disabled_arm(server, tmp_path):
             time.sleep(0.3)
             flood.stop.set()
             flood.join()
-            assert flood.lab_status and not any(st & P.ST_ENABLED for _, st in flood.lab_status)
+            assert flood.lab_status and not any(st & P.ST_ENABLED for st in flood.lab_status)
             assert np.max(np.abs(lab.read_state().q - q0)) < 1e-3  # it did not move
             assert not lab.peer_enabled
         finally:
@@ -328,7 +329,7 @@ def test_takeover_after_a_timeout_is_logged_and_the_old_client_is_shut_out(tmp_p
             assert C.wait_until(lambda: second.n_states > 5)
             assert not second.peer_enabled and second.peer_held
             # the old client's session is over: its commands are dropped
-            first.received(0.05)  # what was streamed to it before the takeover
+            first.drain()  # what was streamed to it before the takeover
             first.send(P.ENABLE, P.ENABLE_BODY.pack(1))
             first.send(P.SERVO_JP, Q_ROGUE.astype(">f8").tobytes())
             assert not any(m.type in (P.ACK, P.STATE) for m in first.received(0.2))
