@@ -82,6 +82,7 @@ def replay_summary(path: str | Path, progress: Optional[bool] = None) -> dict:
                 kept = tips.setdefault(arm, [])
                 if not kept or math.dist(p, kept[-1]) >= TIP_SPACING:
                     kept.append(p)
+    bar.update((stream.size if stream.complete else stream.position) - pos)
     bar.close()
     if not counts:
         raise ConfigError(f"{path}: the log holds no messages (empty or cut before the first chunk)")
