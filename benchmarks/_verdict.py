@@ -101,12 +101,13 @@ def line(v: dict) -> str:
 
 def finish(out: dict, verdicts: list[dict]) -> None:
     """Print every verdict (a missed target as MISSED), then ``out`` with the verdicts and the
-    overall "pass" (every target met) as the last line, JSON."""
-    print("verdicts:")
+    overall "pass" (every target met; None for a benchmark without targets) as the last
+    line, JSON."""
+    print("verdicts:" if verdicts else "verdicts: none (no targets)")
     for v in verdicts:
         print(line(v))
     out["verdicts"] = verdicts
-    out["pass"] = bool(verdicts) and all(evaluate(v) for v in verdicts)
+    out["pass"] = all(evaluate(v) for v in verdicts) if verdicts else None
     print(json.dumps(_json_safe(out)))
 
 

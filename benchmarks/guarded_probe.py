@@ -15,13 +15,15 @@ Ends with one JSON line.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _verdict import check, finish  # noqa: E402
 
 ROBOTS = ("ur5", "dvrk_psm", "irep")
 MODES = {"discrete": 30, "continuous": 60}
@@ -97,11 +99,14 @@ def main() -> None:
            "ur5_time_guarded_s": round(float(np.mean([r["robot_time_s"] for r in g])), 2),
            "ur5_time_fixed_s": round(float(np.mean([r["robot_time_s"] for r in f])), 2),
            "target": "every run completes; max force / cap < 1; 0 violations; no loss of recall on the UR5",
-           "pass": bool(all(r["completed"] for r in guarded) and worst < 1.0
-                        and sum(r["violations"] for r in guarded) == 0
-                        and d_rec.mean() >= -2 * (se(d_rec) if len(d_rec) > 1 else 0.0)),
            "seconds": round(time.perf_counter() - t0, 1)}
-    print(json.dumps(out))
+    s_rec = se(d_rec) if len(d_rec) > 1 else 0.0
+    finish(out, [check("runs completed", int(sum(r["completed"] for r in guarded)), ">=", len(guarded)),
+                 check("max force / cap", worst, "<", 1.0),
+                 check("limit and collision violations", out["violations"], "<=", 0),
+                 check("UR5 recall guarded - fixed depth (paired mean + 2 se: no loss)",
+                       float(d_rec.mean() + 2 * s_rec), ">=", 0.0,
+                       note=f"paired difference {d_rec.mean():+.3f} ± {s_rec:.3f} (se)")])
     sys.exit(0)
 
 

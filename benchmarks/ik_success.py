@@ -145,10 +145,10 @@ def run(solve, targets) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="500 poses per robot (smoke run)")
-    ap.add_argument("--poses", type=int, default=10_000)
+    ap.add_argument("--poses", type=int, default=None, help="poses per robot (default 10,000; 500 with --quick)")
     ap.add_argument("--robots", default="ur5,dvrk_psm")
     args = ap.parse_args()
-    n = 500 if args.quick else args.poses
+    n = args.poses or (500 if args.quick else 10_000)
     out = {"benchmark": "ik_success", "poses": n, "tolerance_m": TOL_POS, "tolerance_rad": TOL_ANG,
            "timeout_s": TIMEOUT, "trac_ik_ur5": TRAC_IK_UR5, "load_average": load_average()}
     verdicts = []

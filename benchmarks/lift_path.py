@@ -21,7 +21,6 @@ import os
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import argparse  # noqa: E402
-import json  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -29,6 +28,8 @@ from pathlib import Path  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
+
+from _verdict import check, finish  # noqa: E402
 
 from palpation.dubins import UnicycleModel  # noqa: E402
 from palpation.trajectory import TrajectoryPlanner  # noqa: E402
@@ -151,10 +152,8 @@ def main() -> None:
     plans = curvy_plans(tuple(plan_ext), n_plans)
     for name in CASES:
         curvy_case(name, plans, plan_ext, out)
-    worst = max(out[name] for name in CASES)
-    print(f"verdict: lift_path of the {duration:.0f} s path <= 3 s per robot: "
-          f"{'met' if worst <= 3.0 else 'missed'} (worst {worst:.3f} s)")
-    print(json.dumps(out))
+    finish(out, [check(f"{name}: lift_path of the {duration:.0f} s lawnmower (s)", out[name], "<=", 3.0, "s")
+                 for name in CASES])
 
 
 if __name__ == "__main__":

@@ -15,7 +15,6 @@ import os
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import argparse
-import json
 import sys
 import time
 from multiprocessing import Pool
@@ -26,6 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np
 
 import palpation as pp
+from _verdict import check, claim, finish, paired
 
 PUBLISHED = {"aas": (0.423, 0.782, 0.933, 0.993), "lse": (0.312, 0.585, 0.789, 0.959),
              "unc": (0.188, 0.497, 0.709, 0.918), "ei": (0.213, 0.335, 0.465, 0.774),
@@ -85,9 +85,19 @@ def main() -> None:
     aas = [out[f"aas@{a}"] for a in AT]
     out["aas_at_or_above_published"] = all(o >= p for o, p in zip(aas, PUBLISHED["aas"]))
     out["order_at_30"] = " > ".join(sorted(("aas", "lse", "unc", "ei"), key=lambda k: -out[f"{k}@30"]))
+    verdicts = [check(f"AAS recall @{a} >= published {p}", out[f"aas@{a}"], ">=", p,
+                      note=f"se {out[f'aas@{a}_se']}; published: paper Fig. 4, 100 runs, noise-free probes")
+                for a, p in zip(AT, PUBLISHED["aas"])]
+    for better, worse in (("aas", "lse"), ("lse", "unc"), ("unc", "ei")):
+        d = ours[better][:, 29] - ours[worse][:, 29]
+        out[f"{better}_minus_{worse}@30"] = paired(ours[better][:, 29], ours[worse][:, 29])
+        verdicts.append(claim(f"{better} > {worse} @30 (paired, same ground truths)", d, ">", 0.0))
+    verdicts.append(claim("AAS > the original code's look-ahead @30 (paired)", ours["aas"][:, 29] - orig[:, 29], ">", 0.0))
+    verdicts += [check("AAS recall @20 (stretch)", out["aas@20"], ">=", 0.80, note=f"se {out['aas@20_se']}"),
+                 check("AAS recall @30 (stretch)", out["aas@30"], ">=", 0.95, note=f"se {out['aas@30_se']}")]
     out["target"] = "aas >= published in every column; aas > lse > unc > ei @30; aas@20 >= 0.80, aas@30 >= 0.95"
     out["seconds"] = round(time.perf_counter() - t0, 1)
-    print(json.dumps(out))
+    finish(out, verdicts)
 
 
 if __name__ == "__main__":

@@ -1,11 +1,19 @@
-"""Run every benchmark in benchmarks/ and collect one table of our figures against the anchors.
+"""Run every benchmark in benchmarks/, judge every target, and write the verdicts into
+docs/benchmarks.md.
 
 Each benchmark script runs as its own subprocess (one BLAS thread) and ends by printing
-one JSON line; this script reads that line, prints a table (benchmark, ours, anchor,
-ratio, target, status) and writes docs/benchmarks.md with the table, every benchmark's
-full JSON line, and the machine it ran on (a "## Notes" section already in the report is
-kept as it is). A benchmark that is missing, fails, times
-out or prints no JSON line is reported as such; the others still run.
+one JSON line; this script reads that line and
+- prints a table of the headline figures (benchmark, ours, anchor, ratio, target, pass);
+- judges every target itself: a benchmark's "verdicts" (``_verdict.check`` dicts: value,
+  op, bound) are re-evaluated here, so a flag that disagrees with its own figures is
+  reported as inconsistent; a benchmark without verdicts but with a "pass" flag is shown
+  as self-reported; a missed target is printed as MISSED;
+- writes the generated part of docs/benchmarks.md between the markers
+  ``<!-- run_all: begin -->`` and ``<!-- run_all: end -->`` (the machine, the table, the
+  verdicts and every benchmark's JSON line); everything outside the markers is kept as
+  written by hand (a report without markers: its "## Notes" section onwards is kept).
+A benchmark that is missing, fails, times out or prints no JSON line is reported as such;
+the others still run.
 
     python benchmarks/run_all.py [--quick] [--only step_time,ik_step] [--timeout 3600]
                                  [--out docs/benchmarks.md | --no-write] [--dir benchmarks]
@@ -22,10 +30,13 @@ import sys
 import time
 from pathlib import Path
 
+from _verdict import evaluate
+
 ROOT = Path(__file__).resolve().parents[1]
+BEGIN, END = "<!-- run_all: begin -->", "<!-- run_all: end -->"
 #: the suite in reading order; any other benchmarks/*.py found is appended
 EXPECTED = ("step_time", "recall_discrete", "plan_time", "belief_growth", "recall_continuous", "ik_step",
-            "lift_path", "servo_loop")
+            "ik_success", "lift_path", "servo_loop", "growth")
 #: benchmarks without an "ours"/"anchor" pair: name -> (headline figure from the JSON, its
 #: label, the published anchor or None, the anchor's source)
 HEADLINE = {
@@ -64,6 +75,29 @@ def run_one(script: Path, quick: bool, timeout: float) -> dict:
     return {"name": name, "status": "ok", "seconds": dt, "json": last}
 
 
+def judge(result: dict) -> tuple[list[dict], object, str]:
+    """(the benchmark's verdicts, each with "pass" recomputed here; overall pass: True, False
+    or None for no verdict; how it was judged: "judged", "inconsistent", "self-reported",
+    "no target" or "not run")."""
+    j = result.get("json")
+    if result["status"] != "ok" or not j:
+        return [], None, "not run"
+    vs = j.get("verdicts")
+    if isinstance(vs, list) and vs:
+        judged = []
+        consistent = True
+        for v in vs:
+            ok = evaluate(v)
+            consistent &= v.get("pass") is ok
+            judged.append(dict(v, pass_=ok))
+        overall = all(v["pass_"] for v in judged)
+        consistent &= j.get("pass") is overall
+        return judged, overall, "judged" if consistent else "inconsistent"
+    if isinstance(j.get("pass"), bool):
+        return [], j["pass"], "self-reported"
+    return [], None, "no target"
+
+
 def _num(x) -> str:
     if x is None:
         return "-"
@@ -74,12 +108,17 @@ def _num(x) -> str:
     return str(x)
 
 
+def _verdict_word(ok) -> str:
+    return {True: "met", False: "MISSED", None: "-"}[ok]
+
+
 def row(result: dict) -> dict:
-    """Table row of one result: ours, anchor, ratio, unit, target, status."""
+    """Table row of one result: ours, anchor, ratio, unit, target, pass, status."""
     j = result.get("json") or {}
     name = j.get("benchmark", result["name"])
+    _, overall, how = judge(result)
     r = {"benchmark": name, "script": result["name"], "status": result["status"],
-         "seconds": result.get("seconds"), "pass": j.get("pass")}
+         "seconds": result.get("seconds"), "pass": overall, "judged": how}
     if "ours" in j:
         r.update(ours=j.get("ours"), anchor=j.get("anchor"), ratio=j.get("ratio"), unit=j.get("unit", ""),
                  target=j.get("target", ""))
@@ -102,10 +141,31 @@ def table(rows: list[dict]) -> str:
     out = ["| benchmark | ours | anchor | ratio | unit / figure | target | pass | status | wall (s) |",
            "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
+        verdict = _verdict_word(r.get("pass")) + ("" if r.get("judged") in ("judged", "not run", "no target")
+                                                  else f" ({r['judged']})")
         out.append(f"| {r['benchmark']} | {_num(r.get('ours'))} | {_num(r.get('anchor'))} | "
-                   f"{_num(r.get('ratio'))} | {r.get('unit', '')} | {r.get('target', '')} | {_num(r.get('pass'))} | "
-                   f"{r['status']} | "
-                   f"{_num(r.get('seconds'))} |")
+                   f"{_num(r.get('ratio'))} | {r.get('unit', '')} | {r.get('target', '')} | {verdict} | "
+                   f"{r['status']} | {_num(r.get('seconds'))} |")
+    return "\n".join(out)
+
+
+def verdict_table(results: list[dict]) -> str:
+    """Markdown table of every judged target: benchmark, target, figure, bound, verdict."""
+    out = ["| benchmark | target | figure | bound | verdict |", "|---|---|---|---|---|"]
+    for res in results:
+        vs, overall, how = judge(res)
+        name = (res.get("json") or {}).get("benchmark", res["name"])
+        if not vs:
+            if how == "self-reported":
+                out.append(f"| {name} | {(res['json'] or {}).get('target', '')} | (self-reported) | | "
+                           f"{_verdict_word(overall)} |")
+            continue
+        for v in vs:
+            note = f" ({v['note']})" if v.get("note") else ""
+            out.append(f"| {name} | {v.get('target', '')}{note} | {_num(v.get('value'))} {v.get('unit', '')} | "
+                       f"{v.get('op', '')} {_num(v.get('bound'))} | {_verdict_word(v['pass_'])} |")
+        if how == "inconsistent":
+            out.append(f"| {name} | the benchmark's own pass flags disagree with its figures | | | INCONSISTENT |")
     return "\n".join(out)
 
 
@@ -134,37 +194,41 @@ def machine() -> dict:
             "commit": commit, "load_average_1min": round(os.getloadavg()[0], 2)}
 
 
-def write_doc(path: Path, rows: list[dict], results: list[dict], info: dict, quick: bool,
-              extra: str = "") -> None:
-    """docs/benchmarks.md: the machine, the table, and every benchmark's JSON line."""
-    lines = ["# Benchmarks", "",
-             "Written by `benchmarks/run_all.py`" + (" --quick (smoke settings: few repetitions / runs, "
-                                                    "figures are indicative only)" if quick else
-                                                    " (full settings)") + ". Each benchmark ran as its own "
-             "subprocess with one BLAS thread; ours and the anchor come from the same run "
-             "(ratio = anchor / ours for times; for recall, ours / published). \"pass\" is the "
-             "benchmark's own verdict on its target where it prints one.", "",
+def generated(rows: list[dict], results: list[dict], info: dict, quick: bool) -> str:
+    """The generated part of the report (between the markers)."""
+    lines = [BEGIN, "", "Written by `benchmarks/run_all.py`" + (" --quick (smoke settings: few repetitions / "
+                                                               "runs, figures are indicative only)" if quick else
+                                                               " (full settings)") + ". Each benchmark ran as its "
+             "own subprocess with one BLAS thread; ours and the anchor come from the same run (ratio = anchor / "
+             "ours for times; for recall, ours / published). Every target is judged here from the figures the "
+             "benchmark printed (value, comparison, bound); a missed target reads MISSED.", "",
              "## Machine", ""]
     lines += [f"- {k}: {v}" for k, v in info.items()]
-    lines += ["", "## Results", "", table(rows), "", "## Raw JSON lines", ""]
+    lines += ["", "## Results", "", table(rows), "", "## Verdicts", "", verdict_table(results), "",
+              "## Raw JSON lines", ""]
     for r in results:
         lines.append(f"- `{r['name']}`: " + (f"`{json.dumps(r['json'])}`" if r.get("json") else r["status"]))
-    if extra:
-        lines += ["", extra.rstrip()]
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text("\n".join(lines) + "\n")
-    os.replace(tmp, path)
+    lines += ["", END]
+    return "\n".join(lines)
 
 
-def kept_notes(path: Path) -> str:
-    """The hand-written part of an existing report: from its "## Notes" heading to the end."""
+def write_doc(path: Path, body: str) -> None:
+    """Replace the generated part of the report at `path` by `body`, keeping the rest."""
     try:
         text = path.read_text()
     except OSError:
-        return ""
-    i = text.find("\n## Notes")
-    return text[i + 1:] if i >= 0 else ""
+        text = ""
+    i, j = text.find(BEGIN), text.find(END)
+    if i >= 0 and j > i:
+        new = text[:i] + body + text[j + len(END):]
+    else:                                                # no markers yet: keep "## Notes" onwards
+        k = text.find("\n## Notes")
+        kept = text[k + 1:] if k >= 0 else ""
+        new = "# Benchmarks\n\n" + body + ("\n\n" + kept if kept else "\n")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(new if new.endswith("\n") else new + "\n")
+    os.replace(tmp, path)
 
 
 def main(argv=None) -> int:
@@ -193,13 +257,22 @@ def main(argv=None) -> int:
     rows = [row(r) for r in results]
     info = machine()
     print(table(rows))
+    print()
+    print(verdict_table(results))
+    missed = [f"{(r.get('json') or {}).get('benchmark', r['name'])}: {v['target']}"
+              for r in results for v in judge(r)[0] if not v["pass_"]]
+    missed += [r["name"] for r in results if judge(r)[2] == "self-reported" and judge(r)[1] is False]
+    for m in missed:
+        print(f"MISSED {m}")
     print(f"\n{info['nproc']} x {info['cpu']}; python {info['python']}, numpy {info['numpy']}; {info['date']}")
     if not args.no_write:
-        write_doc(Path(args.out), rows, results, info, args.quick, kept_notes(Path(args.out)))
+        write_doc(Path(args.out), generated(rows, results, info, args.quick))
         print(f"wrote {args.out}")
     print(json.dumps({"benchmark": "run_all", "quick": args.quick,
                       "ok": sum(r["status"] == "ok" for r in results), "total": len(results),
-                      "not_ok": [r["name"] for r in results if r["status"] != "ok"]}))
+                      "not_ok": [r["name"] for r in results if r["status"] != "ok"],
+                      "targets": sum(len(judge(r)[0]) for r in results), "missed": missed,
+                      "inconsistent": [r["name"] for r in results if judge(r)[2] == "inconsistent"]}))
     return 0
 
 

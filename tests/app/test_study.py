@@ -260,35 +260,51 @@ def test_a_running_study_locks_its_directory(serial, tmp_path):
     assert (out / "results.csv").read_bytes() == (serial[0] / "results.csv").read_bytes()
 
 
-def test_run_all_collects_figures_and_tolerates_broken_benchmarks(tmp_path):
+def test_run_all_collects_figures_judges_targets_and_tolerates_broken_benchmarks(tmp_path):
     import subprocess
     import sys
     root = Path(__file__).resolve().parents[2]
     b = tmp_path / "benchmarks"
     b.mkdir()
+    # one verdict met, one whose own "pass" flag contradicts its figures (run_all judges it)
+    verdicts = [{"target": "step time", "value": 0.01, "op": "<=", "bound": 0.012, "unit": "s", "pass": True},
+                {"target": "ratio", "value": 4.0, "op": ">=", "bound": 5.0, "unit": "x", "pass": True}]
     (b / "step_time.py").write_text(
         "import json, sys\nassert sys.argv[1:] == ['--quick']\nprint('aas 0.01 s')\n"
-        "print(json.dumps({'benchmark': 'aas_step', 'ours': 0.01, 'anchor': 0.2, 'unit': 's', "
-        "'ratio': 20.0, 'target': '>= 10'}))\n")
+        f"print(json.dumps({{'benchmark': 'aas_step', 'ours': 0.01, 'anchor': 0.2, 'unit': 's', "
+        f"'ratio': 20.0, 'target': '>= 10', 'verdicts': {verdicts!r}, 'pass': True}}))\n")
     (b / "recall_discrete.py").write_text("import json\nprint(json.dumps({'benchmark': 'recall_discrete', "
-                                          "'runs': 5, 'aas@10': 0.4, 'aas@30': 0.9}))\n")
+                                          "'runs': 5, 'aas@10': 0.4, 'aas@30': 0.9, 'pass': False}))\n")
     (b / "plan_time.py").write_text("import sys\nprint('boom', file=sys.stderr)\nsys.exit(3)\n")
     (b / "ik_step.py").write_text("print('no json here')\n")
     out = tmp_path / "bench.md"
     out.write_text("# old\n\n## Notes\n\nhand-written study timing\n")
-    p = subprocess.run([sys.executable, str(root / "benchmarks" / "run_all.py"), "--quick", "--dir", str(b),
-                        "--out", str(out)], capture_output=True, text=True, timeout=120)
+    cmd = [sys.executable, str(root / "benchmarks" / "run_all.py"), "--quick", "--dir", str(b), "--out", str(out)]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
     summary = json.loads(p.stdout.strip().splitlines()[-1])
-    assert summary["ok"] == 2 and summary["total"] == 8
-    assert set(summary["not_ok"]) == {"plan_time", "ik_step", "belief_growth", "recall_continuous", "lift_path",
-                                      "servo_loop"}
+    assert summary["ok"] == 2 and summary["total"] == 10 and summary["targets"] == 2
+    assert set(summary["not_ok"]) == {"plan_time", "ik_step", "belief_growth", "recall_continuous", "ik_success",
+                                      "lift_path", "servo_loop", "growth"}
+    assert summary["missed"] == ["aas_step: ratio", "recall_discrete"] and summary["inconsistent"] == ["step_time"]
+    assert "MISSED aas_step: ratio" in p.stdout
     doc = out.read_text()
-    assert "| aas_step | 0.01 | 0.2 | 20 | s | >= 10 | - | ok |" in doc
+    assert "| aas_step | 0.01 | 0.2 | 20 | s | >= 10 | MISSED (inconsistent) | ok |" in doc
+    assert "| aas_step | step time | 0.01 s | <= 0.012 | met |" in doc
+    assert "| aas_step | ratio | 4 x | >= 5 | MISSED |" in doc and "| INCONSISTENT |" in doc
     assert f"| recall_discrete | 0.9 | 0.933 | {0.9 / 0.933:.4g} | aas@30 vs paper" in doc
+    assert "MISSED (self-reported)" in doc
     assert "failed (exit 3): boom" in doc and "no JSON line printed" in doc and "| missing |" in doc
     assert "model name" not in doc and "- nproc: " in doc and "- numpy: " in doc
     assert doc.rstrip().endswith("hand-written study timing") and "# old" not in doc
+    # a second run replaces only what lies between the markers: hand-written text around them stays
+    out.write_text(doc.replace("<!-- run_all: begin -->", "Read me first.\n\n<!-- run_all: begin -->")
+                   .replace("no JSON line printed", "stale"))
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    doc2 = out.read_text()
+    assert "Read me first." in doc2 and "stale" not in doc2 and "no JSON line printed" in doc2
+    assert doc2.count("<!-- run_all: begin -->") == 1 and doc2.rstrip().endswith("hand-written study timing")
 
 
 @pytest.mark.parametrize("address", ["notanaddress", "tcp://host-without-port"])
