@@ -11,7 +11,7 @@ Hierarchy::
       MotionTimeout        move_jp(...).wait(timeout) ran out of time    (TimeoutError)
       MotionCancelled      a move was pre-empted by another command
       PlanningError        the motion planner found no safe motion, or did not answer in time
-      LogFormatError       a file that is not an MCAP log                (ValueError)
+      LogFormatError       not an MCAP log, or a record it cannot hold   (ValueError)
       SafetyStop           the safety layer stopped the arm; `cause` names why
         JointLimitStop, VelocityLimitStop, AccelerationLimitStop, ConfigLimitStop,
         NonFiniteCommandStop, WorkspaceStop, CollisionStop, ForceCapStop, RecoveryStop,
@@ -62,7 +62,8 @@ class PlanningError(HardwareError):
 
 
 class LogFormatError(HardwareError, ValueError):
-    """A file handed to `read_log` is not an MCAP file."""
+    """A file handed to `read_log` is not an MCAP file, or a record handed to `McapLog`
+    cannot be logged (unknown kind, missing field, grid of the wrong shape)."""
 
 
 class SafetyStop(HardwareError, RuntimeError):
