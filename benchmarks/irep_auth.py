@@ -14,7 +14,6 @@ import os
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import argparse  # noqa: E402
-import json  # noqa: E402
 import secrets  # noqa: E402
 import sys  # noqa: E402
 import timeit  # noqa: E402
@@ -23,6 +22,7 @@ from pathlib import Path  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
+from _verdict import check, finish  # noqa: E402
 
 from hw_interfaces.transports import irep_proto as P  # noqa: E402
 
@@ -78,19 +78,19 @@ def main() -> None:
     server0 = plain["pack_state"] + plain["check_servo"]
     client0 = plain["pack_servo"] + plain["check_state"]
     added = max(server - server0, client - client0)
-    ok = added <= 0.01 * PERIOD
     print(f"  per period and side: server {server * 1e6:.2f} us (unkeyed {server0 * 1e6:.2f}), "
-          f"client {client * 1e6:.2f} us (unkeyed {client0 * 1e6:.2f})")
-    print(f"  the key adds {added * 1e6:.2f} us per side per {PERIOD * 1e3:g} ms period "
-          f"({100 * added / PERIOD:.2f} %): target <= 1 % -> {'met' if ok else 'MISSED'}")
+          f"client {client * 1e6:.2f} us (unkeyed {client0 * 1e6:.2f}); the key adds "
+          f"{added * 1e6:.2f} us per side per {PERIOD * 1e3:g} ms period "
+          f"({100 * added / PERIOD:.2f} %)")
     per_datagram = {k: keyed[k] for k in ("pack_state", "check_state", "pack_servo", "check_servo")}
-    print(json.dumps({"benchmark": "irep_auth", "ours": max(server, client),
-                      "anchor": max(server0, client0), "unit": "s",
-                      "ratio": max(server0, client0) / max(server, client),
-                      "added_per_period": added, "added_fraction": added / PERIOD,
-                      "keyed_per_datagram": per_datagram,
-                      "bytes": {"state": keyed["bytes_state"], "servo_jp": keyed["bytes_servo"]},
-                      "target": "key adds <= 1 % of the 1 ms period", "verdict": "met" if ok else "missed"}))
+    finish({"benchmark": "irep_auth", "ours": max(server, client),
+            "anchor": max(server0, client0), "unit": "s",
+            "ratio": max(server0, client0) / max(server, client),
+            "added_per_period": added, "added_fraction": added / PERIOD,
+            "keyed_per_datagram": per_datagram,
+            "bytes": {"state": keyed["bytes_state"], "servo_jp": keyed["bytes_servo"]}},
+           [check("key's cost per side per IREP period (fraction of 1 ms)", added / PERIOD, "<=",
+                  0.01)])
 
 
 if __name__ == "__main__":
