@@ -2,11 +2,11 @@
 
 Per datagram, the packing (`irep_proto.pack_state` / `pack`) and the checking
 (`unpack` + `verify`) of the two datagrams of every control period, STATE (server ->
-client, 6 joints, 222 bytes with the tag) and SERVO_JP (client -> server), on a keyed
-link; anchor, same run: the same datagrams on an unkeyed link (no tag, no check). Best of
-25 short timeit repeats. Each side of the link seals one and checks one datagram per period, so
-the key adds (keyed - unkeyed) per side per period; target: at most 1 % of the IREP's
-1 ms period (10 us).
+client, 6 joints, 198 bytes with the tag) and SERVO_JP (client -> server, 94 bytes), on
+a keyed link; anchor, same run: the same datagrams on an unkeyed link (no tag, no check).
+Best of 60 short timeit repeats. Each side of the link seals one and checks one datagram
+per period, so the key adds (keyed - unkeyed) per side per period; target: at most 1 % of
+the IREP's 1 ms period (10 us).
 
     .venv/bin/python benchmarks/irep_auth.py [--quick]
 """
