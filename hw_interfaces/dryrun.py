@@ -6,7 +6,11 @@ The loop is paced on the adapter's clock: a `WallClock` (connect(..., realtime=T
 sleeps until 0.3 ms before each deadline and then spins; the garbage collector is
 paused during the loop (`clock.servo_section`). Each tick: wait for the deadline, read
 the tick time, read the joints and the calibrated wrench, ask the guard (if any) for the
-command, send it (`servo_jp`).
+command, send it (`servo_jp`). A tick later than one period past its deadline (the
+process was stalled) delays the rest of the trajectory by that much (`n_slips` counts
+them): the stream pauses, it never catches up with a burst of setpoints, which the arm
+would take as one jump (a guard reading the force of before the burst would press on
+past its bound).
 
 A guard (`hw_interfaces.guards`: `ForceGuard`, `DepthAdmittance`, any `TickGuard`) turns
 the planned sample q[k] and the wrench just read into the command, or None: the stream
@@ -42,6 +46,7 @@ class DryRunReport:
     `tip` (measured tip centre). `stop`: the SafetyStop that ended the run early, or None.
     `guard_tripped`: a guard ended the stream (at tick `k_trip`, no command sent there;
     the arm holds its last setpoint). A guard trip is not a failure: `ok` stays True.
+    `n_slips`: ticks more than a period late, each delaying the rest of the stream.
     """
 
     platform: str
@@ -59,6 +64,7 @@ class DryRunReport:
     stop: Optional[SafetyStop] = None
     guard_tripped: bool = False
     k_trip: Optional[int] = None
+    n_slips: int = 0
     t: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
     q_cmd: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)), repr=False)
     q_plan: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)), repr=False)
@@ -77,7 +83,7 @@ class DryRunReport:
         keys = ("platform", "nominal_rate", "n_ticks", "duration", "achieved_rate",
                 "period_error_p50", "period_error_p99", "period_error_max",
                 "max_tracking_error", "max_tip_error", "max_force", "completed",
-                "guard_tripped", "k_trip")
+                "guard_tripped", "k_trip", "n_slips")
         d = {k: getattr(self, k) for k in keys}
         d["stop"] = None if self.stop is None else self.stop.cause
         return d
@@ -151,6 +157,7 @@ def dry_run(adapter: Adapter, trajectory: Any, *, approach: bool = True,
     stop: Optional[SafetyStop] = None
     clock = adapter.clock
     k_done = 0
+    n_slips = 0
     k_trip: Optional[int] = None
     # Real-time hygiene for the whole streamed part (approach included), after a full
     # collection now, while nothing streams yet.
@@ -165,8 +172,12 @@ def dry_run(adapter: Adapter, trajectory: Any, *, approach: bool = True,
                 guard.reset()
             t0 = clock.now() + T
             for k in range(m):
-                clock.sleep_until(t0 + k * T)
+                deadline = t0 + k * T
+                clock.sleep_until(deadline)
                 ticks[k] = clock.now()
+                if ticks[k] - deadline > T:    # late (a stalled process): delay the rest of the
+                    t0 += ticks[k] - deadline  # trajectory, never stream a catch-up burst
+                    n_slips += 1
                 q_meas[k], _ = adapter.measured_js()
                 wrench[k], _ = adapter.measured_cf()
                 if guard is None:
@@ -210,5 +221,5 @@ def dry_run(adapter: Adapter, trajectory: Any, *, approach: bool = True,
         max_tip_error=float(np.max(np.linalg.norm(tip_meas - tip_cmd, axis=1))) if k_done else 0.0,
         max_force=float(np.max(np.linalg.norm(wrench[:, :3], axis=1))) if k_done else 0.0,
         completed=stop is None and k_done == m, stop=stop,
-        guard_tripped=k_trip is not None, k_trip=k_trip,
+        guard_tripped=k_trip is not None, k_trip=k_trip, n_slips=n_slips,
         t=ticks, q_cmd=q_cmd, q_plan=q_plan, q=q_meas, wrench=wrench, tip=tip_meas)
