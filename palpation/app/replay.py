@@ -40,11 +40,12 @@ def replay_summary(path: str | Path, progress: Optional[bool] = None) -> dict:
     ConfigError (no messages)."""
     stream = LogStream(path)
     counts: Counter = Counter()
-    t0, t1 = np.inf, -np.inf
+    lo, hi = None, None                     # first and last log time (ns)
     max_f = 0.0
     events: list[str] = []
     last_js: dict[str, tuple] = {}          # arm -> (topic, data) of the last joint state
     tips: dict[str, list] = {}              # arm -> kept tip positions
+    roles: dict[str, tuple[str, str]] = {}  # topic -> (arm, last path element)
     bar = tqdm(total=stream.size, unit="B", unit_scale=True, desc="reading log", leave=False,
                file=sys.stderr, mininterval=0.5, disable=None if progress is None else not progress)
     pos = 0
@@ -56,27 +57,28 @@ def replay_summary(path: str | Path, progress: Optional[bool] = None) -> dict:
             pos = stream.position
         if top.columns is None:
             continue
-        cols = None
-        if top.encoding == "json":             # an old JSON log: `t` is in the message
-            cols = top.columns(msg.data)
-            t = float(cols["t"]) if "t" in cols else stream.t(msg.log_time)
-        else:
-            t = stream.t(msg.log_time)
-        t0, t1 = min(t0, t), max(t1, t)
-        arm = name.split("/")[1] if name.count("/") >= 2 else ""
-        leaf = name.rsplit("/", 1)[-1]
+        lt = msg.log_time
+        if lo is None or lt < lo:
+            lo = lt
+        if hi is None or lt > hi:
+            hi = lt
+        role = roles.get(name)
+        if role is None:
+            parts = name.split("/")
+            role = roles[name] = (parts[1] if len(parts) > 2 else "", parts[-1])
+        arm, leaf = role
         if leaf == "measured_cf":
-            c = cols or top.columns(msg.data)
+            c = top.columns(msg.data)
             if "force.x" in c:
                 max_f = max(max_f, math.hypot(c["force.x"], c["force.y"], c["force.z"]))
         elif leaf == "safety":
-            c = cols or top.columns(msg.data)
+            c = top.columns(msg.data)
             if "cause" in c:
                 events.append(str(c["cause"]))
         elif leaf == "measured_js":
             last_js[arm] = (top, msg.data)
         elif leaf == "measured_cp" and (n - 1) % TIP_EVERY == 0:
-            c = cols or top.columns(msg.data)
+            c = top.columns(msg.data)
             if "pose.position.x" in c:
                 p = (c["pose.position.x"], c["pose.position.y"], c["pose.position.z"])
                 kept = tips.setdefault(arm, [])
@@ -93,8 +95,7 @@ def replay_summary(path: str | Path, progress: Optional[bool] = None) -> dict:
         q_last = np.asarray(top.columns(data)["position"], float)
     tip = np.array(tips.get(arm, []), dtype=float).reshape(-1, 3)
     samples = dict(sorted(counts.items()))
-    if not np.isfinite(t0):
-        t0 = t1 = 0.0
+    t0, t1 = (stream.t(lo), stream.t(hi)) if lo is not None else (0.0, 0.0)
     lines = [f"log {path}: {'complete' if stream.complete else 'TRUNCATED (read up to the last complete record)'}, "
              f"{sum(counts.values())} messages, arm {arm or '?'}",
              f"duration {t1 - t0:.3f} s (t = {t0:.3f} .. {t1:.3f} s)",
