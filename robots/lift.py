@@ -217,9 +217,11 @@ def _lift_tips(robot: Robot, scene, tips: np.ndarray, axes: np.ndarray, chart: n
         target = (tips[i], axes[i])
         ik_i = seed_ik if i == 0 else track_ik
         try:
+            q_seed = q
             q = solve_ik(robot, None, target, q, tol_pos=tol_pos, tol_ang=tol_ang,
                          ik=ik_i, max_iters=300 if i == 0 else 60, check_collision=False)
-            q = _polish(ik_i, q, tol_pos, tol_ang)
+            if not (i == 0 and q0 is not None and np.array_equal(q, q_seed)):
+                q = _polish(ik_i, q, tol_pos, tol_ang)   # a move from where the arm is starts there
         except UnreachableError as exc:
             d = dm.distances(q)
             k = int(np.argmin(d)) if d.size else -1
