@@ -102,7 +102,7 @@ def _dryrun(args: argparse.Namespace) -> int:
               f"{s['period_error_p99_s'] * 1e3:.3f} ms, max {s['period_error_max_s'] * 1e3:.3f} ms")
     bad = {k: s[k] for k in ("n_safety_events", "joint_limit_violations", "collision_violations") if s[k]}
     if s["measurements"] < (st.budget or 1):
-        bad["measurements short of the budget"] = st.budget - s["measurements"]
+        bad["measurements missing"] = (st.budget or 1) - s["measurements"]
     if bad:
         print(f"dry run FAILED over {st.backend}: " + ", ".join(f"{k} {v}" for k, v in bad.items())
               + (f"; {s['ended_early']}" if s.get("ended_early") else ""))

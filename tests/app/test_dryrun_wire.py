@@ -76,6 +76,9 @@ def check_wire_run(run_dir: Path, robot: str, backend: str, budget: int = 3) -> 
     assert info["max_force_N"] == pytest.approx(s["max_force_N"], rel=0.05)
     st = (run_dir / "settings.toml").read_text()
     assert f'name = "{backend}"' in st and "stale_periods = 2000" in st
+    print(json.dumps({k: s[k] for k in ("robot", "backend", "recall", "precision", "measurements", "max_force_N",
+                                        "robot_time_s", "servo_ticks", "servo_rate_Hz", "period_error_p99_s",
+                                        "period_error_max_s")}))
     return s
 
 
