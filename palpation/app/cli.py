@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import sys
 import webbrowser
-from pathlib import Path
 
 from hw_interfaces.errors import HardwareError
 from hw_interfaces.registry import BACKENDS, backend_info, backends_for
@@ -65,7 +64,9 @@ def _demo(args: argparse.Namespace) -> int:
     over = {k: v for k, v in (("budget", args.budget), ("time_budget", args.time_budget)) if v is not None}
     if over:                                   # a budget given replaces the demo's
         over.setdefault("budget", None), over.setdefault("time_budget", None)
-    st = Settings(**{**DEMO, "seed": args.seed, "out": args.out, **over})
+    caps = {k: v for k, v in (("max_budget", args.max_budget), ("max_time_budget", args.max_time_budget))
+            if v is not None}
+    st = Settings(**{**DEMO, "seed": args.seed, "out": args.out, **over, **caps})
     _session(st, "demo")
     return 0
 
@@ -173,10 +174,11 @@ def build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("demo", help="the full loop on the simulated UR5 (AAS, continuous, bundled phantom)",
                        description="The full loop on the simulated UR5: AAS, continuous palpation, the bundled "
                                    "phantom; writes runs/<id>/ and prints where.")
-    d.add_argument("--budget", type=int, default=None,
-                   help="measurements, 1 to 2000 (default: none, a time budget)")
+    d.add_argument("--budget", type=int, default=None, help="measurements (default: none, a time budget)")
     d.add_argument("--time-budget", type=float, default=None,
                    help=f"seconds of robot time (default {DEMO['time_budget']:g})")
+    d.add_argument("--max-budget", type=int, help="raise the cap on --budget (default 2000 measurements)")
+    d.add_argument("--max-time-budget", type=float, help="raise the cap on --time-budget (default 600 s)")
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("--out", default="runs", help="parent directory of the run directory (default runs)")
     d.set_defaults(func=_demo)

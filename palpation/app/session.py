@@ -47,7 +47,8 @@ are excluded from the discrete candidates. No reachable cell at all is an error
 
 Order. Everything that can be refused is checked before anything is written: the
 settings, the output directory, the phantom, the robot and its reach, the search
-options, the backend and its options (built, not yet connected). Then the run directory
+options, the backend and its options, and a real transport's connection (opened: a
+wrong address or a silent peer fails here). Then the run directory
 is made with `settings.toml` (what `palpate run --config` reads to repeat the run), and
 `<out>/latest` points at it. Whatever ends the session after that (the budget, a fault,
 Ctrl-C at any point) leaves a `summary.json`; an interrupted session raises
@@ -211,8 +212,14 @@ def run_session(settings: Settings | None = None, phantom: Phantom | None = None
                            tissue=ScaledTissue(ph, scale) if sim else None, seed=settings.seed,
                            **settings.factory_kwargs())
     safety = safety_config(settings, robot, scene)
-    run_dir = None if out is None else start_run_dir(out, f"{robot.name}-{settings.algorithm}-{settings.mode}",
-                                                     settings)
+    if not sim:
+        backend.open()     # a wrong address, a peer that does not answer: refused before anything is written
+    try:
+        run_dir = None if out is None else start_run_dir(out, f"{robot.name}-{settings.algorithm}-{settings.mode}",
+                                                         settings)
+    except BaseException:
+        backend.close()
+        raise
     log = None if run_dir is None else run_dir / "log.mcap"
     ended, interrupted, ex = None, False, None
     phase = "connecting to the robot"

@@ -171,6 +171,21 @@ def test_ros_without_a_master_is_refused_before_anything_is_written(tmp_path, ca
     _nothing_written(out)
 
 
+def test_a_peer_that_does_not_answer_is_refused_before_anything_is_written(tmp_path, capsys):
+    import socket
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))                    # a port nobody answers on (held, so it stays free of peers)
+    cfg = tmp_path / "s.toml"
+    cfg.write_text('robot = "irep"\nbudget = 2\n[backend]\nname = "udp"\nconnect_timeout = 0.3\n')
+    out = tmp_path / "runs"
+    try:
+        _bad(capsys, ["run", "--config", str(cfg), "--address", f"127.0.0.1:{sock.getsockname()[1]}",
+                      "--out", str(out)], "127.0.0.1")
+    finally:
+        sock.close()
+    _nothing_written(out)
+
+
 @pytest.mark.parametrize("toml,needles", [
     ("[planner]\nv_min = 0.02\n", ["[planner]", "v_min", "v_max"]),
     ("time_budget = 20\n[planner]\nv_min = 0.02\n", ["[planner]", "v_min", "v_max"]),   # the dense preset
