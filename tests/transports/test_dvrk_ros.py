@@ -19,8 +19,11 @@ import pytest
 
 import conformance as C
 from fakes.ros import RosCore, ensure_ros
-from wirekit import tolerant
-from hw_interfaces import BackendTimeout, OperatingState, StaleDataStop, connect, dry_run
+from wirekit import STALE_PERIODS, WATCHDOG_PERIODS
+from hw_interfaces import (BackendTimeout, OperatingState, PsmArm, SafetyConfig, StaleDataStop, connect,
+                           dry_run)
+from hw_interfaces.base import default_workspace
+from robots import Scene, load_robot
 from hwkit import quintic_trajectory
 
 
@@ -46,7 +49,15 @@ def ros(ros_installed, tmp_path_factory):
 
 
 def _arm(tmp_path, **kw):
-    return tolerant(connect("dvrk_psm", backend="dvrk_ros", log=tmp_path / "log.mcap", **kw))
+    """The PSM over ROS with wirekit's tolerant windows from the first tick on (set after
+    connect(), a stall of the loaded machine while connecting would already be a stop)."""
+    robot = load_robot("dvrk_psm")
+    scene = Scene.default(robot)
+    cfg = SafetyConfig(force_cap=robot.force_cap,
+                       workspace=default_workspace(robot, scene, PsmArm.spec.workspace_margin),
+                       stale_periods=STALE_PERIODS, watchdog_periods=WATCHDOG_PERIODS)
+    return connect("dvrk_psm", backend="dvrk_ros", log=tmp_path / "log.mcap", robot=robot, scene=scene,
+                   safety=cfg, **kw)
 
 
 class Peer:
