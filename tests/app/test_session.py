@@ -131,3 +131,34 @@ def test_sixty_measurements_per_robot(robot, capsys):
         assert s["max_force_N"] < s["force_cap_N"]
         recalls.append(s["recall"])
     assert np.mean(recalls) >= 0.9, recalls
+
+
+def test_servo_figures_closed_form():
+    from palpation.app.session import servo_figures
+    T = 0.001
+    chunks = [np.array([0.0, 0.001, 0.002, 0.0035]), np.array([1.0, 1.001])]
+    f = servo_figures(chunks, T)
+    assert f["servo_ticks"] == 6
+    gaps = np.array([0.001, 0.001, 0.0015, 0.001])               # within chunks only
+    assert f["servo_rate_Hz"] == pytest.approx(1.0 / gaps.mean())
+    assert f["period_error_max_s"] == pytest.approx(0.0005)
+    assert f["period_error_p99_s"] == pytest.approx(np.percentile(np.abs(gaps - T), 99))
+    assert servo_figures([], T)["servo_ticks"] == 0
+
+
+def test_ctrl_c_in_the_loop_writes_the_run_directory(tmp_path):
+    """Ctrl-C at the second measurement: SessionInterrupted with the written directory,
+    holding the two measurements, settings.toml and the summary saying why it ended."""
+    from palpation.app.session import SessionInterrupted
+
+    def interrupt(state):
+        if state.n == 2:
+            raise KeyboardInterrupt
+    with pytest.raises(SessionInterrupted) as e:
+        run_session(robot="ur5", mode="discrete", budget=5, seed=0, reach_grid=(3, 3), out=tmp_path,
+                    callback=interrupt)
+    d = e.value.run_dir
+    assert d == (tmp_path / "latest").resolve() and e.value.result.run_dir == d
+    s = json.loads((d / "summary.json").read_text())
+    assert s["measurements"] == 2 and "Ctrl-C" in s["ended_early"]
+    assert (d / "settings.toml").is_file() and (d / "recall.csv").read_text().count("\n") == 3
