@@ -24,7 +24,7 @@ from robots.errors import RobotError
 from ..errors import PalpationError
 from .replay import render_replay, replay_summary
 from .session import SessionInterrupted, check_out_dir, run_session
-from .settings import ROBOTS, Settings
+from .settings import MAX_BUDGET, MAX_TIME_BUDGET, ROBOTS, Settings
 from .study import register as _register_study
 from .viewer import write_scene_html
 
@@ -130,8 +130,8 @@ def _add_setting_flags(r: argparse.ArgumentParser, defaults: dict) -> None:
     r.add_argument("--mode", help=f"continuous or discrete (default {dflt('mode', 'continuous')})")
     r.add_argument("--budget", type=int, help=f"number of measurements (default {dflt('budget', 60)})")
     r.add_argument("--time-budget", type=float, help="seconds of robot time (instead of or beside --budget)")
-    r.add_argument("--max-budget", type=int, help="raise the cap on --budget (default 2000 measurements)")
-    r.add_argument("--max-time-budget", type=float, help="raise the cap on --time-budget (default 600 s)")
+    r.add_argument("--max-budget", type=int, help=f"raise the cap on --budget (default {MAX_BUDGET} measurements)")
+    r.add_argument("--max-time-budget", type=float, help=f"raise the cap on --time-budget (default {MAX_TIME_BUDGET:g} s)")
     r.add_argument("--phantom", metavar="NAME|FILE.csv", help="bundled phantom or CSV map x_mm,y_mm,stiffness")
     r.add_argument("--backend", help=f"how to reach the robot (default sim): {_backend_help()}")
     r.add_argument("--address", help="what the backend connects to (see --backend); other backend options "
@@ -177,8 +177,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--budget", type=int, default=None, help="measurements (default: none, a time budget)")
     d.add_argument("--time-budget", type=float, default=None,
                    help=f"seconds of robot time (default {DEMO['time_budget']:g})")
-    d.add_argument("--max-budget", type=int, help="raise the cap on --budget (default 2000 measurements)")
-    d.add_argument("--max-time-budget", type=float, help="raise the cap on --time-budget (default 600 s)")
+    d.add_argument("--max-budget", type=int, help=f"raise the cap on --budget (default {MAX_BUDGET} measurements)")
+    d.add_argument("--max-time-budget", type=float, help=f"raise the cap on --time-budget (default {MAX_TIME_BUDGET:g} s)")
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("--out", default="runs", help="parent directory of the run directory (default runs)")
     d.set_defaults(func=_demo)
