@@ -47,3 +47,29 @@ def test_guarded_probes_keep_the_force_under_the_target_bound(robot):
     assert s["measurements"] == 6 and not s["stops"]
     assert s["max_force_N"] < s["force_cap_N"]
     assert s["max_force_N"] <= 0.5 * s["force_cap_N"] + 0.5
+
+
+def test_a_stop_with_no_safe_retraction_ends_the_search_with_its_data(tmp_path, monkeypatch):
+    """A 50 N spike at 6 s stops a probe and the retraction planner finds no way up (an
+    obstacle, here injected): the arm holds and says so (a no_safe_retraction event in the
+    adapter's safety events and the log), the action is aborted, the search ends with what
+    it measured and the run directory is written."""
+    from hw_interfaces import read_log
+    from hw_interfaces.planner import MotionPlanner
+    from robots.errors import CollisionError
+
+    def blocked(self, robot, q, height, speed):
+        raise CollisionError("retract waypoint 2 (1.0 mm up the tool axis): blocked by 'block'")
+    monkeypatch.setattr(MotionPlanner, "_plan_retraction", blocked)
+    res = run_session(robot="dvrk_psm", mode="discrete", budget=8, seed=1, out=tmp_path,
+                      faults=FaultConfig(spikes=(6.0,), spike_force=50.0))
+    s = res.summary
+    assert 0 < s["measurements"] < 8 and len(res.search.values) == s["measurements"]
+    assert s["safety_events"] == ["force_cap", "no_safe_retraction"]
+    aborted = [a for a in s["failed_actions"] if a["status"] == "aborted"]
+    assert len(aborted) == 1 and "no safe retraction" in aborted[0]["reason"]
+    assert "blocked by 'block'" in aborted[0]["reason"]
+    assert s["joint_limit_violations"] == 0 and s["collision_violations"] == 0
+    assert (res.run_dir / "summary.json").is_file() and (res.run_dir / "report.html").is_file()
+    ev = read_log(res.run_dir / "log.mcap")["/PSM1/safety"]
+    assert ev["cause"].tolist() == ["force_cap", "no_safe_retraction"]
