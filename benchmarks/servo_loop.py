@@ -12,7 +12,13 @@ send_joint_command. Figures per run, over the streamed ticks:
   sees; p50 / p99 / max of both;
 - rate: ticks per second of arrivals (a loop that drifts shows it here);
 - CPU per tick of the servo thread, its sleep-then-spin included (thread_time between
-  the first and the last arrival), and that as a share of the period.
+  the first and the last arrival), and that as a share of the period;
+- the same latency and jitter net of the time spent inside the backend's reads: the
+  simulated backend runs the controller's tick (dynamics, contact, safety monitor, log)
+  lazily in the first read after a tick boundary, in the servo thread, so whether a read
+  lands before or after that boundary moves the arrival by the tick's cost (~80 us); a
+  real backend's read returns the latest packet. The targets are judged on the raw
+  figures; the net ones say how much of the jitter is the simulator's.
 
 Ours: hw_interfaces.dryrun.dry_run on a WallClock (absolute deadlines t0 + k T, slept
 in slices of <= 0.5 ms to 0.3 ms before the deadline, then a spin). Anchor, same
@@ -81,17 +87,36 @@ class StampingClock(WallClock):
 
 class ArrivalRecorder(BackendWrapper):
     """Stamps every command as it reaches the backend: perf_counter, the caller's thread CPU
-    time, and the deadline the loop was keeping (the clock's last target, perf_counter s)."""
+    time, the deadline the loop was keeping (the clock's last target, perf_counter s), and
+    the wall time spent inside the backend's own reads since the last command (the
+    simulated controller's tick runs there, in the caller's thread)."""
 
     def __init__(self, inner, clock: StampingClock) -> None:
         super().__init__(inner)
         self.stamp_clock = clock
-        self.arrival, self.cpu, self.deadline = [], [], []
+        self.arrival, self.cpu, self.deadline, self.inside = [], [], [], []
+        self._inside = 0.0
+
+    def read_state(self, timeout: float = 0.1):
+        t0 = time.perf_counter()
+        try:
+            return self.inner.read_state(timeout)
+        finally:
+            self._inside += time.perf_counter() - t0
+
+    def read_wrench(self, timeout: float = 0.1):
+        t0 = time.perf_counter()
+        try:
+            return self.inner.read_wrench(timeout)
+        finally:
+            self._inside += time.perf_counter() - t0
 
     def send_joint_command(self, q: np.ndarray) -> None:
         self.arrival.append(time.perf_counter())
         self.cpu.append(time.thread_time())
         self.deadline.append(self.stamp_clock._t0 + self.stamp_clock.last_target)
+        self.inside.append(self._inside)
+        self._inside = 0.0
         self.inner.send_joint_command(q)
 
 
@@ -165,14 +190,18 @@ def waitperiod_run(arm, rec: ArrivalRecorder, traj) -> int:
 
 
 def figures(rec: ArrivalRecorder, m: int, T: float) -> dict:
-    """Latency, jitter, rate and CPU of the last m arrivals (the stream)."""
+    """Latency, jitter, rate and CPU of the last m arrivals (the stream); "net_" figures
+    with the time spent inside the simulated backend's reads taken out."""
     a = np.array(rec.arrival[-m:])
-    lat = a - np.array(rec.deadline[-m:])
-    jit = np.abs(np.diff(a) - T)
+    net = a - np.array(rec.inside[-m:])
+    dl = np.array(rec.deadline[-m:])
+    lat, jit, net_jit = a - dl, np.abs(np.diff(a) - T), np.abs(np.diff(net) - T)
     cpu = (rec.cpu[-1] - rec.cpu[-m]) / (m - 1)
     pct = lambda x, p: float(np.percentile(x, p))  # noqa: E731
     return {"latency_p50": pct(lat, 50), "latency_p99": pct(lat, 99), "latency_max": float(lat.max()),
             "jitter_p50": pct(jit, 50), "jitter_p99": pct(jit, 99), "jitter_max": float(jit.max()),
+            "net_latency_p99": pct(net - dl, 99), "net_jitter_p99": pct(net_jit, 99),
+            "sim_read_p50": pct(np.array(rec.inside[-m:]), 50),
             "rate_hz": (m - 1) / (a[-1] - a[0]), "cpu_per_tick": cpu, "cpu_share": cpu / T}
 
 
@@ -292,7 +321,9 @@ def main() -> None:
                       f"p99 {f['latency_p99'] * 1e6:6.1f} max {f['latency_max'] * 1e6:7.1f} us | jitter p50 "
                       f"{f['jitter_p50'] * 1e6:6.1f} p99 {f['jitter_p99'] * 1e6:6.1f} max {f['jitter_max'] * 1e6:7.1f} "
                       f"us | rate {f['rate_hz']:8.2f} Hz | servo thread CPU {f['cpu_per_tick'] * 1e6:6.1f} us/tick "
-                      f"({f['cpu_share'] * 100:4.1f} % of the period, spin included)")
+                      f"({f['cpu_share'] * 100:4.1f} % of the period, spin included) | net of the simulated "
+                      f"controller's tick in the reads (median {f['sim_read_p50'] * 1e6:.0f} us): latency p99 "
+                      f"{f['net_latency_p99'] * 1e6:.1f}, jitter p99 {f['net_jitter_p99'] * 1e6:.1f} us")
             print(f"{'':9s} loop body alone {fig['tick_work_cpu'] * 1e6:.1f} us CPU/tick; guards: force "
                   f"{fig['force_guard_cpu'] * 1e6:.2f} us, admittance {fig['admittance_cpu'] * 1e6:.2f} us [{src}]")
             verdicts.append(check(f"{platform} p99 arrival jitter (ours)", o and o["jitter_p99"], "<=", target, "s"))
