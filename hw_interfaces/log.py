@@ -99,8 +99,8 @@ class McapLog:
             raise LogFormatError(f"unknown compression {compression!r}; use one of "
                                  f"{sorted(COMPRESSIONS)}")
         if not (flush_messages >= 1 and flush_interval > 0 and grid_interval >= 0):
-            raise LogFormatError(f"flush_messages {flush_messages!r} must be >= 1, flush_interval "
-                                 f"{flush_interval!r} and grid_interval {grid_interval!r} s > 0")
+            raise LogFormatError(f"flush_messages must be >= 1, flush_interval > 0 s and grid_interval "
+                                 f">= 0 s; got {flush_messages!r}, {flush_interval!r}, {grid_interval!r}")
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._kinds: dict[str, Kind] = make_kinds(exact_readings)

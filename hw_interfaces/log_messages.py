@@ -106,6 +106,15 @@ def as_float32(xs: Sequence[float]) -> tuple[float, ...] | None:
     return out if finite(out) else None
 
 
+def readings(exact: bool, *seqs: Sequence[float]) -> tuple | None:
+    """Sensor readings as stored: each sequence as it is (`exact`) or rounded to float32
+    (`as_float32`); None when a value is not finite."""
+    if exact:
+        return seqs if all(finite(x) for x in seqs) else None
+    out = tuple(as_float32(x) for x in seqs)
+    return None if any(x is None for x in out) else out
+
+
 def pose_xyzquat(T: np.ndarray) -> list[float]:
     """[x, y, z (m), qx, qy, qz, qw] of a 4x4 pose array: its position and the unit
     quaternion of its rotation (Pinocchio's conversion, exact at half turns too)."""
@@ -154,7 +163,8 @@ class Kind:
         raise NotImplementedError
 
     def values(self, payload: dict[str, Any]) -> tuple:
-        raise NotImplementedError
+        raise LogFormatError(f"{self.name} records are not written from a payload dict; use "
+                             "McapLog.stiffness_grid or McapLog.scene_path")
 
     def columns(self, m: Any) -> dict[str, Any]:
         return flatten(m)
@@ -171,13 +181,10 @@ class JointStateKind(Kind):
 
     def encode(self, ns: int, names: Sequence[str], position: Sequence[float],
                velocity: Sequence[float]) -> bytes | None:
-        if self.exact:
-            if not (finite(position) and finite(velocity)):
-                return None
-        else:
-            position, velocity = as_float32(position), as_float32(velocity)
-            if position is None or velocity is None:
-                return None
+        r = readings(self.exact, position, velocity)
+        if r is None:
+            return None
+        position, velocity = r
         m = JointStates()
         _stamp(m, ns)
         for n, p, v in zip(names, position, velocity):
@@ -232,13 +239,10 @@ class WrenchKind(Kind):
 
     def encode(self, ns: int, frame_id: str, wrench: Sequence[float],
                raw: Sequence[float]) -> bytes | None:
-        if self.exact:
-            if not (finite(wrench) and finite(raw)):
-                return None
-        else:
-            wrench, raw = as_float32(wrench), as_float32(raw)
-            if wrench is None or raw is None:
-                return None
+        r = readings(self.exact, wrench, raw)
+        if r is None:
+            return None
+        wrench, raw = r
         m = Wrench(frame_id=frame_id, raw=raw)
         _stamp(m, ns)
         f, tau = m.force, m.torque

@@ -255,6 +255,9 @@ def test_bad_input(tmp_path):
         read_log(tmp_path / "missing.mcap")
     with pytest.raises(LogFormatError, match="compression"):
         McapLog(tmp_path / "y.mcap", compression="gzip")
+    with pytest.raises(LogFormatError, match="flush_messages must be >= 1"):
+        McapLog(tmp_path / "y.mcap", flush_messages=0)
+    assert not (tmp_path / "y.mcap").exists()          # refused before the file is made
     log = McapLog(tmp_path / "z.mcap")
     with pytest.raises(LogFormatError, match="unknown log record kind 'palpate.Twist'"):
         log.write_values("/A/x", "palpate.Twist", 0.0, [1.0])
@@ -266,6 +269,8 @@ def test_bad_input(tmp_path):
         log.stiffness_grid(0.0, [0, 1, 2], [0, 1], np.ones((2, 2)))
     with pytest.raises(LogFormatError, match="evenly spaced"):
         log.stiffness_grid(0.0, [0, 1, 3], [0, 1], np.ones((2, 3)))
+    with pytest.raises(LogFormatError, match="use McapLog.stiffness_grid or McapLog.scene_path"):
+        log.write("/A/g", "palpate.Grid", 0.0, {"stiffness": [[1.0]]})
     log.write_values("/A/servo_jp", "palpate.JointCommand", 0.0, "not numbers", "user")  # later: noted
     log.close()
     notes = read_log(tmp_path / "z.mcap")["/log"]["message"].tolist()
