@@ -2,11 +2,14 @@
 hits every side alike; the figure is the median over the rounds.
 
     times, outs = interleaved({"ours": f, "anchor": g}, rounds=15, warmup=1)
+    cpu = times.cpu                       # the same rounds in CPU seconds of this thread
 
 Each callable takes the round index r (0..rounds-1, or -1 .. -warmup for the warm-up
 calls, which are not timed) and returns its output; the order of the sides is rotated
-every round. ``times[name]`` is an array of wall seconds per round, ``outs[name]`` the
-outputs of the timed rounds.
+every round. ``times[name]`` is an array of wall seconds per round (``times.cpu[name]``
+the thread's CPU seconds: on a loaded machine wall time also counts what the scheduler
+gave to others; targets are judged on wall time, CPU time is printed beside),
+``outs[name]`` the outputs of the timed rounds.
 """
 from __future__ import annotations
 
@@ -16,21 +19,29 @@ from typing import Callable
 import numpy as np
 
 
+class Times(dict):
+    """name -> wall seconds per round; ``cpu``: name -> CPU seconds of this thread per round."""
+
+    cpu: dict
+
+
 def interleaved(fns: dict[str, Callable[[int], object]], rounds: int,
-                warmup: int = 1) -> tuple[dict[str, np.ndarray], dict[str, list]]:
-    """Wall time (s) of every side per round, sides interleaved and their order rotated."""
+                warmup: int = 1) -> tuple[Times, dict[str, list]]:
+    """Wall (and CPU) time (s) of every side per round, sides interleaved and their order rotated."""
     names = list(fns)
     for w in range(warmup):
         for name in names:
             fns[name](-1 - w)
-    times = {n: np.empty(rounds) for n in names}
+    times = Times({n: np.empty(rounds) for n in names})
+    times.cpu = {n: np.empty(rounds) for n in names}
     outs: dict[str, list] = {n: [] for n in names}
     for r in range(rounds):
         k = r % len(names)
         for name in names[k:] + names[:k]:
-            t0 = time.perf_counter()
+            c0, t0 = time.thread_time(), time.perf_counter()
             out = fns[name](r)
             times[name][r] = time.perf_counter() - t0
+            times.cpu[name][r] = time.thread_time() - c0
             outs[name].append(out)
     return times, outs
 

@@ -243,6 +243,7 @@ def main() -> None:
     times, _ = interleaved({"ours": timed(trackers["daqp"]), "pink": timed(pink_tr),
                             "osqp": timed(trackers["osqp"]), "pink_free": timed(free_tr)}, rounds, warmup=1)
     per = {k: v / n for k, v in times.items()}
+    cpu = {k: float(np.median(v / n)) for k, v in times.cpu.items()}
     for tr in (trackers["daqp"], pink_tr):               # tracking error, untimed
         tr.run(len(P), record=True)
     pairs_evaluated, damper_rows = _collision_work(ik, lambda: trackers["daqp"].run(1), 400)
@@ -255,7 +256,8 @@ def main() -> None:
     print(f"  ours (DAQP kept alive): {ours * 1e6:8.1f} us  (coal evaluates {pairs_evaluated:.1f} of {dm.n_pairs} "
           f"pairs a step, {damper_rows:.1f} damper rows reach the QP)")
     print(f"  ours (OSQP kept alive): {osqp * 1e6:8.1f} us")
-    print(f"  pink (daqp, same QP):   {anchor * 1e6:8.1f} us   ratio pink / ours {ratio:.2f}")
+    print(f"  pink (daqp, same QP):   {anchor * 1e6:8.1f} us   ratio pink / ours {ratio:.2f}  (CPU: ours "
+          f"{cpu['ours'] * 1e6:.1f} us, pink {cpu['pink'] * 1e6:.1f} us, ratio {cpu['pink'] / cpu['ours']:.2f})")
     print(f"  pink without collision model or barrier (its QP machinery alone): {free * 1e6:8.1f} us   ratio "
           f"{median_ratio(per['pink_free'], per['ours']):.2f}")
     print(f"  tip tracking error, median over one lap: ours {e_ours * 1e3:.4f} mm, pink {e_pink * 1e3:.4f} mm")
@@ -265,7 +267,7 @@ def main() -> None:
                       note=f"pink {e_pink:.3g} m")]
     finish({"benchmark": "ik_step", "ours": ours, "anchor": anchor, "unit": "s", "ratio": ratio,
             "anchor_name": "pink 4 (same tasks, weights, closest-pair barrier, daqp)",
-            "pink_version": getattr(pink, "__version__", "?"), "ours_osqp": osqp,
+            "pink_version": getattr(pink, "__version__", "?"), "ours_osqp": osqp, "cpu_s": cpu,
             "pink_no_collision": free, "ratio_pink_no_collision": median_ratio(per["pink_free"], per["ours"]),
             "step_max_diff_rad": worst,
             "tracking_error_ours_m": e_ours, "tracking_error_pink_m": e_pink, "n_pairs": dm.n_pairs,

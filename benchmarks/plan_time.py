@@ -259,14 +259,17 @@ def main() -> None:
         for k, z in zs.items():
             costs[k].append(float(pl.cost(z, amap, start)[0]))
     med = {k: float(np.median(v)) for k, v in times.items()}
+    cpu = {k: float(np.median(v)) for k, v in times.cpu.items()}
     r_paper, r_mix = median_ratio(times["paper"], times["ours"]), median_ratio(times["mixture"], times["ours"])
     d_paper, d_mix = paired(costs["ours"], costs["paper"]), paired(costs["ours"], costs["mixture"])
     q = {k: np.percentile(v, [25, 50, 75]) for k, v in costs.items()}
     print(f"planning step (map given), {SAMPLES} x {ITERS} CE, elite {ELITE:g}, m = 5, {PER_PLAN} score samples; "
           f"medians of {rounds} interleaved rounds, load average {load_average()}")
-    print(f"  ours (mixture K={K}, sigmoid box, weighted EM) {med['ours'] * 1e3:8.1f} ms")
-    print(f"  paper's CE (one Gaussian, numpy)              {med['paper'] * 1e3:8.1f} ms   ratio {r_paper:5.2f}x")
-    print(f"  warm-started sklearn mixture (K={K})           {med['mixture'] * 1e3:8.1f} ms   ratio {r_mix:5.2f}x")
+    print(f"  ours (mixture K={K}, sigmoid box, weighted EM) {med['ours'] * 1e3:8.1f} ms  (CPU {cpu['ours'] * 1e3:.1f})")
+    print(f"  paper's CE (one Gaussian, numpy)              {med['paper'] * 1e3:8.1f} ms   ratio {r_paper:5.2f}x  "
+          f"(CPU {cpu['paper'] * 1e3:.1f}, ratio {cpu['paper'] / cpu['ours']:.2f}x)")
+    print(f"  warm-started sklearn mixture (K={K})           {med['mixture'] * 1e3:8.1f} ms   ratio {r_mix:5.2f}x  "
+          f"(CPU {cpu['mixture'] * 1e3:.1f})")
     print(f"  plan cost under our J over {len(cases)} cases (lower is better), median [quartiles]:")
     for k in sides:
         print(f"    {k:8s} {q[k][1]:+.4g} [{q[k][0]:+.4g}, {q[k][2]:+.4g}]")
@@ -280,7 +283,7 @@ def main() -> None:
                       note=f"se {d_paper['se']:.2g}, n = {d_paper['n']}")]
     finish({"benchmark": "plan_time", "ours": med["ours"], "anchor": med["paper"], "unit": "s",
             "ratio": r_paper, "anchor_name": "paper's CE (single Gaussian, numpy)", "mixture": med["mixture"],
-            "ratio_mixture": r_mix, "aas_map": t_map, "map_plus_plan": t_map + med["ours"], "rounds": rounds,
+            "ratio_mixture": r_mix, "cpu_s": cpu, "aas_map": t_map, "map_plus_plan": t_map + med["ours"], "rounds": rounds,
             "cases": len(cases), "cost_median": {k: q[k][1] for k in sides},
             "cost_ours_minus_paper": d_paper, "cost_ours_minus_mixture": d_mix, "load_average": load_average(),
             "target": f"ours <= {TARGET_S * 1e3:g} ms and paper / ours >= {TARGET_RATIO:g} at an equal or better "

@@ -197,15 +197,17 @@ def main() -> None:
     print(f"one AAS step, n = {N_OBS}, N = 10^4 candidates, G = 100 regions, gamma {acq.exploration:g}, "
           f"averaged predictive ({models} model(s) left), {int((~acq.found()).sum())} open regions; "
           f"medians of {rounds} interleaved rounds, load average {load_average()}")
-    print(f"  ours (incremental)          {o * 1e3:8.2f} ms")
-    print(f"  numpy full recompute        {a_np * 1e3:8.2f} ms   ratio {r_np:5.1f}x")
-    print(f"  scikit-learn full recompute {a_sk * 1e3:8.2f} ms   ratio {r_sk:5.1f}x")
+    cpu = {k: float(np.median(v)) for k, v in times.cpu.items()}
+    print(f"  ours (incremental)          {o * 1e3:8.2f} ms  (CPU {cpu['ours'] * 1e3:.2f} ms)")
+    print(f"  numpy full recompute        {a_np * 1e3:8.2f} ms   ratio {r_np:5.1f}x  (CPU {cpu['numpy'] * 1e3:.2f} ms, "
+          f"ratio {cpu['numpy'] / cpu['ours']:.1f}x)")
+    print(f"  scikit-learn full recompute {a_sk * 1e3:8.2f} ms   ratio {r_sk:5.1f}x  (CPU {cpu['sklearn'] * 1e3:.2f} ms)")
     print(f"  equality: same chosen candidate in every round, max relative score difference {worst:.1e}")
     verdicts = [check("AAS step (ours)", o, "<=", TARGET_S, "s"),
                 check("numpy full recompute / ours", r_np, ">=", TARGET_RATIO, "x")]
     finish({"benchmark": "aas_step", "ours": o, "anchor": a_np, "unit": "s", "ratio": r_np,
             "anchor_name": "numpy full recompute (same acquisition)", "sklearn": a_sk, "ratio_sklearn": r_sk,
-            "rounds": rounds, "predictive_models": models, "max_rel_score_diff": worst,
+            "cpu_s": cpu, "rounds": rounds, "predictive_models": models, "max_rel_score_diff": worst,
             "load_average": load_average(),
             "target": f"ours <= {TARGET_S * 1e3:g} ms and numpy full recompute / ours >= {TARGET_RATIO:g}"},
            verdicts)

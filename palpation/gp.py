@@ -1,7 +1,9 @@
 """Zero-mean Gaussian process over the surface chart, grown one observation at a time.
 
 The Cholesky factor L of K = k(X, X) + sn^2 I is extended by one row per
-observation (O(n^2)), never refactored; z = L^-1 y. Each `add` returns an
+observation (O(n^2)), never refactored; z = L^-1 y. The new row's solve reads L in place
+by blocks (no copy of the n x n factor: at n = 4000 a copying solve took 42 ms against
+4.4 ms on a contiguous factor, benchmarks/belief_growth.py). Each `add` returns an
 `Update` with the new row of L, so that posteriors on fixed candidate sets
 (`GridPosterior`, `RegionPosterior`, the AAS look-ahead) update in O(nN).
 
@@ -20,6 +22,9 @@ from scipy.optimize import minimize
 
 from .errors import ConfigError
 from .kernel import SEKernel
+
+# Rows per block of GaussianProcess.add's forward substitution (see _solve_lower).
+_BLOCK = 512
 
 
 @dataclass(frozen=True)
@@ -113,7 +118,7 @@ class GaussianProcess:
             self._grow()
         n = self.n
         k = self.kernel(self.X, x[None], self.position_sd, position_sd)[:, 0]
-        l = solve_triangular(self.L, k, lower=True, check_finite=False) if n else k
+        l = self._solve_lower(k) if n else k
         lam2 = self.kernel.variance + self.noise_sd ** 2 - l @ l
         lam = float(np.sqrt(max(lam2, 1e-12 * self.kernel.variance)))
         z_new = float((y - l @ self.z) / lam)
@@ -122,6 +127,22 @@ class GaussianProcess:
         self._X[n], self._s[n], self._y[n], self._z[n] = x, position_sd, y, z_new
         self.n += 1
         return Update(x=x, s=float(position_sd), l=l, lam=lam, z_new=z_new)
+
+    def _solve_lower(self, k: np.ndarray) -> np.ndarray:
+        """L^-1 k (n,) by blocks of _BLOCK rows, never copying L whole: L is a view of the
+        (capacity, capacity) buffer, which scipy would copy (n^2 doubles, transposed) on every
+        call; here each block's diagonal part is solved (a small copy) after one
+        matrix-vector product with the rows to its left, which BLAS reads in place. A single
+        block (n <= _BLOCK) is exactly the plain solve."""
+        n, L = self.n, self._L
+        if n <= _BLOCK:
+            return solve_triangular(L[:n, :n], k, lower=True, check_finite=False)
+        out = np.empty(n)
+        for j0 in range(0, n, _BLOCK):
+            j1 = min(n, j0 + _BLOCK)
+            r = k[j0:j1] - L[j0:j1, :j0] @ out[:j0] if j0 else k[j0:j1]
+            out[j0:j1] = solve_triangular(L[j0:j1, j0:j1], r, lower=True, check_finite=False)
+        return out
 
     def add_many(self, X: np.ndarray, y: np.ndarray, position_sd: np.ndarray | float = 0.0) -> BlockUpdate:
         """Condition on observations y (k,) at X (k, 2) m with position sds (k,) m at once:

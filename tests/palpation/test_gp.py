@@ -229,3 +229,18 @@ def test_posteriors_attach_before_data_only():
         GridPosterior(gp, Grid.over((0.1, 0.1), (3, 3)))
     with pytest.raises(ValueError, match="before its first observation"):
         RegionPosterior(gp, Regions.tile((0.1, 0.1), (2, 2)))
+
+
+def test_rows_beyond_one_solve_block_match_a_full_factor():
+    """Past 512 observations `add` solves for its new row of L by blocks (L read in place):
+    L and z still equal a Cholesky from scratch, with noisy inputs."""
+    X, y, s = random_data(1200, 3, True)
+    gp = GaussianProcess(LS, SF, 0.05)
+    gp.add_many(X[:1100], y[:1100], s[:1100])
+    for xi, yi, si in zip(X[1100:], y[1100:], s[1100:]):
+        gp.add(xi, yi, si)
+    K = ref_cov(X, X, s, s)
+    np.fill_diagonal(K, SF ** 2)
+    L = np.linalg.cholesky(K + 0.05 ** 2 * np.eye(len(X)))
+    np.testing.assert_allclose(gp.L[1100:], L[1100:], atol=1e-8, rtol=0)
+    np.testing.assert_allclose(gp.z, np.linalg.solve(L, y), atol=1e-8, rtol=0)
