@@ -17,7 +17,8 @@ Topics under `<namespace>/<arm>` (the dVRK 2.x console's names), ROS 2 types
 
 The dVRK's own `move_jp` (sensor_msgs/JointState, its interpolated move) is not used: the
 adapter plans and streams every move through servo_jp, so each setpoint passes the
-safety layer's checks. QoS: reliable, volatile, keep-last 10 (a default rclpy endpoint).
+safety layer's checks. QoS: reliable, volatile, keep-last 10 (a default rclpy endpoint);
+measured_js and the wrench are read best-effort (`Ros2Node.subscribe(sensor_data=True)`).
 
 Frames and getters as the ROS 1 transport (`dvrk_ros`): the dVRK's measured_cp /
 setpoint_cp are in its Large Needle Driver tool-tip frame; `measured_cp()` returns the
@@ -25,8 +26,9 @@ model's `tip` pose (`dvrk_ros.tip_in_cp`), `measured_cp_dvrk()` the pose as sent
 `measured_js()`, `measured_cp()`, `measured_cf()`, `operating_state()`, `setpoint_js()`,
 `setpoint_cp()` return (value, header stamp s) like dvrk_python 2.4.
 
-Behaviour as the ROS 1 transport: every measured_js is a tick; stamps are
-mapped onto the local clock (`ros2_feedback.Feedback`), so a silent node reads as stale;
+Behaviour as the ROS 1 transport: every measured_js is a tick, paired with the wrench of
+its instant by header stamp (`ros2_feedback.Feedback`: the two topics arrive apart);
+stamps are mapped onto the local clock, so a silent node reads as stale;
 `set_enabled` resends the state command every 0.1 s until an operating_state received
 after it confirms. Reconnect is DDS discovery's own; a measured_js from a new writer (the
 console restarted) makes `send_joint_command` raise `PeerRestartedError` until
@@ -158,8 +160,9 @@ class DvrkRos2Backend:
         node = self.node = Ros2Node(self.domain_id, dds_config=self.dds_config)
         fb = self.feedback
         fb.start()
-        node.subscribe(self._topic("measured_js"), M.JointState, fb.on_joint_state)
-        node.subscribe(self.wrench_topic, M.WrenchStamped, fb.on_wrench)
+        node.subscribe(self._topic("measured_js"), M.JointState, fb.on_joint_state,
+                       sensor_data=True)
+        node.subscribe(self.wrench_topic, M.WrenchStamped, fb.on_wrench, sensor_data=True)
         node.subscribe(self._topic("measured_cp"), M.PoseStamped, self._on_cp("measured_cp"))
         node.subscribe(self._topic("setpoint_cp"), M.PoseStamped, self._on_cp("setpoint_cp"))
         node.subscribe(self._topic("setpoint_js"), M.JointState, self._on_setpoint_js)

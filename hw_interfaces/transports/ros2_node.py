@@ -5,10 +5,15 @@ DDS topic `rt/ns/name`; its type is the IDL struct `pkg::msg::dds_::Name_`
 (`ros2_msgs`), serialised as XCDR1; the domain is `ROS_DOMAIN_ID` (default 0). QoS here
 is what a default rclpy publisher and subscriber use (`rclpy.qos.QoSProfile(depth=10)`):
 reliable, volatile, keep-last, so that a default rclpy subscriber matches our writers and
-our readers match a default rclpy publisher. Writers keep the last 10 samples (rclpy's
-depth); readers keep the last `reader_depth` (100: 0.1 s of a 1 kHz stream), so that a
-receive thread held up for a moment catches up instead of losing samples (the depth
-does not enter QoS matching).
+our readers match a default rclpy publisher. Readers of a servo loop's feedback
+(`subscribe(..., sensor_data=True)`) are best-effort instead, as rclpy's
+qos_profile_sensor_data: they match a reliable or a best-effort publisher, and a lost
+packet is a lost sample rather than a stall of that stream until the writer resends it
+(a reliable reader delivers each writer's samples in order, so one lost packet holds the
+later ones back until it is resent). Writers keep the last 10 samples (rclpy's depth);
+readers keep the last `reader_depth` (100: 0.1 s of a 1 kHz stream), so that a receive
+thread held up for a moment catches up instead of losing samples (the depth does not
+enter QoS matching).
 
 The network side (interfaces, multicast, peers) is Cyclone DDS's configuration:
 `CYCLONEDDS_URI` (an XML string or a file://), or `dds_config=` here (the same XML);
@@ -23,8 +28,8 @@ Subscription callbacks run on the node's own receive thread (a WaitSet over all 
 readers), not on Cyclone's: Python work never holds up DDS discovery, acknowledgements
 or the socket reads. Each gets the message and the writer's instance handle (a new
 handle on a topic = a new publisher, e.g. a restarted node); a callback further than
-`reader_depth` samples behind loses the oldest (a keep-last history). Exceptions in a callback are counted (`n_callback_errors`) and the last one
-kept (`last_callback_error`).
+`reader_depth` samples behind loses the oldest (a keep-last history). Exceptions in a
+callback are counted (`n_callback_errors`) and the last one kept (`last_callback_error`).
 """
 from __future__ import annotations
 
@@ -110,12 +115,15 @@ class Ros2Node:
         self.reader_depth = int(reader_depth)
         self._domain = domain.Domain(self.domain_id, dds_config) if dds_config else None
         self.participant = domain.DomainParticipant(self.domain_id)
-        def qos(depth: int) -> Any:
-            return core.Qos(core.Policy.Reliability.Reliable(util.duration(milliseconds=100)),
-                            core.Policy.Durability.Volatile, core.Policy.History.KeepLast(depth),
+        def qos(depth: int, reliability: Any) -> Any:
+            return core.Qos(reliability, core.Policy.Durability.Volatile,
+                            core.Policy.History.KeepLast(depth),
                             core.Policy.DataRepresentation(use_cdrv0_representation=True))
 
-        self.writer_qos, self.reader_qos = qos(10), qos(self.reader_depth)
+        reliable = core.Policy.Reliability.Reliable(util.duration(milliseconds=100))
+        self.writer_qos = qos(10, reliable)
+        self.reader_qos = qos(self.reader_depth, reliable)
+        self.sensor_qos = qos(self.reader_depth, core.Policy.Reliability.BestEffort)
         self._topics: dict[str, Any] = {}
         self._readers: list[tuple[Any, Any, Callable[[Any, int], None]]] = []
         self._writers: list[Any] = []
@@ -142,12 +150,13 @@ class Ros2Node:
         self._writers.append(w)
         return w
 
-    def subscribe(self, name: str, msg_type: type,
-                  callback: Callable[[Any, int], None]) -> Any:
+    def subscribe(self, name: str, msg_type: type, callback: Callable[[Any, int], None], *,
+                  sensor_data: bool = False) -> Any:
         """A DataReader for ROS 2 topic `name`; `callback(msg, writer_handle)` per sample,
-        on this node's receive thread."""
+        on this node's receive thread. `sensor_data`: best-effort (rclpy's
+        qos_profile_sensor_data reliability), for a servo loop's feedback streams."""
         r = self._sub.DataReader(self.participant, self._dds_topic(name, msg_type),
-                                 self.reader_qos)
+                                 self.sensor_qos if sensor_data else self.reader_qos)
         cond = self._core.ReadCondition(r, self._core.SampleState.NotRead
                                         | self._core.ViewState.Any
                                         | self._core.InstanceState.Any)
@@ -161,30 +170,27 @@ class Ros2Node:
         return r
 
     def _receive(self) -> None:
-        """The receive thread: wait for data on any reader, take it, and call back in the
-        order the writers wrote it (source timestamps, across topics), so that the latest
-        sample of one stream (joints) is never ahead of another's (wrench) by a batch."""
+        """The receive thread: wait for data on any reader, take it, and call back reader by
+        reader, each reader's samples in the order its writers wrote them. DDS orders
+        samples per writer only: two topics (joints and wrench) can arrive tens of ms
+        apart, so a client pairs them by stamp (`ros2_feedback`), never by arrival."""
         timeout = self._util.duration(milliseconds=50)
         while not self._closing:
             self._waitset.wait(timeout)
             with self._lock:
                 subs = list(self._readers)
-            batch = []
             for reader, cond, callback in subs:
                 if self._closing or not cond.is_triggered():
                     continue
                 for s in reader.take(N=self.reader_depth):
                     info = s.sample_info
-                    if info.valid_data:
-                        batch.append((info.source_timestamp, len(batch), callback, s,
-                                      info.publication_handle))
-            batch.sort(key=lambda b: b[:2])
-            for _, _, callback, s, writer in batch:
-                try:
-                    callback(s, writer)
-                except Exception as exc:  # noqa: BLE001 - a bad callback must not stop the rest
-                    self.n_callback_errors += 1
-                    self.last_callback_error = exc
+                    if not info.valid_data:
+                        continue
+                    try:
+                        callback(s, info.publication_handle)
+                    except Exception as exc:  # noqa: BLE001 - a bad callback must not stop the rest
+                        self.n_callback_errors += 1
+                        self.last_callback_error = exc
 
     @staticmethod
     def n_matched(writer: Any) -> int:

@@ -27,7 +27,8 @@ in the controller's `joints` order (the same names, the model's order). `set_ena
 waits for robot_program_running True (the External Control program running on the
 robot); `set_enabled(False)` holds and stops commanding (brakes and power stay a
 dashboard / pendant matter). `hold()` commands the latest measured position.
-Stamps, ticks, peer restarts (`PeerRestartedError` until enabled): `ros2_feedback`.
+Stamps, ticks (joint_states paired with the wrench of its instant by stamp; both read
+best-effort), peer restarts (`PeerRestartedError` until enabled): `ros2_feedback`.
 
 Registered as `connect("ur5", backend="ros2", namespace="/", domain_id=0)`.
 """
@@ -96,8 +97,9 @@ class UrRos2Backend:
         node = self.node = Ros2Node(self.domain_id, dds_config=self.dds_config)
         fb = self.feedback
         fb.start()
-        node.subscribe(self._topic(JOINT_STATES), M.JointState, fb.on_joint_state)
-        node.subscribe(self.wrench_topic, M.WrenchStamped, fb.on_wrench)
+        node.subscribe(self._topic(JOINT_STATES), M.JointState, fb.on_joint_state,
+                       sensor_data=True)
+        node.subscribe(self.wrench_topic, M.WrenchStamped, fb.on_wrench, sensor_data=True)
         node.subscribe(self._topic(PROGRAM_RUNNING), M.Bool, self._on_program)
         self._cmd = node.publisher(self._topic(COMMANDS), M.Float64MultiArray)
         if not fb.wait_first(self.connect_timeout):

@@ -11,6 +11,8 @@ inverse of `dvrk_ros.tip_in_cp`) and /ARM/setpoint_js (JointState) every 10th ti
 /ARM/operating_state (crtk_msgs/OperatingState, is_homed always True) on change and at
 10 Hz; subscribes /ARM/servo_jp (JointState, applied while ENABLED), /ARM/hold
 (std_msgs/Empty) and /ARM/state_command (crtk_msgs/StringStamped "enable" / "disable").
+measured_js and measured_cf carry one tick of the sim (joints and wrench of one instant,
+the same stamp), each tick once, as the dVRK publishes them from its 1 kHz loop.
 `--drop p` leaves out a fraction p of the measured_js / measured_cf pairs (seeded).
 The tissue: `--stiffness K` N/m on the default organ, or `--phantom` placed as
 `palpate run` places it. Domain: --domain, else ROS_DOMAIN_ID; network: CYCLONEDDS_URI.
@@ -47,9 +49,10 @@ def main(argv=None) -> None:
     from hw_interfaces.transports.dvrk_ros import tip_in_cp
     from hw_interfaces.transports.ros2_node import Ros2Node, ros_name
 
-    from fakes.ros2_sim import paced, simulated_arm
+    from fakes.ros2_sim import SimTicks, paced, simulated_arm
 
     robot, sim, clock = simulated_arm("dvrk_psm", a.stiffness, a.phantom, a.organ_offset)
+    ticks = SimTicks(sim)
     cp_in_tip = np.linalg.inv(tip_in_cp(robot.tip_radius))
     rng = np.random.default_rng(7)
     lock = threading.Lock()
@@ -103,16 +106,16 @@ def main(argv=None) -> None:
     try:
         for k in paced(clock, a.rate, a.duration):
             with lock:
-                js = sim.read_state()
-                w = sim.read_wrench().wrench
+                tick = ticks.fresh()
                 q_sp = st["setpoint"].copy()
-            h = M.header(t0_wall + js.t)
-            if a.drop <= 0 or rng.random() >= a.drop:
-                pub["measured_js"].write(M.JointState(h, names, js.q.tolist(), js.qd.tolist()))
+            h = None if tick is None else M.header(t0_wall + tick.t)  # None: no new sim tick
+            if h is not None and (a.drop <= 0 or rng.random() >= a.drop):
+                w = tick.wrench
+                pub["measured_js"].write(M.JointState(h, names, tick.q.tolist(), tick.qd.tolist()))
                 pub["measured_cf"].write(M.WrenchStamped(h, M.Wrench(M.Vector3(*w[:3]),
                                                                      M.Vector3(*w[3:]))))
-            if k % 10 == 0:
-                pub["measured_cp"].write(M.PoseStamped(h, pose(js.q)))
+            if h is not None and k % 10 == 0:
+                pub["measured_cp"].write(M.PoseStamped(h, pose(tick.q)))
                 pub["setpoint_cp"].write(M.PoseStamped(h, pose(q_sp)))
                 pub["setpoint_js"].write(M.JointState(h, names, q_sp.tolist()))
             if k % 100 == 0:

@@ -12,6 +12,8 @@ sample, frame "tool0") and /io_and_status_controller/robot_program_running (std_
 10 Hz); subscribes /forward_position_controller/commands (std_msgs/Float64MultiArray in
 the controller's joint order, the model's; applied while the program runs).
 `--program-stopped`: the External Control program is not running (commands ignored).
+joint_states and the wrench carry one tick of the sim each (one instant, one stamp), as
+the controller manager's broadcasters publish them from one update.
 `--drop p` leaves out a fraction p of the joint_states / wrench pairs (seeded).
 Domain: --domain, else ROS_DOMAIN_ID; network: CYCLONEDDS_URI. Stamps are the wall
 clock. Prints READY once its endpoints exist; exits after `--duration` s or when its
@@ -44,9 +46,10 @@ def main(argv=None) -> None:
     from hw_interfaces.transports import ros2_msgs as M
     from hw_interfaces.transports.ros2_node import Ros2Node, ros_name
 
-    from fakes.ros2_sim import paced, simulated_arm
+    from fakes.ros2_sim import SimTicks, paced, simulated_arm
 
     robot, sim, clock = simulated_arm("ur5", a.stiffness, a.phantom, a.organ_offset)
+    ticks = SimTicks(sim)
     running = not a.program_stopped
     sim.set_enabled(running)  # powered on, brakes released while the program runs
     rng = np.random.default_rng(11)
@@ -77,13 +80,13 @@ def main(argv=None) -> None:
     try:
         for k in paced(clock, a.rate, a.duration):
             with lock:
-                js = sim.read_state()
-                w = sim.read_wrench().wrench
-            h = M.header(t0_wall + js.t, "")
-            if a.drop <= 0 or rng.random() >= a.drop:
-                pub_js.write(M.JointState(h, [names[i] for i in order], js.q[order].tolist(),
-                                          js.qd[order].tolist(), [0.0] * len(order)))
-                pub_ft.write(M.WrenchStamped(M.header(t0_wall + js.t, "tool0"),
+                tick = ticks.fresh()
+            if tick is not None and (a.drop <= 0 or rng.random() >= a.drop):
+                w = tick.wrench
+                pub_js.write(M.JointState(M.header(t0_wall + tick.t, ""), [names[i] for i in order],
+                                          tick.q[order].tolist(), tick.qd[order].tolist(),
+                                          [0.0] * len(order)))
+                pub_ft.write(M.WrenchStamped(M.header(t0_wall + tick.t, "tool0"),
                                              M.Wrench(M.Vector3(*w[:3]), M.Vector3(*w[3:]))))
             if k % int(a.rate / 10) == 0:
                 pub_run.write(M.Bool(running))

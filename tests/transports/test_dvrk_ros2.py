@@ -163,7 +163,6 @@ def test_no_node_is_a_timeout_and_bad_options(dds):
         connect("irep", backend="ros2")
 
 
-@pytest.mark.slow  # measured stiffness 3-7 % low over ros2 here (load 11 on 2 cores): see #17
 def test_palpate_dryrun_over_ros2_against_the_fake_psm_node(dds, tmp_path):
     """The full short session: `palpate dryrun --robot dvrk_psm --backend ros2` (its own
     process) against the fake PSM node touching the phantom on the organ the session

@@ -104,6 +104,8 @@ def test_driver_stops_then_restarts_and_drops(dds, tmp_path):
             assert isinstance(rep.stop, StaleDataStop)
             node.restart()
             assert C.wait_until(lambda: be.n_peer_restarts >= 1, 10.0)
+            # its ticks come once its wrench topic is matched too: re-arming needs them
+            assert C.wait_until(lambda: arm.clock.now() - be.read_state().t < 0.05, 10.0)
             with pytest.raises(PeerRestartedError, match="restarted"):
                 be.send_joint_command(q0)
             arm.enable()
