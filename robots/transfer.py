@@ -76,12 +76,14 @@ def lift_transfer(robot: Robot, scene, q0: np.ndarray, q1: np.ndarray, speed: fl
     """Timed trajectory from configuration `q0` to `q1` (at rest at both): the tip pose on
     the straight line from fk(q0) to fk(q1) (position linear, rotation about one axis;
     base frame) at up to `speed` (m/s; a radian of tool rotation counts as `rot_length`
-    m; None: as fast as half the joint limits allow, for a move away from the organ), waypoints every `spacing` m and `max_turn` rad, joint waypoints by the IK on the
-    full pose with the collision dampers (`scene.margin + clearance` apart), the first
+    m; None: as fast as half the joint limits allow, for a move away from the organ),
+    waypoints every `spacing` m and `max_turn` rad, joint waypoints by the IK on the full
+    pose with the collision dampers (`scene.margin + clearance` apart), the first
     waypoint q0 and the last q1 itself (the IK's must be within `join_tol` of it, else
     UnreachableError). Verified as the module docstring says."""
     q0, q1 = _configuration(robot, q0, "q0"), _configuration(robot, q1, "q1")
-    _positive(spacing=spacing, max_turn=max_turn, rot_length=rot_length, **({} if speed is None else {"speed": speed}))
+    _positive(spacing=spacing, max_turn=max_turn, rot_length=rot_length)
+    _positive(**({} if speed is None else {"speed": speed}))
     T0, T1 = robot.fk(q0).copy(), robot.fk(q1).copy()
     dp = T1[:3, 3] - T0[:3, 3]
     w = pin.log3(T0[:3, :3].T @ T1[:3, :3])          # rotation vector, tool frame of q0
@@ -110,26 +112,26 @@ def lift_transfer(robot: Robot, scene, q0: np.ndarray, q1: np.ndarray, speed: fl
         raise UnreachableError(f"the transfer's IK ends {gap:.3g} (rad or m) from the goal configuration "
                                f"(allowed {join_tol:g}): another IK branch; plan the move in joint space")
     Q[-1] = q1
-    return _timed_and_verified(robot, scene, dm, Q, speed, rot_length, clearance, check_spacing, dip, "transfer")
+    return _timed_and_verified(robot, scene, dm, Q, speed, rot_length, check_spacing, dip, "transfer")
 
 
 def joint_transfer(robot: Robot, scene, q0: np.ndarray, q1: np.ndarray, speed: float | None,
-                   spacing: float = 0.002, rot_length: float = 0.01, clearance: float = 0.0005,
-                   check_spacing: float = 2e-4, dip: float = 2e-5) -> JointTrajectory:
+                   spacing: float = 0.002, rot_length: float = 0.01, check_spacing: float = 2e-4,
+                   dip: float = 2e-5) -> JointTrajectory:
     """Timed trajectory along the straight joint line from `q0` to `q1` (at rest at both),
     the tip at up to `speed` (m/s, or None, as `lift_transfer`; a radian of tool rotation
-    counts as `rot_length` m),
-    waypoints about every `spacing` m of the tip. Verified as the module docstring says
-    (the joint line is not IK: the checks are what keep it off the scene and the tissue)."""
+    counts as `rot_length` m), waypoints about every `spacing` m of the tip. Verified as
+    the module docstring says (the joint line is not IK: the checks are what keep it off
+    the scene and the tissue)."""
     q0, q1 = _configuration(robot, q0, "q0"), _configuration(robot, q1, "q1")
-    _positive(spacing=spacing, rot_length=rot_length, **({} if speed is None else {"speed": speed}))
+    _positive(spacing=spacing, rot_length=rot_length)
+    _positive(**({} if speed is None else {"speed": speed}))
     f = np.linspace(0.0, 1.0, 33)
     coarse = _path_length(robot, q0 + f[:, None] * (q1 - q0), rot_length)[-1]
     n = max(1, int(np.ceil(coarse / spacing)))
     Q = q0 + np.linspace(0.0, 1.0, n + 1)[:, None] * (q1 - q0)
     dm = DistanceModel.from_scene(robot, scene)
-    return _timed_and_verified(robot, scene, dm, Q, speed, rot_length, clearance, check_spacing, dip,
-                               "joint transfer")
+    return _timed_and_verified(robot, scene, dm, Q, speed, rot_length, check_spacing, dip, "joint transfer")
 
 
 # --------------------------------------------------------------------------- helpers
@@ -158,8 +160,7 @@ def _path_length(robot: Robot, Q: np.ndarray, rot_length: float) -> np.ndarray:
 
 
 def _timed_and_verified(robot: Robot, scene, dm: DistanceModel, Q: np.ndarray, speed: float | None,
-                        rot_length: float, clearance: float, check_spacing: float, dip: float,
-                        what: str) -> JointTrajectory:
+                        rot_length: float, check_spacing: float, dip: float, what: str) -> JointTrajectory:
     """Joint waypoints Q -> timed (rest to rest) -> verified (module docstring)."""
     margin = scene.margin
     s = _path_length(robot, Q, rot_length)
