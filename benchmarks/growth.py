@@ -302,6 +302,7 @@ def plot(res: dict, path: Path) -> None:
     import matplotlib
     matplotlib.use("Agg")
     from matplotlib.figure import Figure
+    from matplotlib.ticker import NullFormatter
     panels = [k for k in ("aas_n", "aas_N", "ce", "lift", "log") if k in res]
     cols = min(3, len(panels))
     rows = -(-len(panels) // cols)
@@ -326,6 +327,8 @@ def plot(res: dict, path: Path) -> None:
         for yk, label in series:
             yv = [max(p[yk], 1e-9) * scale for p in pts]
             ax.loglog(x, yv, "o-", label=f"{label} (slope {slopes(x, yv)['all']:.2f})")
+        ax.xaxis.set_minor_formatter(NullFormatter())
+        ax.yaxis.set_minor_formatter(NullFormatter())
         ax.set_xlabel(xl)
         ax.set_ylabel(unit)
         ax.set_title(title, fontsize=10)
