@@ -23,6 +23,7 @@ from robots import Scene, load_robot, viz
 
 from ..errors import ConfigError
 from .placement import build_scene
+from .viewer import load_run_data
 
 #: arm name in the log topics -> robot name
 ARMS = {"UR5": "ur5", "PSM1": "dvrk_psm", "IREP": "irep"}
@@ -116,14 +117,17 @@ def render_replay(path: str | Path, info: dict | None = None, out: str | Path | 
     if info["arm"] is None:
         raise ConfigError(f"{path}: no known arm in the topics ({', '.join(ARMS)}); cannot render")
     robot = load_robot(ARMS[info["arm"]])
-    data = Path(path).parent / "executed.npz"
-    if data.is_file():
-        d = np.load(data)
-        m = float(d["margin"])
-        scene, _ = build_scene(robot, tuple(d["phantom_extent"]), tuple(d["organ_offset"]),
-                               None if np.isnan(m) else m)
-    else:
-        scene = Scene.default(robot)
+    scene = Scene.default(robot)
+    if (Path(path).parent / "executed.npz").is_file():
+        try:
+            d = load_run_data(Path(path).parent)
+        except ConfigError as e:                  # the log is the way back: render it anyway
+            print(f"palpate replay: {' '.join(str(e).split())}; rendering the robot's default scene",
+                  file=sys.stderr)
+        else:
+            m = float(d["margin"])
+            scene, _ = build_scene(robot, tuple(d["phantom_extent"]), tuple(d["organ_offset"]),
+                                   None if np.isnan(m) else m)
     vis = viz.recorder()
     viz.show_scene(vis, scene)
     viz.show_robot(vis, robot, info["q_last"] if info["q_last"] is not None else robot.q_home)

@@ -137,3 +137,20 @@ def test_old_json_logs_still_read(tmp_path):
     info = replay_summary(path)
     assert info["max_force_N"] == pytest.approx(5.0) and info["duration_s"] == pytest.approx(0.019)
     assert "t = 1.500 .. 1.519 s" in info["text"] and info["arm"] == "PSM1"
+
+
+def test_render_with_a_damaged_executed_npz_falls_back_to_the_default_scene(ur5_run, tmp_path, capsys):
+    """The viewer's error points at `palpate replay --render` as the way back, so that must
+    render from the log alone, with one line saying what it skipped."""
+    import shutil
+
+    from palpation.app.replay import render_replay
+
+    run = tmp_path / "run"
+    run.mkdir()
+    shutil.copy(ur5_run.run_dir / "log.mcap", run / "log.mcap")
+    (run / "executed.npz").write_bytes((ur5_run.run_dir / "executed.npz").read_bytes()[:200])
+    out = render_replay(run / "log.mcap")
+    assert out.is_file() and out.stat().st_size > 0
+    err = capsys.readouterr().err
+    assert "executed.npz is damaged" in err and "default scene" in err
