@@ -20,7 +20,7 @@ from .errors import (SAFETY_STOPS, AccelerationLimitStop, BackendTimeout, Collis
                      VelocityLimitStop, WatchdogStop, WorkspaceStop)
 from .faults import FaultConfig, FaultInjector
 from .guards import DepthAdmittance, ForceGuard, TickGuard
-from .log import Log, McapLog, read_log
+from .log import Log, LogStream, McapLog, read_log, recover_log
 from .motion import MoveHandle
 from .planner import MotionPlanner
 from .platforms import (BACKENDS, PLATFORMS, IndustrialArm, IrepArm, PsmArm, connect,
@@ -30,7 +30,7 @@ from .safety import SafetyConfig, SafetyLayer
 from .sim import SimBackend, SimParams
 
 __all__ = [
-    "connect", "dry_run", "read_log", "register_backend", "retract", "MotionPlanner",
+    "connect", "dry_run", "read_log", "recover_log", "LogStream", "register_backend", "retract", "MotionPlanner",
     "TickGuard", "ForceGuard", "DepthAdmittance",
     "Adapter", "IndustrialArm", "PsmArm", "IrepArm", "CRTKArm", "OperatingState",
     "PlatformSpec", "PLATFORMS", "BACKENDS",
