@@ -44,6 +44,12 @@ from .prior import Decay, Prior, as_decay
 
 __all__ = ["PlannedPath", "TrajectoryPlanner", "MapSampler"]
 
+# Score samples (plans x samples) per chunk of a cost evaluation: beyond ~64k the roll-out's
+# and the look-up's temporaries (several MB each) are fresh pages from the allocator on every
+# call (glibc's mmap threshold): 1000 plans x 400 samples cost 466 ms whole against 185 ms
+# with the threshold raised (benchmarks/growth.py). The default 1000 x 50 is one chunk.
+_CHUNK_POINTS = 65536
+
 
 class MapSampler:
     """Vectorised bilinear look-up of one or more maps on the chart grid.
@@ -310,6 +316,9 @@ class TrajectoryPlanner:
         cover = None if self.score == "time" else self._coverage_map(acq, t_elapsed)
 
         def cost(z: np.ndarray) -> np.ndarray:
+            if len(z) * times.size > _CHUNK_POINTS:      # plans are independent: score them by chunks
+                k = max(1, _CHUNK_POINTS // times.size)
+                return np.concatenate([cost(z[i:i + k]) for i in range(0, len(z), k)])
             r = self.model.rollout(z, start, times)
             if cover is not None:
                 j = -self.eta * self._coverage(cover, np.concatenate(

@@ -188,3 +188,19 @@ def test_bad_maps_and_settings():
         TrajectoryPlanner(EXT, eta=0.0)
     with pytest.raises(ConfigError):
         TrajectoryPlanner((0.1,))
+
+
+@pytest.mark.parametrize("score", ["time", "coverage"])
+def test_long_plans_are_scored_by_chunks_as_one_by_one(score):
+    """1000 plans of 40 primitives (400 score samples each) are scored in chunks; every
+    plan's cost equals scoring it alone, infeasible ones (+inf) included."""
+    from palpation.dubins import UnicycleModel
+    pl = TrajectoryPlanner(EXT, model=UnicycleModel(n_primitives=40), score=score, seed=0)
+    acq = blob_map((0.07, 0.06), w=0.03)
+    rng = np.random.default_rng(4)
+    Z = pl.model.lower + (pl.model.upper - pl.model.lower) * rng.random((1000, pl.model.dim))
+    start = (0.075, 0.06, 0.3)
+    whole = pl.cost(Z, acq, start)
+    one = np.array([pl.cost(z, acq, start)[0] for z in Z[::37]])
+    np.testing.assert_allclose(whole[::37], one, rtol=1e-12, atol=0)
+    assert np.isinf(whole).any() and np.isfinite(whole).any()
