@@ -44,6 +44,8 @@ HEADLINE = {
     "recall_continuous": (lambda j: j.get("aas@30"), "aas@30", None, None),
     "lift_path": (lambda j: max((j[r] for r in ("ur5", "dvrk_psm", "irep") if r in j), default=None),
                   "s to lift the path, worst robot", None, None),
+    "growth": (lambda j: (j.get("aas_n") or {}).get("slope", {}).get("last"),
+               "log-log slope of the AAS step vs n (largest two n)", None, None),
 }
 
 
