@@ -26,6 +26,18 @@ def wait_until(pred, timeout: float = 1.0, step: float = 0.005) -> bool:
     return pred()
 
 
+def wait_fresh(arm, timeout: float = 10.0) -> bool:
+    """After a peer comes back: wait until both the backend's reading and the safety layer's
+    last tick are fresh (< 50 ms old); re-arming refuses a stale tick, and a transport
+    may deliver readings before its tick callbacks resume (a second topic not yet matched)."""
+    be, safety = arm.safety._backend, arm.safety
+
+    def fresh() -> bool:
+        now, tick = arm.clock.now(), safety._last_tick
+        return now - be.read_state().t < 0.05 and tick is not None and now - tick.t < 0.05
+    return wait_until(fresh, timeout)
+
+
 def check_states(make_arm, log_path, peer) -> None:
     arm = make_arm(auto_enable=False)
     assert arm.operating_state is OperatingState.DISABLED and not arm.is_homed

@@ -35,7 +35,7 @@ def ros_installed():
 @pytest.fixture(scope="module")
 def ros(ros_installed, tmp_path_factory):
     r = RosCore(tmp_path_factory.mktemp("ros"))
-    r.start_node(duration=60)
+    r.start_node(duration=900)   # the whole module, however loaded the machine (it also ends with us)
     old = {k: os.environ.get(k) for k in ("ROS_MASTER_URI", "ROS_IP")}
     os.environ["ROS_MASTER_URI"] = r.env["ROS_MASTER_URI"]
     os.environ["ROS_IP"] = "127.0.0.1"
@@ -111,7 +111,7 @@ def test_node_dies_then_comes_back(ros, tmp_path):
         assert arm.operating_state is OperatingState.FAULT
         ros.start_node()  # rospy reconnects to the new publisher by itself
         be = arm.safety._backend
-        assert C.wait_until(lambda: arm.clock.now() - be.read_state().t < 0.05, 10.0)
+        assert C.wait_fresh(arm)
         arm.enable()
         arm.move_jp(arm.robot.q_home).wait()
 

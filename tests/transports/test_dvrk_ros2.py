@@ -136,7 +136,7 @@ def test_peer_stops_answering_then_restarts(dds, tmp_path):
             node.restart()
             be = arm.safety._backend
             assert C.wait_until(lambda: be.n_peer_restarts >= 1, 10.0)
-            assert C.wait_until(lambda: arm.clock.now() - be.read_state().t < 0.05, 10.0)
+            assert C.wait_fresh(arm)
             with pytest.raises(PeerRestartedError, match="restarted"):
                 be.send_joint_command(q0)  # even below the safety layer
             arm.enable()  # re-arm on purpose

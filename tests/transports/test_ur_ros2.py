@@ -105,7 +105,7 @@ def test_driver_stops_then_restarts_and_drops(dds, tmp_path):
             node.restart()
             assert C.wait_until(lambda: be.n_peer_restarts >= 1, 10.0)
             # its ticks come once its wrench topic is matched too: re-arming needs them
-            assert C.wait_until(lambda: arm.clock.now() - be.read_state().t < 0.05, 10.0)
+            assert C.wait_fresh(arm)
             with pytest.raises(PeerRestartedError, match="restarted"):
                 be.send_joint_command(q0)
             arm.enable()

@@ -112,7 +112,7 @@ def test_frozen_controller_and_silent_sensor_end_in_stale_stops(rig, tmp_path):
         assert ("servoStop", (2.0,)) in fake.calls  # held on the robot
         fake.frozen = False
         be = arm.safety._backend
-        assert C.wait_until(lambda: arm.clock.now() - be.read_state().t < 0.05)  # fresh again
+        assert C.wait_fresh(arm)  # fresh again
         arm.enable()
         ft.paused = True  # the F/T sensor goes silent
         rep = dry_run(arm, traj)
