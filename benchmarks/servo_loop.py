@@ -213,10 +213,13 @@ def one_run(platform: str, traj, side: str, log_dir: str, i: int):
             if side == "ours":
                 rep = dry_run(arm, traj)
                 m, ok = rep.n_ticks, rep.ok and rep.completed
+                if not ok:
+                    print(f"  {platform} {side}: run {i} ended after {m} of {len(traj.q)} ticks: "
+                          f"{rep.stop.cause if rep.stop is not None else 'not completed'}")
             else:
                 m, ok = waitperiod_run(arm, rec, traj), True
     except HardwareError as exc:
-        print(f"  {platform} {side}: run failed: {type(exc).__name__}: {exc}")
+        print(f"  {platform} {side}: run {i} failed: {type(exc).__name__}: {exc}")
         return None
     if m < 3:
         return None
