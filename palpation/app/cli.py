@@ -22,11 +22,8 @@ from hw_interfaces.registry import BACKENDS, backend_info, backends_for
 from robots.errors import RobotError
 
 from ..errors import PalpationError
-from .replay import render_replay, replay_summary
-from .session import SessionInterrupted, check_out_dir, run_session
 from .settings import MAX_BUDGET, MAX_TIME_BUDGET, ROBOTS, Settings
 from .study import register as _register_study
-from .viewer import write_scene_html
 
 #: demo settings: the full loop on the simulated UR5 (about a minute here)
 DEMO = {"robot": "ur5", "algorithm": "aas", "mode": "continuous", "budget": None, "time_budget": 90.0}
@@ -50,6 +47,8 @@ def _describe_start(settings: Settings, label: str) -> None:
 
 
 def _session(settings: Settings, label: str):
+    from .session import check_out_dir, run_session
+
     check_out_dir(settings.out)                # before anything is printed or written
     _describe_start(settings, label)
     res = run_session(settings, out=settings.out, progress=True)
@@ -145,6 +144,8 @@ def _add_setting_flags(r: argparse.ArgumentParser, defaults: dict) -> None:
 
 
 def _view(args: argparse.Namespace) -> int:
+    from .viewer import write_scene_html
+
     path = write_scene_html(args.run_dir)
     print(path.resolve())
     if args.open:
@@ -153,6 +154,8 @@ def _view(args: argparse.Namespace) -> int:
 
 
 def _replay(args: argparse.Namespace) -> int:
+    from .replay import render_replay, replay_summary
+
     info = replay_summary(args.log)
     print(info["text"])
     if args.render:
@@ -230,11 +233,9 @@ def main(argv: list[str] | None = None) -> int:
         msg = " ".join(str(e).split())
         print(f"palpate {args.command}: error: {msg}", file=sys.stderr)
         return 2
-    except SessionInterrupted as e:
-        print(f"palpate {args.command}: interrupted; what was measured is in {e.run_dir}", file=sys.stderr)
-        return 130
-    except KeyboardInterrupt:
-        print(f"palpate {args.command}: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as e:            # a session's SessionInterrupted names its run directory
+        where = f"; what was measured is in {e.run_dir}" if hasattr(e, "run_dir") else ""
+        print(f"palpate {args.command}: interrupted{where}", file=sys.stderr)
         return 130
 
 
