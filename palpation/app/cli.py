@@ -47,11 +47,12 @@ def _describe_start(settings: Settings, label: str) -> None:
 
 
 def _session(settings: Settings, label: str):
-    from .session import check_out_dir, run_session
+    from .session import check_out_dir, load_phantom, run_session
 
     check_out_dir(settings.out)                # before anything is printed or written
+    phantom = load_phantom(settings.phantom)   # a bad map is one line, not a header and then a line
     _describe_start(settings, label)
-    res = run_session(settings, out=settings.out, progress=True)
+    res = run_session(settings, phantom=phantom, out=settings.out, progress=True)
     print(res.describe())
     print(f"report: {res.run_dir}/report.html")
     print("        (scene.html, stiffness_map.png, summary.json, settings.toml, recall.csv, log.mcap)")

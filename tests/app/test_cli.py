@@ -50,6 +50,17 @@ def test_missing_phantom_file(tmp_path, capsys):
     _bad(capsys, ["run", "--phantom", str(tmp_path / "nope.csv"), "--budget", "2"], "nope.csv")
 
 
+def test_a_map_in_metres_is_one_line_and_nothing_else(tmp_path, capsys):
+    """The map is checked before the session's header is printed or anything is written."""
+    csv = tmp_path / "metres.csv"
+    csv.write_text("x_mm,y_mm,stiffness\n0,0,0.5\n0.05,0,0.5\n0,0.05,0.5\n0.05,0.05,2\n")
+    code = cli.main(["run", "--phantom", str(csv), "--budget", "2", "--out", str(tmp_path / "runs")])
+    out, err = capsys.readouterr()
+    assert code == 2 and out == ""
+    assert [ln for ln in err.splitlines() if ln.strip()] == [err.strip()] and "millimetres" in err
+    assert not (tmp_path / "runs").exists()
+
+
 def test_corrupted_mcap(tmp_path, capsys):
     bad = tmp_path / "log.mcap"
     bad.write_bytes(b"this is not an mcap file at all" * 10)
