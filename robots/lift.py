@@ -26,7 +26,7 @@ from .collision import DistanceModel
 from .errors import CollisionError, JointLimitError, PathError, UnreachableError
 from .ik import DiffIK, solve_ik
 from .robot import Robot
-from .timing import time_waypoints
+from .timing import TimedPath, time_waypoints
 
 __all__ = ["JointTrajectory", "lift_path", "lift_retract", "PHASES"]
 
@@ -248,28 +248,37 @@ def _lift_tips(robot: Robot, scene, tips: np.ndarray, axes: np.ndarray, chart: n
     uv_t = np.column_stack([np.interp(tp.s, s, chart[:, c]) for c in range(2)])
     phase = phases(tp.section)
 
-    # --- verify the samples: joint limits and collision margin
+    verify_samples(robot, dm, tp, margin, check_spacing, "trajectory",
+                   "increase `clearance` or move the path away from the obstacle")
+    return JointTrajectory(t=tp.t, q=tp.q, qd=tp.qd, qdd=tp.qdd, tip=tip, uv=uv_t, phase=phase,
+                           robot_name=robot.name, dt=1.0 / robot.servo_rate, depth=depth,
+                           waypoints=Q)
+
+
+def verify_samples(robot: Robot, dm: DistanceModel, tp: TimedPath, margin: float, check_spacing: float,
+                   what: str, remedy: str) -> np.ndarray:
+    """Joint limits at every sample of `tp`; the robot's configuration limits and the collision
+    margin (m) where the arc s has advanced `check_spacing` (m) and at both ends. Raises
+    JointLimitError / CollisionError naming `what` and, for a collision, `remedy`; returns
+    the indices of the checked samples."""
     lo, hi = robot.q_min - 1e-9, robot.q_max + 1e-9
     out = np.flatnonzero(np.any((tp.q < lo) | (tp.q > hi), axis=1))
     if out.size:
-        raise JointLimitError(f"trajectory sample {out[0]} (t={tp.t[out[0]]:.3f} s) leaves the joint limits: "
+        raise JointLimitError(f"{what} sample {out[0]} (t={tp.t[out[0]]:.3f} s) leaves the joint limits: "
                               f"q={tp.q[out[0]]}")
     cell = np.floor(tp.s / check_spacing)
     idx = np.unique(np.concatenate([[0], np.flatnonzero(np.diff(cell)) + 1, [len(tp.q) - 1]]))
     if type(robot).within_limits is not Robot.within_limits:
         for k in idx:
             if not robot.within_limits(tp.q[k], tol=1e-6):
-                raise JointLimitError(f"trajectory sample {k} (t={tp.t[k]:.3f} s) violates "
+                raise JointLimitError(f"{what} sample {k} (t={tp.t[k]:.3f} s) violates "
                                       f"{robot.name}'s configuration limits")
-    d_min = _min_distance(dm, tp.q[idx])
-    if d_min[0] < margin:
-        k = int(idx[d_min[1]])
-        raise CollisionError(f"trajectory sample {k} (t={tp.t[k]:.3f} s): distance {d_min[0] * 1e3:.2f} mm "
-                             f"below the margin {margin * 1e3:.2f} mm ({dm.pair_names[d_min[2]]}); "
-                             f"increase `clearance` or move the path away from the obstacle")
-    return JointTrajectory(t=tp.t, q=tp.q, qd=tp.qd, qdd=tp.qdd, tip=tip, uv=uv_t, phase=phase,
-                           robot_name=robot.name, dt=1.0 / robot.servo_rate, depth=depth,
-                           waypoints=Q)
+    d, i, pair = _min_distance(dm, tp.q[idx])
+    if d < margin:
+        k = int(idx[i])
+        raise CollisionError(f"{what} sample {k} (t={tp.t[k]:.3f} s): distance {d * 1e3:.2f} mm below the "
+                             f"margin {margin * 1e3:.2f} mm ({dm.pair_names[pair]}); {remedy}")
+    return idx
 
 
 def _polish(ik: DiffIK, q: np.ndarray, tol_pos: float, tol_ang: float) -> np.ndarray:

@@ -29,9 +29,9 @@ import numpy as np
 import pinocchio as pin
 
 from .collision import DistanceModel
-from .errors import CollisionError, JointLimitError, PathError, UnreachableError
+from .errors import CollisionError, PathError, UnreachableError
 from .ik import DiffIK, solve_ik
-from .lift import JointTrajectory, _densify, _lift_tips, _min_distance, _polish
+from .lift import JointTrajectory, _densify, _lift_tips, _polish, verify_samples
 from .robot import Robot
 from .timing import TimedPath, time_waypoints
 
@@ -183,24 +183,8 @@ def _verify(robot: Robot, scene, dm: DistanceModel, tp: TimedPath, margin: float
             check_spacing: float, dip: float, what: str) -> None:
     """Joint limits at every sample; configuration limits, the margin and the tip's height
     over the organ where s has advanced `check_spacing` (and at both ends)."""
-    lo, hi = robot.q_min - 1e-9, robot.q_max + 1e-9
-    out = np.flatnonzero(np.any((tp.q < lo) | (tp.q > hi), axis=1))
-    if out.size:
-        raise JointLimitError(f"{what} sample {out[0]} (t={tp.t[out[0]]:.3f} s) leaves the joint limits: "
-                              f"q={tp.q[out[0]]}")
-    cell = np.floor(tp.s / check_spacing)
-    idx = np.unique(np.concatenate([[0], np.flatnonzero(np.diff(cell)) + 1, [len(tp.q) - 1]]))
-    if type(robot).within_limits is not Robot.within_limits:
-        for k in idx:
-            if not robot.within_limits(tp.q[k], tol=1e-6):
-                raise JointLimitError(f"{what} sample {k} (t={tp.t[k]:.3f} s) violates {robot.name}'s "
-                                      "configuration limits")
-    d, i, pair = _min_distance(dm, tp.q[idx])
-    if d < margin:
-        k = int(idx[i])
-        raise CollisionError(f"{what} sample {k} (t={tp.t[k]:.3f} s): distance {d * 1e3:.2f} mm below the "
-                             f"margin {margin * 1e3:.2f} mm ({dm.pair_names[pair]}); move the start or the "
-                             f"goal away from the obstacle")
+    idx = verify_samples(robot, dm, tp, margin, check_spacing, what,
+                         "move the start or the goal away from the obstacle")
     surf = scene.surface
     uv, h = surf.project(np.array([robot.fk(q)[:3, 3] for q in tp.q[idx]]))
     floor = min(float(h[0]), float(h[-1])) - dip
