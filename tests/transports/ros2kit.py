@@ -12,14 +12,13 @@ domain as a child process: started, SIGSTOPped, resumed, killed, restarted.
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 import sys
 from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Iterator
 
-from wirekit import ROOT, STALE_PERIODS, WATCHDOG_PERIODS
+from wirekit import ROOT, STALE_PERIODS, WATCHDOG_PERIODS, PeerProcess
 from hw_interfaces import PLATFORMS, SafetyConfig
 from hw_interfaces.base import default_workspace
 from hw_interfaces.transports.ros2_node import loopback_config
@@ -67,7 +66,7 @@ def tolerant_safety(platform: str) -> SafetyConfig:
                         watchdog_periods=WATCHDOG_PERIODS, stale_periods=STALE_PERIODS)
 
 
-class NodeProcess:
+class NodeProcess(PeerProcess):
     """`python -m <module> --domain D <args>` as a child process; waits for its READY."""
 
     def __init__(self, dds: DdsEnv, module: str, *args: str, duration: float = 120.0) -> None:
@@ -85,19 +84,3 @@ class NodeProcess:
             self.kill()
             raise RuntimeError(f"{self.cmd[2]} did not start: {line!r}")
 
-    def stop_answering(self) -> None:
-        self.proc.send_signal(signal.SIGSTOP)
-
-    def resume(self) -> None:
-        self.proc.send_signal(signal.SIGCONT)
-
-    def kill(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGCONT)
-            self.proc.kill()
-            self.proc.wait(timeout=5)
-
-    def restart(self) -> None:
-        """Kill and start again (a new process: new DDS participant and writers)."""
-        self.kill()
-        self.start()

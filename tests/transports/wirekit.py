@@ -24,7 +24,34 @@ def tolerant(arm):
     return arm
 
 
-class ServerProcess:
+class PeerProcess:
+    """A loopback peer as a child process (`start()` launches it and waits for its READY):
+    the wire faults of the conformance tests."""
+
+    proc: subprocess.Popen | None = None
+
+    def start(self) -> None:
+        raise NotImplementedError
+
+    def stop_answering(self) -> None:
+        self.proc.send_signal(signal.SIGSTOP)
+
+    def resume(self) -> None:
+        self.proc.send_signal(signal.SIGCONT)
+
+    def kill(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGCONT)
+            self.proc.kill()
+            self.proc.wait(timeout=5)
+
+    def restart(self) -> None:
+        """Kill and start again (a new process: a new session or participant, disabled)."""
+        self.kill()
+        self.start()
+
+
+class ServerProcess(PeerProcess):
     """`python -m hw_interfaces.transports.irep_server` as a child process."""
 
     def __init__(self, *args: str, port: int = 0, duration: float = 60.0) -> None:
@@ -46,19 +73,3 @@ class ServerProcess:
             raise RuntimeError(f"irep_server did not start: {line!r}")
         self.port = int(line.split()[1])
 
-    def stop_answering(self) -> None:
-        self.proc.send_signal(signal.SIGSTOP)
-
-    def resume(self) -> None:
-        self.proc.send_signal(signal.SIGCONT)
-
-    def kill(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGCONT)
-            self.proc.kill()
-            self.proc.wait(timeout=5)
-
-    def restart(self) -> None:
-        """Kill and start again on the same port (a new session, disabled)."""
-        self.kill()
-        self.start()
