@@ -93,7 +93,7 @@ class MotionPlanner:
 
     # ---- off the caller's thread, within the timeout ----------------------------------
     def _run(self, what: str, plan: Callable[..., JointTrajectory], *args: Any) -> JointTrajectory:
-        robot = dataclasses.replace(self.robot) if dataclasses.is_dataclass(self.robot) else self.robot
+        robot = self.robot.thread_copy()
         out: dict[str, Any] = {}
 
         def work() -> None:

@@ -147,7 +147,7 @@ class SafetyLayer:
             raise CommandError(f"backend has {backend.n_joints} joints but robot "
                                f"{robot.name!r} has {robot.nq}; pair matching ones")
         self._backend = backend
-        self.robot = robot
+        self.robot = robot.thread_copy()  # the tick thread's kinematics, not the caller's
         self.config = config
         self.calibration = calibration
         self.arm = arm_name
@@ -203,8 +203,9 @@ class SafetyLayer:
     def fk(self, q: np.ndarray) -> np.ndarray:
         """Tip pose (4x4, base) of `q`, remembering the last two (a tick's q is asked for
         by the monitor, measured_cp and measured_cf). Do not modify the result.
-        Thread-safe: a transport's receive thread and the caller share the robot's
-        Pinocchio data, so both the cache and the kinematics run under the lock."""
+        Thread-safe: the tick thread and the caller's share the layer's copy of the robot
+        (`Robot.thread_copy`, not the caller's model data), so both the cache and the
+        kinematics run under the lock."""
         key = q.tobytes()
         with self._lock:
             cache = self._fk_cache

@@ -6,6 +6,7 @@ pointing out of the tool (towards the tissue).
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -54,6 +55,14 @@ class Robot:
         self.data = self.model.createData()
         self.collision_data = pin.GeometryData(self.collision_model)
         self.tip_id = self.model.getFrameId(self.tip_frame)
+
+    def thread_copy(self) -> "Robot":
+        """The same robot (model, limits, tool data shared) with Pinocchio data of its own.
+
+        `fk` and `jacobian` write the robot's Pinocchio data and then read it, so two
+        threads calling them on one Robot can read each other's pose: give each thread
+        that computes kinematics (a transport's tick thread, a planner) its own copy."""
+        return dataclasses.replace(self)
 
     @property
     def nq(self) -> int:
