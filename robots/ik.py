@@ -184,6 +184,7 @@ class DiffIK:
         self.roll = RollTask(weight=roll_weight, gain=gain)
         self.posture = PostureTask(robot.q_home, weight=posture_weight, gain=gain)
         self.damping = DampingTask(n, weight=damping)
+        self.limit_margin = float(limit_margin)
         self.position_limit = JointPositionLimit(robot, margin=limit_margin)
         self.velocity_limit = JointVelocityLimit(robot, self.dt)
         self.step_box = StepBox(self.position_limit, self.velocity_limit)
@@ -326,7 +327,7 @@ class DiffIK:
 def solve_ik(robot: Robot, scene, target, q0: np.ndarray | None = None, tol_pos: float = 1e-4,
              tol_ang: float = float(np.deg2rad(1.0)), max_iters: int = 200, ik: DiffIK | None = None,
              step_dt: float = 0.2, check_collision: bool = True, restarts: int = 0,
-             rng: np.random.Generator | int | None = None) -> np.ndarray:
+             rng: np.random.Generator | int | None = None, seeds: bool = True) -> np.ndarray:
     """Joint vector reaching ``target`` (4x4 pose or (p, z_axis), base frame) from ``q0``.
 
     Iterates ``DiffIK.step`` (Gauss-Newton steps within the joint limits, velocity
@@ -341,6 +342,14 @@ def solve_ik(robot: Robot, scene, target, q0: np.ndarray | None = None, tol_pos:
     others may follow is abandoned sooner (6 iterations without progress instead of 20).
     On the TRAC-IK protocol (benchmarks/ik_success.py, UR5) one seed solves ~73 % of
     random reachable poses and restarts ~99.8 %.
+
+    ``seeds`` (default True): first try the robot's closed-form solutions
+    (``robot.ik_seeds``, e.g. Hawkins' UR closed form in robots/ur_ik.py) nearest ``q0``
+    first, so that a caller tracking a path stays on its branch; each is polished by the
+    same DiffIK iterations and, with collision dampers, must keep the safety margin. The
+    numeric attempts above follow only when none qualifies (and are all there is for a
+    robot without a closed form). The roll is kept from ``q0`` unless the kept-alive
+    ``ik`` tracks the roll of a 4x4 target.
 
     Raises UnreachableError naming the target and the residual after ``max_iters`` per
     attempt or when progress stalls (on every attempt); CollisionError when the solution
@@ -358,6 +367,10 @@ def solve_ik(robot: Robot, scene, target, q0: np.ndarray | None = None, tol_pos:
     q = np.clip(q, robot.q_min, robot.q_max)
     w_post = ik.posture.weight
     try:
+        if seeds:
+            q_seed = _from_seeds(robot, ik, q, tol_pos, tol_ang, min(max_iters, 30), w_post)
+            if q_seed is not None:
+                return q_seed
         for attempt in range(int(restarts) + 1):
             if attempt:
                 q = robot.q_min + (robot.q_max - robot.q_min) * gen.random(robot.nq)
@@ -375,6 +388,23 @@ def solve_ik(robot: Robot, scene, target, q0: np.ndarray | None = None, tol_pos:
         f"residual {e_p * 1e3:.3f} mm / {np.rad2deg(e_a):.2f} deg after {it + 1} iterations{tries} "
         f"(tolerance {tol_pos * 1e3:.3f} mm / {np.rad2deg(tol_ang):.2f} deg); the target is outside the "
         f"workspace, blocked by joint limits or obstacles: move it or start from a closer q0")
+
+
+def _from_seeds(robot: Robot, ik: DiffIK, q0: np.ndarray, tol_pos: float, tol_ang: float, max_iters: int,
+                w_post: float) -> np.ndarray | None:
+    """The first closed-form solution (nearest q0 first) that ``_attempt`` holds within tolerance and,
+    with collision dampers, at least the safety margin from the scene; None when none does."""
+    x = ik.roll.target if ik._use_roll else None
+    for q in robot.ik_seeds(ik.position.target, ik.axis.target, q0, x, margin=ik.limit_margin):
+        q, solved, _, _, _ = _attempt(ik, q, tol_pos, tol_ang, max_iters, w_post, 3, 6)
+        if not solved:
+            continue
+        if ik.barrier is not None:
+            d = ik.barrier.distance_model.distances(q)
+            if d.size and float(d.min()) < ik.barrier.margin - 1e-9:
+                continue
+        return q
+    return None
 
 
 def _attempt(ik: DiffIK, q: np.ndarray, tol_pos: float, tol_ang: float, max_iters: int, w_post: float,

@@ -48,6 +48,7 @@ class Robot:
     palpation_speed: float = 0.005  # m/s, tip speed along the organ (continuous palpation)
     probe_speed: float = 0.005     # m/s, approach and retract speed of a discrete probe
     max_depth: float = 0.003       # m, deepest indentation the planner asks for
+    ik_seeder: object | None = field(default=None, repr=False)  # closed-form IK (e.g. robots.ur_ik), or None
     data: pin.Data = field(init=False, repr=False)
     collision_data: pin.GeometryData = field(init=False, repr=False)
 
@@ -93,6 +94,16 @@ class Robot:
         """True when every joint of `q` lies within [q_min - tol, q_max + tol]."""
         q = np.asarray(q, dtype=float)
         return bool(np.all(q >= self.q_min - tol) and np.all(q <= self.q_max + tol))
+
+    def ik_seeds(self, p: np.ndarray, z: np.ndarray, q0: np.ndarray, x: np.ndarray | None = None,
+                 margin: float = 0.0) -> list[np.ndarray]:
+        """Closed-form joint vectors putting the tip at p (m) with its z along z (and its x along x
+        when given; base frame), within the limits shrunk by `margin`, nearest q0 first.
+
+        Empty for a robot without a closed form (`ik_seeder` None): solve_ik then iterates from q0."""
+        if self.ik_seeder is None:
+            return []
+        return self.ik_seeder.solutions(p, z, q0, x, margin=margin)
 
     def config_constraints(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Linearised configuration constraints G @ dq <= h on a joint step dq.

@@ -46,6 +46,7 @@ from robots.errors import ModelError
 from robots.load import (add_capsule, add_fixed_frame, add_prism, add_sphere, build_model_from_urdf,
                          check_robot, copy_geometry)
 from robots.robot import Robot
+from robots.ur_ik import URClosedFormIK
 
 UR5_URDF_TAIL = "share/example-robot-data/robots/ur_description/urdf/ur5_robot.urdf"
 JOINT_NAMES = ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint",
@@ -213,5 +214,6 @@ def load_ur5(tool: PalpationTool | None = None, urdf_path: str | Path | None = N
                   v_max=V_MAX.copy(), a_max=A_MAX.copy(), j_max=J_MAX.copy(), q_home=Q_HOME.copy(),
                   servo_rate=500.0, tip_radius=t.tip_radius, force_cap=10.0,
                   palpation_speed=0.015, probe_speed=0.01, max_depth=0.003)
+    robot.ik_seeder = URClosedFormIK.from_robot(robot)     # Hawkins' closed form: solve_ik's seeds
     return check_robot(robot)
 
