@@ -8,9 +8,16 @@ tip position and tool axis (roll about the tool axis free, 5 DoF; TRAC-IK solves
 full 6-DoF pose), tolerance 1e-5 m and 1e-5 rad, no scene (TRAC-IK has no collision
 model).
 
-Ours: robots.ik.solve_ik with a kept-alive DiffIK (the default weights, trust region
-v_max x 0.2 s, the posture term dropped once progress stalls) and up to 50 random
-restarts within the limits (seeded per pose), TRAC-IK's remedy for local minima.
+Columns, all from the same run on the same poses:
+- ours: robots.ik.solve_ik as callers use it (``seeds=True``, the default): on the UR5 it
+  first tries Hawkins' closed-form solutions (robots/ur_ik.py) nearest the seed, each
+  polished by the DiffIK iterations, which is what IKFast / ur_kinematics users do on a
+  UR; the dVRK PSM has no closed form here, so its row is the numeric solver alone.
+- ours numeric: solve_ik(seeds=False), the numeric solver only: a kept-alive DiffIK
+  (the default weights, trust region v_max x 0.2 s, the posture term dropped once
+  progress stalls) and up to 50 random restarts within the limits (seeded per pose),
+  TRAC-IK's remedy for local minima (the figure before the closed form).
+- pink: numeric, the anchor below.
 Anchor: pink (DAQP through qpsolvers) iterated the same way to the same tolerance: the
 same tasks and weights as benchmarks/ik_step.py's same-QP pink, its ConfigurationLimit
 (gain 1) and VelocityLimit with the same trust region, the same stopping, polishing and
@@ -19,7 +26,9 @@ tolerance inside TRAC-IK's 5 ms; the time is per pose (failures included), mean 
 p99, in CPU time of the solving thread (on a loaded machine wall time adds whatever the
 scheduler gives to others; both are printed, wall time in the JSON too). TRAC-IK's published UR5 figure (99.8 % in 0.37 ms mean, C++, 6-DoF, REFERENCE
 section 10) is printed beside; the paired difference in success between ours and pink
-on the same poses is reported with its standard error.
+on the same poses is reported with its standard error, and so is ours - ours numeric.
+pink and TRAC-IK are numeric solvers: the like-for-like comparison with them is the
+"ours numeric" column; "ours" shows what the closed form adds on a UR.
 
 Target: UR5 success >= 99.8 % at a mean <= 1 ms.
 
@@ -60,18 +69,25 @@ def poses(robot, n: int, rng: np.random.Generator) -> list[tuple[np.ndarray, np.
     return out
 
 
-def ours_solver(robot):
+def ours_solver(robot, seeds: bool = True):
+    """solve_ik from the nominal seed with restarts; `seeds` False: the numeric solver only."""
     ik = DiffIK(robot, None, dt=STEP_DT)
     nominal = 0.5 * (robot.q_min + robot.q_max)
 
     def solve(target, seed: int) -> bool:
         try:
-            solve_ik(robot, None, target, q0=nominal, tol_pos=TOL_POS, tol_ang=TOL_ANG, max_iters=MAX_ITERS, ik=ik,
-                     restarts=RESTARTS, rng=seed)
+            q = solve_ik(robot, None, target, q0=nominal, tol_pos=TOL_POS, tol_ang=TOL_ANG, max_iters=MAX_ITERS,
+                         ik=ik, restarts=RESTARTS, rng=seed, seeds=seeds)
         except UnreachableError:
             return False
-        return True
+        T = robot.fk(q)                     # the solution checked against the target, not trusted
+        return bool(np.linalg.norm(T[:3, 3] - target[0]) <= TOL_POS
+                    and np.arccos(min(1.0, float(T[:3, 2] @ target[1]))) <= TOL_ANG)
     return solve
+
+
+def ours_numeric_solver(robot):
+    return ours_solver(robot, seeds=False)
 
 
 def pink_solver(robot):
@@ -159,7 +175,7 @@ def main() -> None:
         robot = load_robot(name)
         targets = poses(robot, n, np.random.default_rng(0))
         res = {}
-        for side, make in (("ours", ours_solver), ("pink", pink_solver)):
+        for side, make in (("ours", ours_solver), ("ours_numeric", ours_numeric_solver), ("pink", pink_solver)):
             solve = make(robot)
             solve(targets[0], 0)                               # warm-up
             solved, t, wall = run(solve, targets)
@@ -168,11 +184,18 @@ def main() -> None:
             res[side] = {"success": s, "success_se": s_se, "mean_s": float(t.mean()),
                          "p99_s": float(np.percentile(t, 99)), "solved_without_timeout": float(solved.mean()),
                          "wall_mean_s": float(wall.mean()), "wall_p99_s": float(np.percentile(wall, 99)), "ok": ok}
-            print(f"  {name:9s} {side:5s} success {s * 100:6.2f} % (se {s_se * 100:.2f}; without the timeout "
+            print(f"  {name:9s} {side:12s} success {s * 100:6.2f} % (se {s_se * 100:.2f}; without the timeout "
                   f"{solved.mean() * 100:.2f} %), CPU time mean {t.mean() * 1e3:6.3f} ms, p99 "
                   f"{np.percentile(t, 99) * 1e3:6.3f} ms (wall mean {wall.mean() * 1e3:.3f} ms)")
         d = paired(res["ours"]["ok"], res["pink"]["ok"])
-        print(f"  {name:9s} success ours - pink (paired, same poses) {d['diff'] * 100:+.2f} % (se {d['se'] * 100:.2f})")
+        dn = paired(res["ours"]["ok"], res["ours_numeric"]["ok"])
+        dnp = paired(res["ours_numeric"]["ok"], res["pink"]["ok"])
+        print(f"  {name:9s} success ours - pink (paired, same poses) {d['diff'] * 100:+.2f} % (se {d['se'] * 100:.2f}); "
+              f"ours - ours numeric {dn['diff'] * 100:+.2f} % (se {dn['se'] * 100:.2f}); ours numeric - pink "
+              f"{dnp['diff'] * 100:+.2f} % (se {dnp['se'] * 100:.2f})")
+        if robot.ik_seeder is not None:
+            print(f"  {name:9s} note: ours starts from the closed form (what IKFast / ur_kinematics users do on a "
+                  f"UR); pink and TRAC-IK are numeric, compare them with 'ours numeric'")
         if name == "ur5":
             print(f"  {name:9s} TRAC-IK published: {TRAC_IK_UR5['success'] * 100:.1f} % in "
                   f"{TRAC_IK_UR5['mean_s'] * 1e3:.2f} ms mean (C++, 6-DoF pose, 5 ms timeout)")
@@ -180,7 +203,8 @@ def main() -> None:
                          check("UR5 IK mean solve time (ours)", res["ours"]["mean_s"], "<=", TARGET_MEAN, "s")]
         for side in res:
             res[side].pop("ok")
-        out[name] = dict(res, ours_minus_pink_success=d)
+        out[name] = dict(res, ours_minus_pink_success=d, ours_minus_ours_numeric_success=dn,
+                         ours_numeric_minus_pink_success=dnp, closed_form=robot.ik_seeder is not None)
     if "ur5" in out:
         out.update(ours=out["ur5"]["ours"]["mean_s"], anchor=out["ur5"]["pink"]["mean_s"], unit="s (UR5 mean)",
                    ratio=out["ur5"]["pink"]["mean_s"] / out["ur5"]["ours"]["mean_s"])
