@@ -32,6 +32,7 @@ _TWO_PI = 2.0 * math.pi
 _WRAPS = np.arange(-2.0, 3.0)   # multiples of 2 pi tried per joint
 _ROWS = np.arange(6)
 _SWEEP = tuple(np.linspace(-math.pi, math.pi, 16, endpoint=False).tolist())   # j6 tried at a singular wrist
+_SLACK = 1e-9         # rad: a solution this far past a limit (rounding) is clipped onto it
 _SINGULAR = 1e-10      # |sin q5| below this: wrist singular, q6 and q2 + q3 + q4 share one rotation
 
 
@@ -183,7 +184,7 @@ class URClosedFormIK:
         # the planar 3R arm in frame 1 (origin (0, 0, d1), x1 = (c1, s1, 0), y1 = base z)
         px, py = p4[0] * c1 + p4[1] * s1, p4[2] - self.d1
         c3 = (px * px + py * py - a2 * a2 - a3 * a3) / (2.0 * a2 * a3)
-        if abs(c3) > 1.0 + 1e-12:
+        if abs(c3) > 1.0 + 1e-9:          # beyond reach (1e-9: rounding at a stretched or folded elbow)
             return []
         t3 = math.acos(max(-1.0, min(1.0, c3)))
         q234 = math.atan2(x4[2], x4[0] * c1 + x4[1] * s1)
@@ -206,7 +207,7 @@ class URClosedFormIK:
         if not len(Q):
             return []
         C = Q[:, :, None] + _TWO_PI * _WRAPS            # (n, 6, 5): the 2 pi-equivalents of each joint
-        dist = np.where((C >= lo[:, None] - 1e-12) & (C <= hi[:, None] + 1e-12), np.abs(C - q0[:, None]), np.inf)
+        dist = np.where((C >= lo[:, None] - _SLACK) & (C <= hi[:, None] + _SLACK), np.abs(C - q0[:, None]), np.inf)
         k = np.argmin(dist, axis=2)
         rows = np.arange(len(Q))[:, None]
         ok = np.all(np.isfinite(dist[rows, _ROWS, k]), axis=1)
