@@ -2,8 +2,8 @@
 
 `IrepUdpBackend(host, port)` implements the Backend protocol: commands go out as
 SERVO_JP / HOLD / ENABLE datagrams, the server's STATE stream (one per control tick)
-comes back on a receive thread; a second thread feeds the safety layer's tick callback
-(so that an ACK is never stuck behind the safety layer's lock).
+comes back on a receive thread; a `tick_dispatch.TickDispatcher` thread feeds the safety
+layer's tick callback (so that an ACK is never stuck behind the safety layer's lock).
 
 - time: STATE timestamps are the server's clock mapped onto the local clock
   (`timebase.PeerClock`), so the safety layer's stale-data checks see old samples as old;
@@ -32,7 +32,6 @@ from __future__ import annotations
 import socket
 import sys
 import threading
-from collections import deque
 from typing import Optional
 
 import numpy as np
@@ -42,6 +41,7 @@ from ..clock import Clock, WallClock
 from ..errors import BackendTimeout, CommandError, SetupError, StateError
 from . import irep_proto as P
 from .errors import PeerRestartedError, ProtocolError
+from .tick_dispatch import TickDispatcher
 from .timebase import PeerClock
 
 DEFAULT_PORT = 49200
@@ -92,14 +92,11 @@ class IrepUdpBackend:
         self._t_hb = -np.inf
         self._acked = 0
         self._welcomed = False
-        self._cb: Optional[TickCallback] = None
         self._cond = threading.Condition()
         self._send_lock = threading.Lock()
         self._sock: Optional[socket.socket] = None
         self._thread: Optional[threading.Thread] = None
-        self._dispatcher: Optional[threading.Thread] = None
-        self._ticks: deque[Tick] = deque(maxlen=10000)
-        self._tick_cond = threading.Condition()
+        self._ticks = TickDispatcher("irep-udp-ticks")
         self._running = False
 
     # ---- wire ------------------------------------------------------------------------
@@ -166,7 +163,7 @@ class IrepUdpBackend:
                 self._mac is not None and not P.verify(data, self._mac)):
             self.n_rejected += 1  # not of this session (forged, or of an older one)
             return
-        cb = None
+        tick = None
         with self._cond:
             if not P.seq_newer(m.seq, self._peer_seq):
                 self.n_out_of_order += 1
@@ -185,17 +182,14 @@ class IrepUdpBackend:
                 self._latest = Tick(t, q, qd, w)
                 self._t_rx = now
                 self.n_states += 1
-                cb = self._cb
                 tick = self._latest
             elif m.type == P.ACK:
                 self.server_status, self._acked = P.ACK_BODY.unpack(m.payload)
             elif m.type == P.ERROR:
                 self.last_error = m.payload.decode("utf-8", "replace")
             self._cond.notify_all()
-        if cb is not None:
-            with self._tick_cond:
-                self._ticks.append(tick)
-                self._tick_cond.notify()
+        if tick is not None:
+            self._ticks.put(tick)
 
     def _on_welcome(self, m: P.Message, data: bytes) -> None:
         period, status, echo, ns = P.WELCOME_BODY.unpack(m.payload)
@@ -230,20 +224,6 @@ class IrepUdpBackend:
             self.last_error = f"REFUSED: {self._refusal[1]}"
             self._cond.notify_all()
 
-    def _dispatch_loop(self) -> None:
-        # Tick callbacks run here, not on the receive thread: the safety layer holds its
-        # lock while it waits for an ACK, and the receive thread must stay free for it.
-        while self._running:
-            with self._tick_cond:
-                if not self._ticks:
-                    self._tick_cond.wait(0.05)
-                batch = list(self._ticks)
-                self._ticks.clear()
-            cb = self._cb
-            if cb is not None:
-                for tick in batch:
-                    cb(tick)
-
     def _wait(self, pred, timeout: float) -> bool:
         with self._cond:
             return self._cond.wait_for(pred, timeout)
@@ -273,9 +253,7 @@ class IrepUdpBackend:
         self._running = True
         self._thread = threading.Thread(target=self._rx_loop, name="irep-udp-rx", daemon=True)
         self._thread.start()
-        self._dispatcher = threading.Thread(target=self._dispatch_loop, name="irep-udp-ticks",
-                                            daemon=True)
-        self._dispatcher.start()
+        self._ticks.start()  # tick callbacks off the receive thread (tick_dispatch)
         t_end = self.clock.now() + self.connect_timeout
         while not self._welcomed:
             self._hello()
@@ -319,9 +297,9 @@ class IrepUdpBackend:
             except OSError:
                 pass
         self._running = False
-        for th in (self._thread, self._dispatcher):
-            if th is not None and th is not threading.current_thread():
-                th.join(timeout=1.0)
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout=1.0)
+        self._ticks.stop(timeout=1.0)
         if self._sock is not None:
             self._sock.close()
         self._sock = None
@@ -380,7 +358,7 @@ class IrepUdpBackend:
         return WrenchReading(r.t, r.wrench)
 
     def set_tick_callback(self, cb: Optional[TickCallback]) -> None:
-        self._cb = cb
+        self._ticks.set_callback(cb)
 
     @property
     def peer_enabled(self) -> bool:

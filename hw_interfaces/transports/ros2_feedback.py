@@ -31,8 +31,8 @@ the local clock.
   map is reset, the joint samples still waiting are dropped, and the backend refuses
   commands until it is enabled again; a new wrench writer resets the wrench clock map
   and history;
-- a tick callback that raises is counted (`n_callback_errors`, `last_callback_error`);
-  the next ticks still come.
+- a tick callback that raises is counted (`ticks.n_callback_errors`,
+  `ticks.last_callback_error`); the next ticks still come.
 
 Tick callbacks run on a thread of their own (`start()` / `stop()`), not on the node's
 receive thread: the safety layer holds its lock while it waits for the arm to confirm a
@@ -51,6 +51,7 @@ from ..backend import JointReading, Tick, TickCallback, WrenchReading
 from ..clock import Clock
 from ..errors import BackendTimeout
 from .ros2_msgs import from_time
+from .tick_dispatch import TickDispatcher
 from .timebase import PeerClock
 
 _WAIT = object()  # `_pair`: the wrench of that instant may still come
@@ -75,8 +76,6 @@ class Feedback:
         self.n_malformed = 0
         self.n_unpaired = 0
         self.n_peer_restarts = 0
-        self.n_callback_errors = 0
-        self.last_callback_error: Optional[BaseException] = None
         self.restarted = False
         self.latest: Optional[Tick] = None
         self.wrench: Optional[WrenchReading] = None   # the wrench paired with `latest`
@@ -92,47 +91,19 @@ class Feedback:
         n_hist = int(4 * self.max_wait / self.period) + 8
         self._w_stamps: deque[float] = deque(maxlen=n_hist)
         self._w_readings: deque[WrenchReading] = deque(maxlen=n_hist)
-        self._cb: Optional[TickCallback] = None
         self.cond = threading.Condition()
-        self._ticks: deque[Tick] = deque(maxlen=1000)
-        self._tick_cond = threading.Condition()
-        self._thread: Optional[threading.Thread] = None
-        self._running = False
+        self.ticks = TickDispatcher("ros2-ticks", maxlen=1000)
 
     def set_tick_callback(self, cb: Optional[TickCallback]) -> None:
-        self._cb = cb
+        self.ticks.set_callback(cb)
 
     def start(self) -> None:
         """Start the thread that calls the tick callback."""
-        if self._thread is None:
-            self._running = True
-            self._thread = threading.Thread(target=self._dispatch, name="ros2-ticks",
-                                            daemon=True)
-            self._thread.start()
+        self.ticks.start()
 
     def stop(self) -> None:
         """Stop that thread (ticks still queued are dropped)."""
-        self._running = False
-        with self._tick_cond:
-            self._tick_cond.notify_all()
-        if self._thread is not None and self._thread is not threading.current_thread():
-            self._thread.join(timeout=5.0)
-        self._thread = None
-
-    def _dispatch(self) -> None:
-        while self._running:
-            with self._tick_cond:
-                if not self._ticks:
-                    self._tick_cond.wait(0.05)
-                batch = list(self._ticks)
-                self._ticks.clear()
-            cb = self._cb
-            for tick in batch if cb is not None else ():
-                try:
-                    cb(tick)
-                except Exception as exc:  # noqa: BLE001 - the next ticks must still come
-                    self.n_callback_errors += 1
-                    self.last_callback_error = exc
+        self.ticks.stop()
 
     def clear_restart(self) -> None:
         with self.cond:
@@ -182,7 +153,7 @@ class Feedback:
             self._stamp_last = stamp
             self._pending.append((stamp, now, self.peer_clock.map(stamp, now), *joints))
             ticks = self._release(now)
-        self._queue(ticks)
+        self.ticks.put(*ticks)
 
     def on_wrench(self, msg: Any, writer: int) -> None:
         """Callback for geometry_msgs/WrenchStamped (the node's receive thread)."""
@@ -203,7 +174,7 @@ class Feedback:
                                                   np.array([f.x, f.y, f.z, t.x, t.y, t.z])))
             self._w_behind = False
             ticks = self._release(now)
-        self._queue(ticks)
+        self.ticks.put(*ticks)
 
     def _pair(self, stamp: float, now: float, arrived: float) -> Any:
         """(wrench stamp, WrenchReading) for the joint sample `stamp` that arrived at
@@ -244,13 +215,6 @@ class Feedback:
         if ticks:
             self.cond.notify_all()
         return ticks
-
-    def _queue(self, ticks: list[Tick]) -> None:
-        """Hand `ticks` to the tick callback's thread."""
-        if ticks:
-            with self._tick_cond:
-                self._ticks.extend(ticks)
-                self._tick_cond.notify()
 
     def wait_first(self, timeout: float) -> bool:
         """True once a tick is there (waits up to `timeout` s)."""

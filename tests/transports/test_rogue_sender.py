@@ -179,13 +179,13 @@ class Flood(threading.Thread):
 
 def _watch_ticks(lab: IrepUdpBackend) -> list:
     """Every tick the lab's safety layer is handed, from now on."""
-    seen, cb = [], lab._cb
+    seen, cb = [], lab._ticks._cb
 
     def spy(tick):
         seen.append(tick)
         cb(tick)
 
-    lab._cb = spy
+    lab.set_tick_callback(spy)
     return seen
 
 

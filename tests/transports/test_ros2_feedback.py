@@ -43,8 +43,8 @@ class Rig:
 
     def released(self):
         """The ticks handed to the tick thread so far as (joint, wrench) tick numbers."""
-        with self.fb._tick_cond:
-            out = [(int(t.q[0]), int(t.wrench[0])) for t in self.fb._ticks]
+        with self.fb.ticks._cond:
+            out = [(int(t.q[0]), int(t.wrench[0])) for t in self.fb.ticks._ticks]
         return out
 
     def reading(self):
