@@ -2,7 +2,11 @@
 
 Setting (issue 3): an AAS map after n = 200 observations, CE with 1000 samples x 10
 iterations, elite fraction 0.1, m = 5 primitives of 1 s, the plan scored at 50 samples
-(10 a second), the planner's default bounds, domain and terminal margin. Timed: the
+(10 a second), the planner's default bounds, domain and terminal margin; ours with the
+"paper" planner preset's CE settings (PlannerOptions.preset("paper").cem_options():
+K = 3, initial spread init_sd 5, chosen on the development maps below: mean plan cost
+-0.716 / -0.770 / -0.777 / -0.779 / -0.779 at init_sd 1.5 / 3 / 4 / 5 / 6, the paper's
+CE -0.770; the validation cases of this script are the other maps). Timed: the
 planning step given the normalised map (TrajectoryPlanner.plan from a cold start, no
 warm start from an earlier plan); the AAS map itself is timed beside it.
 
@@ -50,7 +54,7 @@ from _timing import interleaved, load_average, median_ratio
 from _verdict import check, finish, paired
 from palpation.aas import ActiveAreaSearch
 from palpation.belief import Belief
-from palpation.cem import CEMOptions
+from palpation.options import PlannerOptions
 from palpation.dubins import UnicycleModel, sinc_terms
 from palpation.grid import Grid
 from palpation.phantom import Phantom
@@ -211,9 +215,9 @@ def main() -> None:
     ap.add_argument("--starts", type=int, default=4)
     args = ap.parse_args()
     rounds, n_maps, n_starts = (3, 2, 2) if args.quick else (args.rounds, args.maps, args.starts)
-    pl = TrajectoryPlanner(EXTENT, cem=CEMOptions(n_samples=SAMPLES, n_iterations=ITERS, n_components=K,
-                                                  elite_fraction=ELITE),
-                           score_rate=PER_PLAN / 5.0, seed=0)
+    cem = PlannerOptions.preset("paper").cem_options()
+    assert (cem.n_samples, cem.n_iterations, cem.n_components, cem.elite_fraction) == (SAMPLES, ITERS, K, ELITE)
+    pl = TrajectoryPlanner(EXTENT, cem=cem, score_rate=PER_PLAN / 5.0, seed=0)
     assert pl.score_times.size == PER_PLAN and pl.model.n_primitives == 5
     lo, hi = pl.model.lower, pl.model.upper
     cases = []
@@ -265,10 +269,12 @@ def main() -> None:
     q = {k: np.percentile(v, [25, 50, 75]) for k, v in costs.items()}
     print(f"planning step (map given), {SAMPLES} x {ITERS} CE, elite {ELITE:g}, m = 5, {PER_PLAN} score samples; "
           f"medians of {rounds} interleaved rounds, load average {load_average()}")
-    print(f"  ours (mixture K={K}, sigmoid box, weighted EM) {med['ours'] * 1e3:8.1f} ms  (CPU {cpu['ours'] * 1e3:.1f})")
-    print(f"  paper's CE (one Gaussian, numpy)              {med['paper'] * 1e3:8.1f} ms   ratio {r_paper:5.2f}x  "
+    print(f"  {f'ours (mixture K={K}, sigmoid box, init_sd {cem.init_sd:g})':46s}{med['ours'] * 1e3:8.1f} ms  "
+          f"(CPU {cpu['ours'] * 1e3:.1f})")
+    paper_label = "paper's CE (one Gaussian, numpy)"
+    print(f"  {paper_label:46s}{med['paper'] * 1e3:8.1f} ms   ratio {r_paper:5.2f}x  "
           f"(CPU {cpu['paper'] * 1e3:.1f}, ratio {cpu['paper'] / cpu['ours']:.2f}x)")
-    print(f"  warm-started sklearn mixture (K={K})           {med['mixture'] * 1e3:8.1f} ms   ratio {r_mix:5.2f}x  "
+    print(f"  {f'warm-started sklearn mixture (K={K})':46s}{med['mixture'] * 1e3:8.1f} ms   ratio {r_mix:5.2f}x  "
           f"(CPU {cpu['mixture'] * 1e3:.1f})")
     print(f"  plan cost under our J over {len(cases)} cases (lower is better), median [quartiles]:")
     for k in sides:

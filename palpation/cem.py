@@ -9,6 +9,8 @@ Bounds without edge bias: the mixture lives in an unbounded space u in R^d and
 every sample is mapped to the box by the smooth bijection
 ``z = lo + (hi - lo) * sigmoid(u)``. Nothing is clipped, so no probability mass
 piles up on the bounds, and a bound can still be approached arbitrarily closely.
+How much of the first samples' mass lies near the bounds is the initial spread's
+choice (``CEMOptions.init_sd``).
 
 Elite importance weights: elite sample i gets weight
 ``exp(-(J_i - J_min) / (T (J_gamma - J_min)))`` with J_gamma the elite threshold
@@ -44,8 +46,14 @@ class CEMOptions:
         smoothing: alpha in theta <- alpha theta_new + (1 - alpha) theta_old (0.8 as the original).
         elite_temperature: T of the elite importance weights (inf = uniform weights).
         em_steps: weighted EM steps per CE iteration.
-        init_sd: standard deviation of the initial mixture in the unbounded space
-            (1.5 spreads samples over the whole box through the sigmoid).
+        init_sd: standard deviation of the initial mixture in the unbounded space.
+            1.5 (the default) spreads samples over the whole box through the sigmoid;
+            5 puts most first samples near (never on) the bounds, where the optima of
+            the paper's time-integral plan cost lie (fast plans cover more of the map):
+            the "paper" planner preset uses 5 (PlannerOptions.init_sd; on
+            benchmarks/plan_time.py's development maps the mean plan cost was -0.716 /
+            -0.770 / -0.777 / -0.779 / -0.779 at init_sd 1.5 / 3 / 4 / 5 / 6, the paper's
+            clipped CE -0.770), while an optimum inside the box is found less often.
         warm_sd: standard deviation of the warm-started component.
         reg: ridge added to each covariance (unbounded-space units squared).
     """
@@ -115,15 +123,12 @@ class GaussianMixture:
         """(n, K) log of weight_k * N(x; mean_k, cov_k)."""
         d = x.shape[1]
         chol = np.linalg.cholesky(self.covs)  # (K, d, d)
-        out = np.empty((x.shape[0], self.n_components))
-        for k in range(self.n_components):
-            diff = x - self.means[k]
-            sol = np.linalg.solve(chol[k], diff.T)  # triangular, small d
-            maha = np.einsum("ij,ij->j", sol, sol)
-            logdet = 2.0 * np.log(np.diag(chol[k])).sum()
-            with np.errstate(divide="ignore"):
-                out[:, k] = np.log(self.weights[k]) - 0.5 * (maha + logdet + d * np.log(2 * np.pi))
-        return out
+        diff = (x[None] - self.means[:, None]).transpose(0, 2, 1)  # (K, d, n)
+        sol = np.linalg.solve(chol, diff)  # all K at once (one batched LAPACK call)
+        maha = np.einsum("kin,kin->nk", sol, sol)
+        logdet = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1)
+        with np.errstate(divide="ignore"):
+            return np.log(self.weights) - 0.5 * (maha + logdet + d * np.log(2 * np.pi))
 
     def copy(self) -> "GaussianMixture":
         return GaussianMixture(self.weights.copy(), self.means.copy(), self.covs.copy())

@@ -45,14 +45,15 @@ class Rollout:
     Attributes:
         times: (M,) sample times since the plan start (s), increasing, all > 0.
         xy: (B, M, 2) chart positions at ``times`` (m).
-        heading: (B, M) headings at ``times`` (rad, unwrapped).
+        heading: (B, M) headings at ``times`` (rad, unwrapped); None if rolled out
+            with ``headings=False``.
         seg_length: (B, M) arc length (m) travelled between consecutive samples,
             the first entry measured from the start pose.
     """
 
     times: np.ndarray
     xy: np.ndarray
-    heading: np.ndarray
+    heading: np.ndarray | None
     seg_length: np.ndarray
 
 
@@ -119,13 +120,15 @@ class UnicycleModel:
         return np.arange(1, n + 1, dtype=float) / rate
 
     # ----------------------------------------------------------------- roll-out
-    def rollout(self, z: np.ndarray, start: np.ndarray, times: np.ndarray) -> Rollout:
+    def rollout(self, z: np.ndarray, start: np.ndarray, times: np.ndarray, headings: bool = True) -> Rollout:
         """Closed-form samples of a batch of plans.
 
         Args:
             z: (B, 2m) or (2m,) plans (v1, w1, ..., vm, wm) in m/s and rad/s.
             start: (3,) start pose (x, y, heading) in the chart (m, m, rad).
             times: (M,) sample times in (0, m * tau] (s), increasing.
+            headings: False skips the headings (``Rollout.heading`` is None): a cost
+                that reads only positions saves a pass over the samples.
 
         Returns:
             Rollout with ``xy`` (B, M, 2), ``heading`` (B, M) and the arc length
@@ -148,7 +151,7 @@ class UnicycleModel:
         x0, y0, th0 = start
         per = _regular_samples_per_primitive(t, m, tau)
         if per:
-            return _rollout_regular(v, w, start, t, tau, per, single)
+            return _rollout_regular(v, w, start, t, tau, per, single, headings)
         # Pose at the start of each primitive: heading by cumulative sum, position by
         # summing the closed-form displacement of each full primitive.
         th_start = th0 + np.concatenate([np.zeros((z2.shape[0], 1)), np.cumsum(w[:, :-1] * tau, axis=1)], axis=1)
@@ -168,13 +171,13 @@ class UnicycleModel:
         ctk, stk = ct[:, idx], st[:, idx]
         xs = px[:, idx] + vk * s * (ctk * sk - stk * ck)
         ys = py[:, idx] + vk * s * (stk * sk + ctk * ck)
-        heading = th_start[:, idx] + a
+        heading = th_start[:, idx] + a if headings else None
         # Arc length between consecutive samples: time spent in each primitive times v.
         overlap = _segment_overlap(t, m, tau)  # (M, m)
         seg = v @ overlap.T
         xy = np.stack([xs, ys], axis=-1)
         if single:
-            return Rollout(t, xy[0], heading[0], seg[0])
+            return Rollout(t, xy[0], None if heading is None else heading[0], seg[0])
         return Rollout(t, xy, heading, seg)
 
     def end_pose(self, z: np.ndarray, start: np.ndarray) -> np.ndarray:
@@ -193,7 +196,7 @@ def _regular_samples_per_primitive(t: np.ndarray, m: int, tau: float) -> int:
 
 
 def _rollout_regular(v: np.ndarray, w: np.ndarray, start: np.ndarray, t: np.ndarray, tau: float, per: int,
-                     single: bool) -> Rollout:
+                     single: bool, headings: bool = True) -> Rollout:
     """Roll-out at S = ``per`` evenly spaced samples per primitive.
 
     Exact step by step: from sample k-1 to k (step dt = tau / S inside one primitive)
@@ -217,10 +220,12 @@ def _rollout_regular(v: np.ndarray, w: np.ndarray, start: np.ndarray, t: np.ndar
     pos = np.cumsum(rot.reshape(B, m * per), axis=1)
     pos += complex(start[0], start[1])
     xy = pos.view(float).reshape(B, m * per, 2)
-    heading = (th_start[:, :, None] + b[:, :, None] * np.arange(1, per + 1)).reshape(B, m * per)
+    heading = None
+    if headings:
+        heading = (th_start[:, :, None] + b[:, :, None] * np.arange(1, per + 1)).reshape(B, m * per)
     step = np.repeat(vdt, per, axis=1)
     if single:
-        return Rollout(t, xy[0], heading[0], step[0])
+        return Rollout(t, xy[0], None if heading is None else heading[0], step[0])
     return Rollout(t, xy, heading, step)
 
 

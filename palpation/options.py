@@ -106,7 +106,8 @@ class PlannerOptions:
 
     Primitives: `n_primitives` of `primitive_duration` s, speed in [v_min, v_max] m/s,
     turn rate in [-w_max, w_max] rad/s (or a whole `model`, which then wins). CE:
-    `n_samples` x `n_iterations` with `n_components` Gaussians (or a whole `cem`).
+    `n_samples` x `n_iterations` with `n_components` Gaussians, initial spread `init_sd`
+    (CEMOptions.init_sd; or a whole `cem`).
     measure_rate: measurements per second along a plan (Hz). kind: "cem" (the CE
     planner over Dubins primitives) or "raster" (the lawnmower baseline,
     palpation.raster: lines `line_spacing` m apart, `domain_margin` in from the edges,
@@ -129,6 +130,7 @@ class PlannerOptions:
     n_samples: int = 1000
     n_iterations: int = 10
     n_components: int = 3
+    init_sd: float = 5.0
     replan_every: Optional[int] = None
     decay: Any = None
     eta: float = 1.0
@@ -159,6 +161,7 @@ class PlannerOptions:
             _number(f"planner.{k}", getattr(self, k), 0.0, lo_open=True, unit=unit)
         for k in ("n_primitives", "n_samples", "n_iterations", "n_components"):
             _whole(f"planner.{k}", getattr(self, k), 1)
+        _number("planner.init_sd", self.init_sd, 0.0, lo_open=True)
         if self.replan_every is not None:
             _whole("planner.replan_every", self.replan_every, 1)
         _number("planner.domain_margin", self.domain_margin, 0.0, unit="m")
@@ -179,10 +182,11 @@ class PlannerOptions:
     def preset(cls, name: str, **changes: Any) -> "PlannerOptions":
         """A named preset (PLANNER_PRESETS) with `changes`: "paper" is the paper's
         setting (5 x 1 s primitives, v <= 5 mm/s, one measurement a second: the field
-        defaults); "dense" palpates at robot speeds (v in [1, 12] mm/s, turns up to 1.5
-        rad/s, 5 x 2 s primitives), measures 5 times a second (every 2.4 mm at 12 mm/s),
-        scores a plan by the map it covers (score "coverage") and re-plans after the first
-        half of each plan (replan_every 25): chosen on development seeds by
+        defaults, with the CE's initial spread init_sd 5, see CEMOptions.init_sd); "dense"
+        palpates at robot speeds (v in [1, 12] mm/s, turns up to 1.5 rad/s, 5 x 2 s
+        primitives), measures 5 times a second (every 2.4 mm at 12 mm/s), scores a plan
+        by the map it covers (score "coverage"), re-plans after the first half of each
+        plan (replan_every 25) and keeps init_sd 1.5: chosen on development seeds by
         benchmarks/tune_defaults.py (UR5 time model, 16 cases: recall at 30 / 60 s
         0.60 / 0.89 with the time score and whole plans, 0.74 / 0.96 now; time to recall
         0.9 11.5 +- 5.4 s shorter, paired)."""
@@ -224,14 +228,14 @@ class PlannerOptions:
         if self.cem is not None:
             return self.cem
         return CEMOptions(n_samples=self.n_samples, n_iterations=self.n_iterations,
-                          n_components=self.n_components)
+                          n_components=self.n_components, init_sd=self.init_sd)
 
 
 #: named planner settings (PlannerOptions.preset)
 PLANNER_PRESETS: dict[str, dict] = {
     "paper": {},
     "dense": {"v_min": 1e-3, "v_max": 0.012, "w_max": 1.5, "primitive_duration": 2.0, "measure_rate": 5.0,
-              "score": "coverage", "replan_every": 25},
+              "score": "coverage", "replan_every": 25, "init_sd": 1.5},
 }
 
 

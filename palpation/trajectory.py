@@ -319,7 +319,7 @@ class TrajectoryPlanner:
             if len(z) * times.size > _CHUNK_POINTS:      # plans are independent: score them by chunks
                 k = max(1, _CHUNK_POINTS // times.size)
                 return np.concatenate([cost(z[i:i + k]) for i in range(0, len(z), k)])
-            r = self.model.rollout(z, start, times)
+            r = self.model.rollout(z, start, times, headings=False)
             if cover is not None:
                 j = -self.eta * self._coverage(cover, np.concatenate(
                     [np.broadcast_to(start[:2], (r.xy.shape[0], 1, 2)), r.xy], axis=1))

@@ -147,3 +147,15 @@ def test_bad_bounds_and_cost_shape():
     opt = CrossEntropyOptimizer([0.0], [1.0], CEMOptions(n_samples=10, n_iterations=1))
     with pytest.raises(ConfigError, match="one value per sample"):
         opt.minimize(lambda z: np.zeros(3), rng=0)
+
+
+def test_log_component_densities_are_scipys_weighted_log_pdfs():
+    from scipy.stats import multivariate_normal
+    rng = np.random.default_rng(3)
+    K, d = 3, 4
+    A = rng.normal(size=(K, d, d))
+    gm = GaussianMixture(np.array([0.2, 0.5, 0.3]), rng.normal(size=(K, d)), A @ A.transpose(0, 2, 1) + np.eye(d))
+    x = rng.normal(size=(50, d))
+    ref = np.stack([np.log(gm.weights[k]) + multivariate_normal(gm.means[k], gm.covs[k]).logpdf(x)
+                    for k in range(K)], axis=1)
+    np.testing.assert_allclose(gm.log_component_densities(x), ref, rtol=1e-12, atol=1e-12)

@@ -78,6 +78,10 @@ def test_batch_equals_single_and_segment_lengths():
             tf = fine.times
             at = np.interp(times, tf, poly) - np.interp(t0, tf, poly, left=0.0)
             np.testing.assert_allclose(one.seg_length, at, rtol=1e-5, atol=1e-9)
+        fast = m.rollout(z, start, times, headings=False)            # what the planner's cost reads
+        assert fast.heading is None
+        np.testing.assert_array_equal(fast.xy, batch.xy)
+        np.testing.assert_array_equal(fast.seg_length, batch.seg_length)
 
 
 def test_end_pose_and_bounds():

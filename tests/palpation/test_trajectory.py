@@ -204,3 +204,23 @@ def test_long_plans_are_scored_by_chunks_as_one_by_one(score):
     one = np.array([pl.cost(z, acq, start)[0] for z in Z[::37]])
     np.testing.assert_allclose(whole[::37], one, rtol=1e-12, atol=0)
     assert np.isinf(whole).any() and np.isfinite(whole).any()
+
+
+def test_paper_preset_reaches_the_speed_bound_optimum_of_a_ramp():
+    """On a map rising along +x, from a start heading +x, the best plan is the straight
+    one at v_max (closed form J*); the paper preset's wide initial spread (init_sd 5)
+    gets within 0.1 % of it, the whole-box spread 1.5 stays short of the bound."""
+    from palpation.options import PlannerOptions
+    x, y = grid()
+    acq = np.tile(x / EXT[0], (y.size, 1))
+    start = (0.02, 0.06, 0.0)
+    paper = PlannerOptions.preset("paper").init_sd
+    got = {}
+    for sd in (paper, 1.5):
+        pl = TrajectoryPlanner(EXT, cem=PlannerOptions(init_sd=sd).cem_options())
+        j_star = -pl.score_dt * np.sum((start[0] + pl.model.v_bounds[1] * pl.score_times) / EXT[0])
+        got[sd] = []
+        for s in range(3):
+            pl.reset()                                  # each plan cold
+            got[sd].append(pl.plan(acq, start, rng=s).cost / j_star)
+    assert paper == 5.0 and min(got[paper]) > 0.999 and max(got[1.5]) < 0.99, got
