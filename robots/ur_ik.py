@@ -106,11 +106,14 @@ class URClosedFormIK:
     # ------------------------------------------------------------------ solutions
     def branches(self, p: np.ndarray, z: np.ndarray, x: np.ndarray | None = None,
                  q6: float = 0.0) -> list[np.ndarray]:
-        """Every solution (up to 8, joints in (-pi, pi]) putting the tip at p (m) with its z along z
-        (and its x along x when given; else joint 6 is `q6`). Empty when the pose is out of reach."""
+        """Every solution (joints in [-pi, pi)) putting the tip at p (m) with its z along z (and its x
+        along x when given; else joint 6 is `q6`): up to 8, more at a singular wrist, where joint 6 is
+        free and a few values of it are tried. Empty when the pose is out of reach."""
         p0, p1, p2 = np.asarray(p, float).tolist()
         z0, z1, z2 = np.asarray(z, float).tolist()
         n = math.sqrt(z0 * z0 + z1 * z1 + z2 * z2)
+        if not (n > 1e-12 and math.isfinite(n + p0 + p1 + p2)):
+            raise ValueError(f"closed-form IK target must be finite with a non-zero z axis, got p={p}, z={z}")
         z0, z1, z2 = z0 / n, z1 / n, z2 / n
         free = x is None
         # without x: any x normal to z (q1..q5 do not depend on it; joint 6 is q6 afterwards)
@@ -121,6 +124,8 @@ class URClosedFormIK:
         k = x0 * z0 + x1 * z1 + x2 * z2
         x0, x1, x2 = x0 - k * z0, x1 - k * z1, x2 - k * z2
         n = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+        if not n > 1e-9:
+            raise ValueError(f"closed-form IK: the x axis {x} is parallel to z {z}: pass one normal to z")
         x0, x1, x2 = x0 / n, x1 / n, x2 / n
         y0, y1, y2 = z1 * x2 - z2 * x1, z2 * x0 - z0 * x2, z0 * x1 - z1 * x0
         d4, d6 = self.d4, self.d6
@@ -134,7 +139,7 @@ class URClosedFormIK:
             s1, c1 = math.sin(q1), math.cos(q1)
             # joint 5 turns z1 (= y4) into z6: cos q5 = z . z1, |sin q5| = |z x z1| (atan2: exact near 0 and pi)
             c5 = z0 * s1 - z1 * c1
-            a5 = math.atan2(math.sqrt((z2 * c1) ** 2 + (z2 * s1) ** 2 + (z0 * c1 + z1 * s1) ** 2), c5)
+            a5 = math.atan2(math.sqrt(z2 * z2 + (z0 * c1 + z1 * s1) ** 2), c5)
             for q5 in (a5, -a5):
                 s5, sg = math.sin(q5), (1.0 if q5 >= 0.0 else -1.0)
                 if abs(s5) > _SINGULAR:       # z1 . x6 = sin q5 cos j6, z1 . y6 = -sin q5 sin j6

@@ -269,8 +269,8 @@ def test_broad_phase_on_links_away_from_the_tip():
 def test_restarts_escape_local_minima_of_one_seed():
     """Random reachable UR5 poses (FK of joint vectors drawn within the limits) that one
     local solve from the nominal seed cannot reach are reached with random restarts,
-    within the tolerance and the limits; an unreachable target still raises, after every
-    attempt."""
+    within the tolerance and the limits (the numeric solver: the closed-form seeds off);
+    an unreachable target still raises, after every attempt, seeds on or off."""
     robot = load_robot("ur5")
     rng = np.random.default_rng(3)
     nominal = 0.5 * (robot.q_min + robot.q_max)
@@ -280,16 +280,18 @@ def test_restarts_escape_local_minima_of_one_seed():
         T = robot.fk(robot.q_min + (robot.q_max - robot.q_min) * rng.random(robot.nq))
         target = (T[:3, 3].copy(), T[:3, 2].copy())
         try:
-            solve_ik(robot, None, target, nominal, tol_pos=1e-5, tol_ang=1e-5, ik=ik)
+            solve_ik(robot, None, target, nominal, tol_pos=1e-5, tol_ang=1e-5, ik=ik, seeds=False)
         except UnreachableError:
             stuck.append(target)
     for i, (p, z) in enumerate(stuck):
-        q = solve_ik(robot, None, (p, z), nominal, tol_pos=1e-5, tol_ang=1e-5, ik=ik, restarts=30, rng=i)
+        q = solve_ik(robot, None, (p, z), nominal, tol_pos=1e-5, tol_ang=1e-5, ik=ik, restarts=30, rng=i,
+                     seeds=False)
         T = robot.fk(q)
         assert np.linalg.norm(T[:3, 3] - p) <= 1e-5 and np.arccos(np.clip(T[:3, 2] @ z, -1, 1)) <= 1e-5
         assert np.all(q >= robot.q_min) and np.all(q <= robot.q_max)
-    with pytest.raises(UnreachableError, match=r"\(4 attempts\)"):
-        solve_ik(robot, None, (np.array([3.0, 0.0, 0.5]), np.array([0, 0, -1.0])), nominal, ik=ik,
-                 restarts=3, rng=0)
+    for seeds in (True, False):
+        with pytest.raises(UnreachableError, match=r"\(4 attempts\)"):
+            solve_ik(robot, None, (np.array([3.0, 0.0, 0.5]), np.array([0, 0, -1.0])), nominal, ik=ik,
+                     restarts=3, rng=0, seeds=seeds)
     with pytest.raises(ValueError, match="restarts"):
         solve_ik(robot, None, stuck[0], nominal, restarts=-1)
