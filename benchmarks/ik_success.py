@@ -207,7 +207,8 @@ def main() -> None:
                          ours_numeric_minus_pink_success=dnp, closed_form=robot.ik_seeder is not None)
     if "ur5" in out:
         out.update(ours=out["ur5"]["ours"]["mean_s"], anchor=out["ur5"]["pink"]["mean_s"], unit="s (UR5 mean)",
-                   ratio=out["ur5"]["pink"]["mean_s"] / out["ur5"]["ours"]["mean_s"])
+                   ratio=out["ur5"]["pink"]["mean_s"] / out["ur5"]["ours"]["mean_s"],
+                   ratio_numeric=out["ur5"]["pink"]["mean_s"] / out["ur5"]["ours_numeric"]["mean_s"])
     out["target"] = f"UR5 success >= {TARGET_SUCCESS * 100:g} % at a mean <= {TARGET_MEAN * 1e3:g} ms"
     finish(out, verdicts)
 
