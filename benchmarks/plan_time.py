@@ -6,7 +6,11 @@ iterations, elite fraction 0.1, m = 5 primitives of 1 s, the plan scored at 50 s
 "paper" planner preset's CE settings (PlannerOptions.preset("paper").cem_options():
 K = 3, initial spread init_sd 5, chosen on the development maps below: mean plan cost
 -0.716 / -0.770 / -0.777 / -0.779 / -0.779 at init_sd 1.5 / 3 / 4 / 5 / 6, the paper's
-CE -0.770; the validation cases of this script are the other maps). Timed: the
+CE -0.770; the validation cases of this script are the other maps); ours scores plans
+with the compiled time score (palpation.plan_kernel, numba; equal to the numpy cost to
+1e-12, tests/palpation/test_plan_kernel.py), the anchors with numpy as the paper's code
+does (given the compiled cost, the paper's CE would spend less than ours between cost
+calls: its one Gaussian is cheaper to sample and refit than our mixture). Timed: the
 planning step given the normalised map (TrajectoryPlanner.plan from a cold start, no
 warm start from an earlier plan); the AAS map itself is timed beside it.
 

@@ -119,6 +119,11 @@ class UnicycleModel:
         n = int(np.floor(h * rate + 1e-9))
         return np.arange(1, n + 1, dtype=float) / rate
 
+    def samples_per_primitive(self, times: np.ndarray) -> int:
+        """S if ``times`` are k tau / S for k = 1..S m (evenly spaced, aligned with the primitives' ends), else 0."""
+        return _regular_samples_per_primitive(np.asarray(times, dtype=float).reshape(-1), self.n_primitives,
+                                              self.duration)
+
     # ----------------------------------------------------------------- roll-out
     def rollout(self, z: np.ndarray, start: np.ndarray, times: np.ndarray, headings: bool = True) -> Rollout:
         """Closed-form samples of a batch of plans.

@@ -224,6 +224,12 @@ class FreeSpace:
             self._field = (f - resolution / np.sqrt(2.0)).ravel()
             self._res, self._nx, self._ny = float(resolution), nx, ny
 
+    @property
+    def clearance_field(self) -> tuple[np.ndarray, float, int, int] | None:
+        """(flattened field (ny * nx,), node spacing (m), nx, ny) of the obstacle term, or None
+        (no regions, or exact distances)."""
+        return None if self._field is None else (self._field, self._res, self._nx, self._ny)
+
     def obstacle_distance(self, xy: np.ndarray) -> np.ndarray:
         """(...,) lower bound (m) of the distance to the nearest region (inf without regions)."""
         p = _points(xy)

@@ -314,6 +314,9 @@ class TrajectoryPlanner:
         alpha = self.prior_weight(t_elapsed + times) if self.prior is not None else None
         scale = self.eta * self.score_dt
         cover = None if self.score == "time" else self._coverage_map(acq, t_elapsed)
+        compiled = self._compiled_cost(sampler, start, alpha, terminal) if cover is None else None
+        if compiled is not None:
+            return compiled
 
         def cost(z: np.ndarray) -> np.ndarray:
             if len(z) * times.size > _CHUNK_POINTS:      # plans are independent: score them by chunks
@@ -332,6 +335,30 @@ class TrajectoryPlanner:
             if terminal and self.terminal_margin > 0:
                 ok &= self.free.clearance(r.xy[:, -1]) >= self.terminal_margin
             return np.where(ok, j, np.inf)
+
+        return cost
+
+    def _compiled_cost(self, sampler: MapSampler, start: np.ndarray, alpha: Optional[np.ndarray], terminal: bool):
+        """The time score by palpation.plan_kernel (one compiled pass, the same values), or None
+        where it does not apply (score samples not evenly spaced per primitive, exact obstacle
+        distances without a clearance field)."""
+        per = self.model.samples_per_primitive(self.score_times)
+        field = self.free.clearance_field
+        if not per or (self.free.obstacles and field is None):
+            return None
+        from .plan_kernel import time_score_cost      # numba loads (~0.4 s) at the first plan, not at import
+        f, res, fnx, fny = field if field is not None else (np.empty(0), 1.0, 1, 1)
+        ny, nx = sampler.shape
+        coef = sampler._coef[0]
+        prior = sampler._coef[1] if alpha is not None else np.empty((0, 4))
+        w = np.ascontiguousarray(alpha, dtype=float) if alpha is not None else np.empty(0)
+        margin = self.terminal_margin if terminal and self.terminal_margin > 0 else -np.inf
+        args = (per, self.model.duration / per, coef, prior, w, nx, ny, sampler._sx, sampler._sy,
+                self.eta * self.score_dt, self.domain.u_max, self.domain.v_max, self.free.domain_margin,
+                f, res, fnx, fny, self.free.tip_radius, margin)
+
+        def cost(z: np.ndarray) -> np.ndarray:
+            return time_score_cost(np.ascontiguousarray(z, dtype=float), start, *args)
 
         return cost
 
