@@ -21,10 +21,13 @@ send_joint_command. Figures per run, over the streamed ticks:
   figures; the net ones say how much of the jitter is the simulator's.
 
 Ours: hw_interfaces.dryrun.dry_run on a WallClock (absolute deadlines t0 + k T, slept
-in slices of <= 0.5 ms to 0.3 ms before the deadline, then a spin). Anchor, same
-adapter set-up and per-tick work (measured_js, measured_cf, servo_jp of the same
-samples, inside the same clock.servo_section): ur_rtde's initPeriod / waitPeriod loop
-on Linux (RTDEUtility::waitPeriod): the cycle starts when the last wait returned, one
+in slices of <= 0.5 ms to 0.3 ms before the deadline, then a spin), each command sent
+first thing at its deadline, prepared (reads, every safety check) in the cycle before.
+Anchor, at its best: the same adapter set-up and per-tick work in the same structure, as
+ur_rtde's own servoJ examples are written (the command first after the wait, the next
+one computed after it): servo_checked of the command checked last cycle, then
+measured_js, measured_cf and check_servo_jp of the next sample, inside the same
+clock.servo_section, paced by ur_rtde's initPeriod / waitPeriod loop on Linux (RTDEUtility::waitPeriod): the cycle starts when the last wait returned, one
 absolute sleep (Python's time.sleep is clock_nanosleep with TIMER_ABSTIME) to the cycle
 end minus 300 us minus the time the cycle's work took, then a spin to the cycle end
 (its own deadline). Runs alternate ours and the anchor (order rotated); per figure the
@@ -171,17 +174,24 @@ def wait_period(t_cycle_start: float, dt: float) -> None:
 
 
 def waitperiod_run(arm, rec: ArrivalRecorder, traj) -> int:
-    """The anchor loop: initPeriod, the tick's work, waitPeriod. Returns the ticks streamed."""
+    """The anchor loop as ur_rtde's servoJ examples are written: initPeriod, the command
+    first (checked last cycle), then the next one prepared (reads and every safety check),
+    waitPeriod. Returns the ticks streamed."""
     q, T, clock = traj.q, arm.period, arm.clock
     arm.move_jp(q[0]).wait()
     gc.collect()
     with servo_section():
+        arm.measured_js()
+        arm.measured_cf()
+        nxt = arm.check_servo_jp(q[0])
         t_start = deadline = time.perf_counter()
         for k in range(len(q)):
             clock.last_target = deadline - clock._t0         # the end of the last cycle: this tick's deadline
-            arm.measured_js()
-            arm.measured_cf()
-            arm.servo_jp(q[k])
+            arm.servo_checked(nxt)
+            if k + 1 < len(q):
+                arm.measured_js()
+                arm.measured_cf()
+                nxt = arm.check_servo_jp(q[k + 1])
             wait_period(t_start, T)
             deadline = t_start + int(T * 1000) / 1000.0
             t_start = time.perf_counter()

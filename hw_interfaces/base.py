@@ -30,7 +30,7 @@ from .errors import HardwareError, SetupError, StateError
 from .log import McapLog
 from .motion import MoveHandle, plan_move
 from .planner import MotionPlanner, at_period
-from .safety import SafetyConfig, SafetyLayer
+from .safety import CheckedCommand, SafetyConfig, SafetyLayer
 from .sim import SimParams
 
 
@@ -330,6 +330,19 @@ class Adapter:
         """Stream one joint position setpoint (reachable within one control period)."""
         self._cancel_move()
         self._servo(q, "user")
+
+    def check_servo_jp(self, q: np.ndarray) -> CheckedCommand:
+        """Every safety check of the setpoint `q` against the last one sent, nothing sent;
+        `servo_checked` sends it (a loop checks its next command ahead of the deadline)."""
+        self._cancel_move()
+        self._check_motion("servo_jp")
+        return self.safety.check_joint_command(q, "user")
+
+    def servo_checked(self, c: CheckedCommand) -> None:
+        """Stream a setpoint checked by `check_servo_jp`; StateError (nothing sent) when
+        another command, a hold or a re-arm came in between."""
+        self._check_motion("servo_jp")
+        self.safety.send_checked(c)
 
     def move_jp(self, q_goal: np.ndarray) -> MoveHandle:
         """Plan a jerk-limited move to `q_goal` and return its handle; call `.wait()`."""

@@ -4,18 +4,23 @@ uses, and report how well the loop kept time and tracked.
 
 The loop is paced on the adapter's clock: a `WallClock` (connect(..., realtime=True))
 sleeps until 0.3 ms before each deadline and then spins; the garbage collector is
-paused during the loop (`clock.servo_section`). Each tick: wait for the deadline, read
-the tick time, read the joints and the calibrated wrench, ask the guard (if any) for the
-command, send it (`servo_jp`). A tick later than one period past its deadline (the
-process was stalled) delays the rest of the trajectory by that much (`n_slips` counts
-them): the stream pauses, it never catches up with a burst of setpoints, which the arm
+paused during the loop (`clock.servo_section`). The command of each tick is prepared
+one period ahead, so that it reaches the backend at its deadline whatever the reads and
+the checks cost: tick k waits for its deadline, reads the tick time and sends command k
+(`servo_checked`, first thing), then reads the joints and the calibrated wrench and
+prepares command k + 1: asks the guard (if any) for it and runs every safety check of it
+against command k (`check_servo_jp`), the setpoint it follows; command 0 is prepared
+before the first deadline from the wrench read then. A tick later than one period past
+its deadline (the process was stalled) delays the rest of the trajectory by that much
+(`n_slips` counts them): the stream pauses, it never catches up with a burst of setpoints, which the arm
 would take as one jump (a guard reading the force of before the burst would press on
 past its bound).
 
 A guard (`hw_interfaces.guards`: `ForceGuard`, `DepthAdmittance`, any `TickGuard`) turns
-the planned sample q[k] and the wrench just read into the command, or None: the stream
-ends there and the arm holds its last setpoint (the commands already sent are carried
-out, as on a real arm: see docs/hardware.md, "Force guard and recovery"). Whatever the
+the planned sample q[k] and the wrench read at tick k - 1 (right after command k - 1 was
+sent, one period before deadline k) into command k, or None: nothing is sent at k, the
+stream ends there and the arm holds its last setpoint (the commands already sent are
+carried out, as on a real arm: see docs/hardware.md, "Force guard and recovery"). Whatever the
 guard commands goes through every check of the safety layer.
 """
 from __future__ import annotations
@@ -42,8 +47,12 @@ class DryRunReport:
     (includes the platform's delay and lag). `max_tip_error`: the same in tip position.
     Arrays per tick (the ticks where a command was sent): `t` (tick times), `q_cmd` (the
     commands actually sent: the guard's, else the plan's), `q_plan` (the planned samples),
-    `q` (measured before the tick's command), `wrench` (calibrated, base, read with `q`),
-    `tip` (measured tip centre). `stop`: the SafetyStop that ended the run early, or None.
+    `q` (measured at the tick, right after its command was sent: the arm has not
+    received it yet), `wrench` (calibrated, base, read with `q`; the guard's input for the
+    next tick's command),
+    `tip` (measured tip centre); a stop found by the reads after the last command sent
+    leaves that tick's `q`, `wrench` and `tip` NaN (the command was sent; the figures skip
+    them). `stop`: the SafetyStop that ended the run early, or None.
     `guard_tripped`: a guard ended the stream (at tick `k_trip`, no command sent there;
     the arm holds its last setpoint). A guard trip is not a failure: `ok` stays True.
     `n_slips`: ticks more than a period late, each delaying the rest of the stream.
@@ -110,9 +119,10 @@ def dry_run(adapter: Adapter, trajectory: Any, *, approach: bool = True,
     when `raise_on_stop`. The arm is held at the end and on any exception.
 
     `guard` (a TickGuard, e.g. ForceGuard or DepthAdmittance, built for the trajectory
-    at the servo rate): asked every tick, before servo_jp, for the command given k, q[k]
-    and the wrench just read (`measured_cf`); None ends the stream (`guard_tripped`,
-    `k_trip`) and the arm holds its last setpoint: it is not held where it stands, so
+    at the servo rate): asked every tick for command k given k, q[k] and the wrench read
+    at tick k - 1 (`measured_cf`, right after command k - 1 was sent: one period before
+    deadline k; for k = 0 the wrench before the stream); None ends the stream
+    (`guard_tripped`, `k_trip`) and the arm holds its last setpoint: it is not held where it stands, so
     the commands already sent are carried out (a real arm's delay and lag).
     """
     try:
@@ -170,26 +180,32 @@ def dry_run(adapter: Adapter, trajectory: Any, *, approach: bool = True,
             approached = True
             if guard is not None and hasattr(guard, "reset"):
                 guard.reset()
+
+            def prepare(j: int, w: np.ndarray):
+                """Command j from the wrench w, every safety check run against the last
+                setpoint sent; None: the guard ended the stream."""
+                cmd = q[j] if guard is None else guard.command(j, q[j], w)
+                return None if cmd is None else adapter.check_servo_jp(cmd)
+
             t0 = clock.now() + T
+            nxt = prepare(0, adapter.measured_cf()[0])
             for k in range(m):
+                if nxt is None:
+                    k_trip = k
+                    break
                 deadline = t0 + k * T
                 clock.sleep_until(deadline)
                 ticks[k] = clock.now()
                 if ticks[k] - deadline > T:    # late (a stalled process): delay the rest of the
                     t0 += ticks[k] - deadline  # trajectory, never stream a catch-up burst
                     n_slips += 1
+                adapter.servo_checked(nxt)     # first thing at the deadline: checked last cycle
+                q_sent[k] = nxt.q
+                k_done = k + 1
                 q_meas[k], _ = adapter.measured_js()
                 wrench[k], _ = adapter.measured_cf()
-                if guard is None:
-                    cmd = q[k]
-                else:
-                    cmd = guard.command(k, q[k], wrench[k])
-                    if cmd is None:
-                        k_trip = k
-                        break
-                adapter.servo_jp(cmd)
-                q_sent[k] = cmd
-                k_done = k + 1
+                if k + 1 < m:
+                    nxt = prepare(k + 1, wrench[k])
     except SafetyStop as exc:
         if not approached:
             raise
@@ -208,7 +224,11 @@ def dry_run(adapter: Adapter, trajectory: Any, *, approach: bool = True,
     q_cmd, q_plan = q_sent[:k_done], q[:k_done]
     periods = np.diff(ticks)
     err = np.abs(periods - T) if periods.size else np.zeros(1)
-    tip_meas = np.array([adapter.robot.fk(x)[:3, 3] for x in q_meas]).reshape(-1, 3)
+    # a stop in the reads after the last command leaves that tick's readings NaN
+    q_ok, w_ok = np.isfinite(q_meas).all(axis=1), np.isfinite(wrench).all(axis=1)
+    tip_meas = np.full((k_done, 3), np.nan)
+    for i in np.flatnonzero(q_ok):
+        tip_meas[i] = adapter.robot.fk(q_meas[i])[:3, 3]
     tip_cmd = np.array([adapter.robot.fk(x)[:3, 3] for x in q_cmd]).reshape(-1, 3)
     return DryRunReport(
         platform=adapter.platform, nominal_rate=adapter.servo_rate, n_ticks=k_done,
@@ -217,9 +237,9 @@ def dry_run(adapter: Adapter, trajectory: Any, *, approach: bool = True,
         period_error_p50=float(np.percentile(err, 50)),
         period_error_p99=float(np.percentile(err, 99)),
         period_error_max=float(err.max()),
-        max_tracking_error=float(np.max(np.abs(q_meas - q_cmd))) if k_done else 0.0,
-        max_tip_error=float(np.max(np.linalg.norm(tip_meas - tip_cmd, axis=1))) if k_done else 0.0,
-        max_force=float(np.max(np.linalg.norm(wrench[:, :3], axis=1))) if k_done else 0.0,
+        max_tracking_error=float(np.max(np.abs(q_meas - q_cmd)[q_ok], initial=0.0)),
+        max_tip_error=float(np.max(np.linalg.norm(tip_meas - tip_cmd, axis=1)[q_ok], initial=0.0)),
+        max_force=float(np.max(np.linalg.norm(wrench[:, :3], axis=1)[w_ok], initial=0.0)),
         completed=stop is None and k_done == m, stop=stop,
         guard_tripped=k_trip is not None, k_trip=k_trip, n_slips=n_slips,
         t=ticks, q_cmd=q_cmd, q_plan=q_plan, q=q_meas, wrench=wrench, tip=tip_meas)

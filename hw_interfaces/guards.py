@@ -93,8 +93,9 @@ class ForceGuard:
 
     What it guarantees (docs/hardware.md, "Force guard and recovery"): pressing at tip
     speed <= v into tissue of normal stiffness <= k, the largest measured normal force is
-    at most f_target + k v (t_sensor + t_lag) + 4 sd, t_sensor one period (the age of
-    the force sample), t_lag the arm's delay and lag (the commands already sent are
+    at most f_target + k v (t_sensor + t_lag) + 4 sd, t_sensor the age of the force
+    sample when the command goes out (one period in dry_run, which prepares each command
+    a period ahead, plus the sensor's own sample age), t_lag the arm's delay and lag (the commands already sent are
     still carried out: the arm settles on the last setpoint).
     """
 

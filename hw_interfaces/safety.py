@@ -20,6 +20,15 @@ every control tick (the backend's tick callback; `stop within one control period
   -> WatchdogStop.
 e-stop (`estop()`): held and disabled.
 
+A command is checked and sent in one call (`send_joint_command`), or in two, so that a
+loop can check the next command ahead of its deadline and send it at the deadline:
+`check_joint_command(q)` runs every command check above against the last setpoint sent
+and returns a `CheckedCommand`; `send_checked(c)` forwards it after raising any stop found
+since (every tick up to the send monitored first: a lazy backend such as the simulator
+runs its due ticks there, a real one returns its latest packet), and only while the setpoint it was checked against is still the last one sent
+(nothing sent, held, idled, re-armed or stopped in between), else StateError: a checked
+command is good for the next send only.
+
 The layer only checks: it never generates motion. A stop (every cause, the force cap
 included) holds the arm where it is, logs a /arm/safety event, flushes the log and puts
 the layer in FAULT. A stop found by a command is raised at once; one found on a tick is
@@ -128,6 +137,21 @@ def all_finite(x: np.ndarray) -> bool:
     return all(map(math.isfinite, x.tolist()))
 
 
+@dataclass(frozen=True)
+class CheckedCommand:
+    """A setpoint that passed every command check (`SafetyLayer.check_joint_command`).
+
+    `q` (nq,) rad or m; `v` the step's velocity (per joint, /s) the acceleration check of
+    the next command starts from; `source` the log's tag; `t` when it was checked (clock s);
+    `epoch` the layer's setpoint generation it was checked against."""
+
+    q: np.ndarray
+    v: list[float]
+    source: str
+    t: float
+    epoch: int
+
+
 def _first_over(values: list[float], limits: list[float]) -> Optional[int]:
     """Index of the first |value| > limit, or None (per-joint checks on Python floats)."""
     for j, (x, limit) in enumerate(zip(values, limits)):
@@ -164,6 +188,7 @@ class SafetyLayer:
         self._v_cmd = [0.0] * self.n_joints
         self._t_cmd = -np.inf
         self._streaming = False
+        self._epoch = 0   # bumped whenever the setpoint a command is checked against changes
         self._recovering = False
         self._rec_p = (0.0, 0.0, 0.0)     # measured tip (base, m) while recovering
         self._rec_dir = (0.0, 0.0, 1.0)   # measured force direction (unit) while recovering
@@ -249,6 +274,7 @@ class SafetyLayer:
             self.events.append(exc)
             self._streaming = False
             self._recovering = False
+            self._epoch += 1
             try:
                 self._backend.hold()
             except HardwareError:
@@ -346,6 +372,7 @@ class SafetyLayer:
             self._streaming = False
             self._q_cmd = None
             self._v_cmd = [0.0] * self.n_joints
+            self._epoch += 1
             self._last_tick_t = None
             # within the hysteresis band under the cap too: the noise would trip it at once
             if tick is not None and fn > (1.0 - cfg.recovery_hysteresis) * cfg.force_cap:
@@ -447,9 +474,11 @@ class SafetyLayer:
                 "the scene's collision dampers (robots.lift_path, robots.transfer)", t,
                 distance=float(d[k]), pair=(link, body)), pending=False)
 
-    def check_command(self, q: np.ndarray, t: float) -> None:
+    def check_command(self, q: np.ndarray, t: float) -> list[float]:
         """Raise (after tripping) if `q` may not be sent now (static checks, then velocity,
-        acceleration and configuration constraints from the previous setpoint)."""
+        acceleration and configuration constraints from the previous setpoint). Returns
+        the step's velocity (per joint, /s), the next command's acceleration reference
+        once `q` is sent."""
         r = self.robot
         self.check_static(q, t)
         q_ref = self._reference()
@@ -482,29 +511,58 @@ class SafetyLayer:
                 raise self._trip(ConfigLimitStop(
                     f"command violates {r.name}'s configuration constraints (G dq <= h) by "
                     f"{excess:.3g}; refused and held", t), pending=False)
-        self._v_cmd = v
+        return v
 
     def send_joint_command(self, q: object, source: str = "user") -> np.ndarray:
         """Check then forward a position setpoint; returns the setpoint sent."""
+        with self._lock:
+            return self.send_checked(self.check_joint_command(q, source))
+
+    def check_joint_command(self, q: object, source: str = "user") -> CheckedCommand:
+        """Every command check of `q` against the last setpoint sent, now; nothing is sent.
+        Raises as `send_joint_command` would (the arm held on a stop). The result is good
+        for the next `send_checked` only."""
         with self._lock:
             self._sync()
             self.raise_if_stopped()
             arr = self.check_shape(q)
             t = self.clock.now()
-            lt = self._last_tick
-            if lt is not None and t - lt.t > self.config.stale_periods * self.period + 1e-9:
-                raise self._trip(StaleDataStop(
-                    f"no reading from the backend for {(t - lt.t) * 1e3:.1f} ms (> "
-                    f"{self.config.stale_periods} periods of {self.period * 1e3:.2f} ms): command "
-                    "refused and held; check the connection and the robot controller",
-                    t, age=t - lt.t), pending=False)
-            self.check_command(arr, t)
-            self._backend.send_joint_command(arr)
-            self._q_cmd = arr
+            self._check_stream_fresh(t)
+            v = self.check_command(arr, t)
+            return CheckedCommand(arr, v, source, t, self._epoch)
+
+    def send_checked(self, c: CheckedCommand) -> np.ndarray:
+        """Forward a command checked by `check_joint_command`: first any stop found since
+        is raised and the readings must still be fresh; StateError (nothing sent) when the
+        setpoint it was checked against is no longer the last one sent. Returns q."""
+        with self._lock:
+            self._backend.read_state()  # every tick up to now monitored (a lazy backend runs them)
+            self.raise_if_stopped()
+            if not isinstance(c, CheckedCommand) or c.epoch != self._epoch:
+                raise StateError("send_checked: the command was not checked against the last "
+                                 "setpoint sent (another command, a hold or a re-arm came in "
+                                 "between); check it again with check_joint_command")
+            t = self.clock.now()
+            self._check_stream_fresh(t)
+            self._backend.send_joint_command(c.q)
+            self._q_cmd = c.q
+            self._v_cmd = c.v
             self._t_cmd = t
             self._streaming = True
-            self._log_command(t, arr, source)
-            return arr
+            self._epoch += 1
+            self._log_command(t, c.q, c.source)
+            return c.q
+
+    def _check_stream_fresh(self, t: float) -> None:
+        """StaleDataStop (raised, the arm held) when the latest tick is older than
+        stale_periods periods at time t."""
+        lt = self._last_tick
+        if lt is not None and t - lt.t > self.config.stale_periods * self.period + 1e-9:
+            raise self._trip(StaleDataStop(
+                f"no reading from the backend for {(t - lt.t) * 1e3:.1f} ms (> "
+                f"{self.config.stale_periods} periods of {self.period * 1e3:.2f} ms): command "
+                "refused and held; check the connection and the robot controller",
+                t, age=t - lt.t), pending=False)
 
     def _sync(self) -> None:
         """Let a lazy backend (the simulator) run its ticks up to now. When streaming
@@ -529,6 +587,7 @@ class SafetyLayer:
             self._streaming = False
             self._v_cmd = [0.0] * self.n_joints
             self._q_cmd = None
+            self._epoch += 1
 
     def idle(self) -> None:
         """Stop streaming but keep the last setpoint (the arm settles on it): the end of
@@ -536,12 +595,14 @@ class SafetyLayer:
         with self._lock:
             self._streaming = False
             self._v_cmd = [0.0] * self.n_joints
+            self._epoch += 1
 
     def set_enabled(self, on: bool, timeout: float = 1.0) -> None:
         with self._lock:
             self._backend.set_enabled(on, timeout)
             self._streaming = False
             self._q_cmd = None
+            self._epoch += 1
 
     def open(self) -> None:
         self._backend.open()

@@ -95,10 +95,12 @@ def test_wall_clock_sleeps_in_slices_then_spins_to_the_deadline(monkeypatch):
         real_sleep(dt)
     monkeypatch.setattr(time, "sleep", sleep)
     clock = WallClock(spin_margin=3e-4, max_sleep=5e-4)
-    t = clock.now() + 3e-3
+    t = clock.now() + 50e-3
     clock.sleep_until(t)
     assert clock.now() >= t
-    assert len(slept) >= 2 and all(0 < dt <= 5e-4 for dt in slept)
+    # sliced: the first sleep is one full slice (not the 49.7 ms to the spin margin), none
+    # longer, however late each one wakes on a loaded machine
+    assert slept[0] == 5e-4 and all(0 < dt <= 5e-4 for dt in slept)
     slept.clear()
     clock.sleep_until(clock.now() - 1.0)  # a deadline in the past returns at once
     assert slept == []

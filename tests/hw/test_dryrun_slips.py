@@ -30,6 +30,7 @@ def test_a_stalled_tick_delays_the_rest_instead_of_a_burst():
     assert rep.ok and rep.n_slips == 1
     np.testing.assert_array_equal(rep.q_cmd, rep.q_plan)           # every planned sample, in order
     gaps = np.diff(rep.t)
-    # the stall shows once, between ticks 50 and 51; every other tick is one period apart
-    # (without the delay, ticks 51-55 would go out at once, 0 s apart)
-    assert abs(gaps[50] - stall) < 1e-9 and np.allclose(np.delete(gaps, 50), T, atol=1e-9)
+    # command 50 is prepared (the guard asked) during tick 49: the stall shows once, between
+    # ticks 49 and 50; every other tick is one period apart (without the delay, ticks 50-54
+    # would go out at once, 0 s apart)
+    assert abs(gaps[49] - stall) < 1e-9 and np.allclose(np.delete(gaps, 49), T, atol=1e-9)
