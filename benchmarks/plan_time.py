@@ -255,10 +255,13 @@ def main() -> None:
     sides = {"ours": ours,
              "paper": lambda r: paper_ce(cost, lo, hi, np.random.default_rng(seed(r))),
              "mixture": lambda r: mixture_ce(cost, lo, hi, np.random.default_rng(seed(r)))}
+    # informative, not a target: the paper's CE on our compiled cost (the planner's own closure, the same values)
+    compiled = pl._cost_fn(pl._sampler(amap), start, 0.0, acq=amap)
+    sides["paper_compiled"] = lambda r: paper_ce(compiled, lo, hi, np.random.default_rng(seed(r)))
     times, _ = interleaved(sides, rounds, warmup=1)
     t_map = float(np.median(interleaved({"map": lambda r: acq0.normalised()}, max(3, rounds // 3))[0]["map"]))
     # plan quality over the cases, every planner cold, one seed per case
-    costs = {k: [] for k in sides}
+    costs = {k: [] for k in ("ours", "paper", "mixture")}
     for amap, start, cost, case_seed in cases:
         pl.reset()
         zs = {"ours": pl.plan(amap, start, rng=case_seed).z,
@@ -280,8 +283,12 @@ def main() -> None:
           f"(CPU {cpu['paper'] * 1e3:.1f}, ratio {cpu['paper'] / cpu['ours']:.2f}x)")
     print(f"  {f'warm-started sklearn mixture (K={K})':46s}{med['mixture'] * 1e3:8.1f} ms   ratio {r_mix:5.2f}x  "
           f"(CPU {cpu['mixture'] * 1e3:.1f})")
+    r_pc = median_ratio(times["paper_compiled"], times["ours"])
+    pc_label = "paper's CE on our compiled cost (info)"
+    print(f"  {pc_label:46s}{med['paper_compiled'] * 1e3:8.1f} ms   ratio {r_pc:5.2f}x  "
+          f"(CPU {cpu['paper_compiled'] * 1e3:.1f})")
     print(f"  plan cost under our J over {len(cases)} cases (lower is better), median [quartiles]:")
-    for k in sides:
+    for k in costs:
         print(f"    {k:8s} {q[k][1]:+.4g} [{q[k][0]:+.4g}, {q[k][2]:+.4g}]")
     print(f"  paired ours - paper {d_paper['diff']:+.4g} ± {d_paper['se']:.2g}, "
           f"ours - mixture {d_mix['diff']:+.4g} ± {d_mix['se']:.2g} (se)")
@@ -294,7 +301,8 @@ def main() -> None:
     finish({"benchmark": "plan_time", "ours": med["ours"], "anchor": med["paper"], "unit": "s",
             "ratio": r_paper, "anchor_name": "paper's CE (single Gaussian, numpy)", "mixture": med["mixture"],
             "ratio_mixture": r_mix, "cpu_s": cpu, "aas_map": t_map, "map_plus_plan": t_map + med["ours"], "rounds": rounds,
-            "cases": len(cases), "cost_median": {k: q[k][1] for k in sides},
+            "cases": len(cases), "cost_median": {k: q[k][1] for k in costs},
+            "paper_compiled": med["paper_compiled"], "ratio_paper_compiled": r_pc,
             "cost_ours_minus_paper": d_paper, "cost_ours_minus_mixture": d_mix, "load_average": load_average(),
             "target": f"ours <= {TARGET_S * 1e3:g} ms and paper / ours >= {TARGET_RATIO:g} at an equal or better "
                       "plan cost"}, verdicts)

@@ -204,8 +204,9 @@ class CrossEntropyOptimizer:
 
     # ------------------------------------------------------ bijection box <-> R^d
     def to_box(self, u: np.ndarray) -> np.ndarray:
-        """Map unbounded u to the box: lo + (hi - lo) sigmoid(u)."""
-        return self.lower + (self.upper - self.lower) * (0.5 * (1.0 + np.tanh(0.5 * u)))
+        """Map unbounded u to the box: lo + (hi - lo) sigmoid(u) (1 / (1 + e^-u): half the time of tanh)."""
+        with np.errstate(over="ignore"):                 # u < -709: e^-u = inf, sigmoid 0 as the limit
+            return self.lower + (self.upper - self.lower) / (1.0 + np.exp(-u))
 
     def from_box(self, z: np.ndarray) -> np.ndarray:
         """Inverse map (points on or beyond the bounds go to |u| = 8)."""
