@@ -11,12 +11,12 @@ DEPTH = 0.003   # m
 
 @pytest.fixture(scope="module")
 def shifted():
-    """The UR5's default organ moved 0.26 m further from the base (-x): its far part leaves the
-    workspace. Probed on a 7 x 7 grid."""
+    """The UR5's default organ moved 0.45 m further from the base (-x): its far part leaves the
+    workspace (0.91 m out, the closed-form IK's boundary). Probed on a 7 x 7 grid."""
     robot = load_robot("ur5")
     scene = Scene.default(robot)
     T = scene.surface.origin.copy()
-    T[:3, 3] += [-0.26, 0.0, 0.0]
+    T[:3, 3] += [-0.45, 0.0, 0.0]
     scene = Scene(FlatSurface(T, scene.surface.extent), scene.obstacles, margin=scene.margin)
     return robot, scene, probe_reachability(robot, scene, DEPTH, (7, 7))
 
