@@ -70,14 +70,14 @@ def test_unreachable_cells_become_a_restricted_mask():
     from palpation.app.reachability import reach_mask
     from robots.reachability import probe_reachability
     robot = load_robot("ur5")
-    scene, s = build_scene(robot, PH.extent, organ_offset=(-0.26, 0.0, 0.0))
+    scene, s = build_scene(robot, PH.extent, organ_offset=(-0.44, 0.0, 0.0))
     reach = probe_reachability(robot, scene, 0.003, (7, 7))
     assert 0 < reach.fraction < 1
     mask = reach_mask(reach, s)
     centres = reach.cell_centres()
     assert np.all((mask.signed_distance(centres * s) < 0) == ~reach.ok)
     # the loop on that placement only measures in reachable cells
-    res = run_session(robot="ur5", mode="discrete", budget=3, seed=0, organ_offset=(-0.26, 0.0, 0.0),
+    res = run_session(robot="ur5", mode="discrete", budget=3, seed=0, organ_offset=(-0.44, 0.0, 0.0),
                       reach_grid=(7, 7))
     assert res.summary["reachable_fraction"] == pytest.approx(reach.fraction)
     cells = np.minimum((res.search.points / np.asarray(PH.extent) * 7).astype(int), 6)
