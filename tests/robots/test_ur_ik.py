@@ -91,9 +91,9 @@ def test_a_model_that_is_no_ur_chain_is_refused(ur5):
 
 
 def test_robots_without_a_closed_form_give_no_seeds():
-    psm = load_robot("dvrk_psm")
-    T = psm.fk(psm.q_home)
-    assert psm.ik_seeder is None and psm.ik_seeds(T[:3, 3], T[:3, 2], psm.q_home) == []
+    irep = load_robot("irep")
+    T = irep.fk(irep.q_home)
+    assert irep.ik_seeder is None and irep.ik_seeds(T[:3, 3], T[:3, 2], irep.q_home) == []
 
 
 def test_seeds_solve_a_pose_the_numeric_ik_misses_from_the_nominal_seed(ur5):
