@@ -189,6 +189,7 @@ class SafetyLayer:
         self._t_cmd = -np.inf
         self._streaming = False
         self._epoch = 0   # bumped whenever the setpoint a command is checked against changes
+        self._tick_log: Optional[list] = None   # tick messages held back while a command goes out
         self._recovering = False
         self._rec_p = (0.0, 0.0, 0.0)     # measured tip (base, m) while recovering
         self._rec_dir = (0.0, 0.0, 1.0)   # measured force direction (unit) while recovering
@@ -291,6 +292,9 @@ class SafetyLayer:
     def _log_event(self, t: float, cause: str, message: str, state: str) -> None:
         self.transitions.append((t, cause, state))
         if self.log is not None:
+            if self._tick_log:          # the ticks before the event first
+                held, self._tick_log = self._tick_log, []
+                self.log.write_many(held)
             self.log.write(self._topics["safety"], "palpate.SafetyEvent", t,
                            {"cause": cause, "message": message, "state": state})
             self.log.flush()
@@ -536,22 +540,34 @@ class SafetyLayer:
         is raised and the readings must still be fresh; StateError (nothing sent) when the
         setpoint it was checked against is no longer the last one sent. Returns q."""
         with self._lock:
-            self._backend.read_state()  # every tick up to now monitored (a lazy backend runs them)
-            self.raise_if_stopped()
-            if not isinstance(c, CheckedCommand) or c.epoch != self._epoch:
-                raise StateError("send_checked: the command was not checked against the last "
-                                 "setpoint sent (another command, a hold or a re-arm came in "
-                                 "between); check it again with check_joint_command")
-            t = self.clock.now()
-            self._check_stream_fresh(t)
-            self._backend.send_joint_command(c.q)
-            self._q_cmd = c.q
-            self._v_cmd = c.v
-            self._t_cmd = t
-            self._streaming = True
-            self._epoch += 1
+            # the ticks' log messages wait until the command is out: handing them to the
+            # writer thread first would wake it to contend for the interpreter lock now
+            self._tick_log = [] if self.log is not None else None
+            try:
+                self._backend.read_state()  # every tick up to now monitored (a lazy backend runs them)
+                self.raise_if_stopped()
+                if not isinstance(c, CheckedCommand) or c.epoch != self._epoch:
+                    raise StateError("send_checked: the command was not checked against the "
+                                     "last setpoint sent (another command, a hold or a re-arm "
+                                     "came in between); check it again with check_joint_command")
+                t = self.clock.now()
+                self._check_stream_fresh(t)
+                self._backend.send_joint_command(c.q)
+                self._q_cmd = c.q
+                self._v_cmd = c.v
+                self._t_cmd = t
+                self._streaming = True
+                self._epoch += 1
+            finally:
+                self._flush_tick_log()
             self._log_command(t, c.q, c.source)
             return c.q
+
+    def _flush_tick_log(self) -> None:
+        """Hand the tick messages held back by send_checked to the log, in order."""
+        held, self._tick_log = self._tick_log, None
+        if held:
+            self.log.write_many(held)
 
     def _check_stream_fresh(self, t: float) -> None:
         """StaleDataStop (raised, the arm held) when the latest tick is older than
@@ -715,9 +731,13 @@ class SafetyLayer:
         """The tick's joints, tip pose and calibrated wrench, queued as plain values and the
         cached (never modified) pose array; the log's writer thread encodes them."""
         topics, t, frame = self._topics, tick.t, self._frame_id
-        self.log.write_many([
+        msgs = [
             (topics["measured_js"], "palpate.JointState", t,
              (self.robot.joint_names, tick.q.tolist(), tick.qd.tolist())),
             (topics["measured_cp"], "foxglove.PoseInFrame", t, (frame, T_tip)),
             (topics["measured_cf"], "palpate.Wrench", t,
-             (frame, w.tolist(), tick.wrench.tolist()))])
+             (frame, w.tolist(), tick.wrench.tolist()))]
+        if self._tick_log is not None:
+            self._tick_log.extend(msgs)
+        else:
+            self.log.write_many(msgs)

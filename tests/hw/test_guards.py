@@ -11,25 +11,28 @@ is, to first order, one joint-space direction). The force is f_j = k (x_j - x_0)
 the sensor reads f_j + e_j, e_j ~ N(0, sd^2) along the normal (the bias is removed by
 bias_sensor to sd / sqrt(50)).
 
-dry_run asks the guard at tick k with the reading of tick k before commanding. Let k be
-the first armed tick with a reading >= f_target: nothing is sent at k, the last command
-is c_{k-1}, and the arm settles on it (a first-order lag does not overshoot), so the
-largest true force is k_t (c_{k-1} - x_0) (k_t the stiffness). With the command moving
-at tip speed <= v, the tip lags its command by at most v T (D + (1 - alpha) / alpha)
+dry_run prepares each command a period ahead: it asks the guard for command k with the
+reading of tick k-1, taken right after c_{k-1} was sent. Let k be the first armed tick
+whose reading f_{k-1} >= f_target: nothing is sent at k, the last command is c_{k-1}, and
+the arm settles on it (a first-order lag does not overshoot), so the largest true force
+is k_t (c_{k-1} - x_0) (k_t the stiffness). With the command moving at tip speed <= v,
+the tip lags the command sent at its tick by at most v T (D + (1 - alpha) / alpha)
 <= v (D T + tau) = v t_lag, because (1 - alpha) / alpha = 1 / (exp(T / tau) - 1) <=
-tau / T. Tick k-1 read under the target: f_{k-1} < f_target - e_{k-1}. Hence
+tau / T, and c_{k-1} is one step (<= v T) past c_{k-2}. c_{k-1} was decided on
+f_{k-2} < f_target - e_{k-2}. Hence
 
-    f(c_{k-1}) <= f_{k-1} + k_t v t_lag < f_target + k_t v t_lag - e_{k-1},
+    f(c_{k-1}) <= f_{k-2} + k_t v (T + t_lag) < f_target + k_t v (T + t_lag) - e_{k-2},
 
 and the largest reading is that plus the largest e_j after it: two noise terms, 4 sd in
-all. A real arm reads a force sample up to one period old (t_sensor = T): the claim is
+all. With t_sensor = T (the period of preparing ahead; a real arm's force sample, up to a
+period old, adds one more) the claim is
 
     max measured normal force <= f_target + k_t v (t_sensor + t_lag) + 4 sd.
 
-The simulator's sample is fresh and its lag is 1 / (exp(T / tau) - 1) periods rather
-than tau / T, so it sits under the bound by about k_t v T (1 + tau / T - 1 / (exp(T / tau)
-- 1)) plus up to a period's rise: the worst case over 20 seeds is within a factor of 2
-of the bound (checked; about 0.65 of it on the dVRK, 0.75 on the UR5, 0.8 on the IREP).
+The simulator's lag is 1 / (exp(T / tau) - 1) periods rather than tau / T, so it sits
+under the bound by about k_t v T (tau / T - 1 / (exp(T / tau) - 1)) plus up to a period's
+rise: the worst case over 20 seeds is within a factor of 2 of the bound (checked; about
+0.87 of it on the dVRK, 0.81 on the UR5, 0.95 on the IREP).
 """
 from __future__ import annotations
 
