@@ -12,7 +12,7 @@ Columns, all from the same run on the same poses:
 - ours: robots.ik.solve_ik as callers use it (``seeds=True``, the default): on the UR5 it
   first tries Hawkins' closed-form solutions (robots/ur_ik.py) nearest the seed, each
   polished by the DiffIK iterations, which is what IKFast / ur_kinematics users do on a
-  UR; on the dVRK PSM the RCM closed form (robots/psm_ik.py) likewise.
+  UR; the dVRK PSM has no closed form here, so its row is the numeric solver alone.
 - ours numeric: solve_ik(seeds=False), the numeric solver only: a kept-alive DiffIK
   (the default weights, trust region v_max x 0.2 s, the posture term dropped once
   progress stalls) and up to 50 random restarts within the limits (seeded per pose),
@@ -195,7 +195,7 @@ def main() -> None:
               f"{dnp['diff'] * 100:+.2f} % (se {dnp['se'] * 100:.2f})")
         if robot.ik_seeder is not None:
             print(f"  {name:9s} note: ours starts from the closed form (what IKFast / ur_kinematics users do on a "
-                  f"UR, the RCM geometry on the PSM); pink and TRAC-IK are numeric, compare them with 'ours numeric'")
+                  f"UR); pink and TRAC-IK are numeric, compare them with 'ours numeric'")
         if name == "ur5":
             print(f"  {name:9s} TRAC-IK published: {TRAC_IK_UR5['success'] * 100:.1f} % in "
                   f"{TRAC_IK_UR5['mean_s'] * 1e3:.2f} ms mean (C++, 6-DoF pose, 5 ms timeout)")

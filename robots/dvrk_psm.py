@@ -45,7 +45,6 @@ import pinocchio as pin
 
 from robots.errors import ModelError
 from robots.load import add_capsule, add_fixed_frame, add_sphere, build_model_from_urdf, check_robot, copy_geometry
-from robots.psm_ik import PSMClosedFormIK
 from robots.robot import Robot
 
 URDF_PATH = Path(__file__).resolve().parents[1] / "urdf" / "dvrk_psm.urdf"
@@ -156,7 +155,6 @@ def load_dvrk_psm(tip_radius: float = 0.0025, urdf_path: str | Path | None = Non
                   v_max=V_MAX.copy(), a_max=A_MAX.copy(), j_max=J_MAX.copy(), q_home=Q_HOME.copy(),
                   servo_rate=1000.0, tip_radius=float(tip_radius), force_cap=3.0,
                   palpation_speed=0.010, probe_speed=0.01, max_depth=0.003)
-    robot.ik_seeder = PSMClosedFormIK.from_robot(robot)    # the RCM closed form: solve_ik's seeds
     return check_robot(robot)
 
 

@@ -346,9 +346,10 @@ def solve_ik(robot: Robot, scene, target, q0: np.ndarray | None = None, tol_pos:
     ``seeds`` (default True): first try the robot's closed-form solutions
     (``robot.ik_seeds``, e.g. Hawkins' UR closed form in robots/ur_ik.py) nearest ``q0``
     first, so that a caller tracking a path stays on its branch; each is polished by the
-    same DiffIK iterations and, with collision dampers, must keep the safety margin. The
-    numeric attempts above follow only when none qualifies (and are all there is for a
-    robot without a closed form). The roll is kept from ``q0`` unless the kept-alive
+    same DiffIK iterations and, with collision dampers, must keep the safety margin; a
+    ``q0`` already on target (and keeping the margin) is returned as it is, so a move
+    from there starts there. The numeric attempts above follow only when nothing
+    qualifies (and are all there is for a robot without a closed form). The roll is kept from ``q0`` unless the kept-alive
     ``ik`` tracks the roll of a 4x4 target.
 
     Raises UnreachableError naming the target and the residual after ``max_iters`` per
@@ -368,7 +369,7 @@ def solve_ik(robot: Robot, scene, target, q0: np.ndarray | None = None, tol_pos:
     w_post = ik.posture.weight
     try:
         if seeds:
-            q_seed = _from_seeds(robot, ik, q, tol_pos, tol_ang, min(max_iters, 30), w_post)
+            q_seed = _seeded(robot, ik, q, tol_pos, tol_ang, max_iters, w_post)
             if q_seed is not None:
                 return q_seed
         for attempt in range(int(restarts) + 1):
@@ -390,6 +391,16 @@ def solve_ik(robot: Robot, scene, target, q0: np.ndarray | None = None, tol_pos:
         f"workspace, blocked by joint limits or obstacles: move it or start from a closer q0")
 
 
+def _seeded(robot: Robot, ik: DiffIK, q0: np.ndarray, tol_pos: float, tol_ang: float, max_iters: int,
+            w_post: float) -> np.ndarray | None:
+    """solve_ik's closed-form stage: q0 itself when already on target and keeping the margin (a move
+    from there starts there), else the first qualifying closed-form solution; None when none."""
+    e_p, e_a = ik.errors(q0)
+    if e_p <= tol_pos and e_a <= tol_ang and _keeps_margin(ik, q0):
+        return q0
+    return _from_seeds(robot, ik, q0, tol_pos, tol_ang, min(max_iters, 30), w_post)
+
+
 def _from_seeds(robot: Robot, ik: DiffIK, q0: np.ndarray, tol_pos: float, tol_ang: float, max_iters: int,
                 w_post: float) -> np.ndarray | None:
     """The first closed-form solution (nearest q0 first) that ``_attempt`` holds within tolerance and,
@@ -397,14 +408,17 @@ def _from_seeds(robot: Robot, ik: DiffIK, q0: np.ndarray, tol_pos: float, tol_an
     x = ik.roll.target if ik._use_roll else None
     for q in robot.ik_seeds(ik.position.target, ik.axis.target, q0, x, margin=ik.limit_margin):
         q, solved, _, _, _ = _attempt(ik, q, tol_pos, tol_ang, max_iters, w_post, 3, 6)
-        if not solved:
-            continue
-        if ik.barrier is not None:
-            d = ik.barrier.distance_model.distances(q)
-            if d.size and float(d.min()) < ik.barrier.margin - 1e-9:
-                continue
-        return q
+        if solved and _keeps_margin(ik, q):
+            return q
     return None
+
+
+def _keeps_margin(ik: DiffIK, q: np.ndarray) -> bool:
+    """True without collision dampers or when every pair is at least their margin apart at q."""
+    if ik.barrier is None:
+        return True
+    d = ik.barrier.distance_model.distances(q)
+    return not d.size or float(d.min()) >= ik.barrier.margin - 1e-9
 
 
 def _attempt(ik: DiffIK, q: np.ndarray, tol_pos: float, tol_ang: float, max_iters: int, w_post: float,

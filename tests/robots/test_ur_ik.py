@@ -142,3 +142,15 @@ def test_seeds_closer_than_the_margin_are_skipped(ur5):
     assert dm.distances(sol).min() >= 0.005 - 1e-9
     assert np.abs(sol - nearest).max() > 0.1            # another branch (elbow down)
     assert np.linalg.norm(ur5.fk(sol)[:3, 3] - target[0]) < 1e-6
+
+
+def test_a_q0_already_on_target_is_returned_unchanged(ur5):
+    """A move from where the arm is must start there: with the closed-form seeds tried first, a
+    solution on the target at q0 was replaced by the nearest closed-form one (another roll), and
+    a homing trajectory built on it began with a 2000 rad/s^2 joint jump the safety layer refused."""
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        q = ur5.q_min + (ur5.q_max - ur5.q_min) * (0.2 + 0.6 * rng.random(ur5.nq))
+        T = ur5.fk(q).copy()
+        sol = solve_ik(ur5, None, (T[:3, 3], T[:3, 2]), q, tol_pos=1e-4, tol_ang=np.deg2rad(1.0))
+        np.testing.assert_array_equal(sol, q)
