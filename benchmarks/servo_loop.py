@@ -13,12 +13,14 @@ send_joint_command. Figures per run, over the streamed ticks:
 - rate: ticks per second of arrivals (a loop that drifts shows it here);
 - CPU per tick of the servo thread, its sleep-then-spin included (thread_time between
   the first and the last arrival), and that as a share of the period;
-- the same latency and jitter net of the time spent inside the backend's reads: the
-  simulated backend runs the controller's tick (dynamics, contact, safety monitor, log)
-  lazily in the first read after a tick boundary, in the servo thread, so whether a read
-  lands before or after that boundary moves the arrival by the tick's cost (~80 us); a
-  real backend's read returns the latest packet. The targets are judged on the raw
-  figures; the net ones say how much of the jitter is the simulator's.
+- the same latency and jitter net of the time spent inside the backend's reads between
+  the deadline and the arrival: the simulated backend runs the controller's tick
+  (dynamics, contact, safety monitor, log) lazily in the first read after a tick
+  boundary, in the servo thread, so a tick still due at the deadline delays the arrival by
+  its cost (~80-100 us); a real backend's read returns the latest packet. Both loops
+  deliver the due ticks while they wait, so only a boundary within about a tick's cost
+  before the deadline still lands there. The targets are judged on the raw figures; the
+  net ones say how much of the jitter is the simulator's.
 
 Ours: hw_interfaces.dryrun.dry_run on a WallClock (absolute deadlines t0 + k T, slept
 in slices of <= 0.5 ms to 0.3 ms before the deadline, then a spin), each command sent
@@ -27,7 +29,10 @@ Anchor, at its best: the same adapter set-up and per-tick work in the same struc
 ur_rtde's own servoJ examples are written (the command first after the wait, the next
 one computed after it): servo_checked of the command checked last cycle, then
 measured_js, measured_cf and check_servo_jp of the next sample, inside the same
-clock.servo_section, paced by ur_rtde's initPeriod / waitPeriod loop on Linux (RTDEUtility::waitPeriod): the cycle starts when the last wait returned, one
+clock.servo_section, the backend's due ticks delivered while waiting as ours does (after
+the sleep and every 20 us of the spin: SafetyLayer.deliver_ticks; ur_rtde's receive
+thread does that work off the servo thread), paced by ur_rtde's initPeriod / waitPeriod
+loop on Linux (RTDEUtility::waitPeriod): the cycle starts when the last wait returned, one
 absolute sleep (Python's time.sleep is clock_nanosleep with TIMER_ABSTIME) to the cycle
 end minus 300 us minus the time the cycle's work took, then a spin to the cycle end
 (its own deadline). Runs alternate ours and the anchor (order rotated); per figure the
@@ -83,43 +88,44 @@ class StampingClock(WallClock):
 
     last_target = float("nan")
 
-    def sleep_until(self, t: float) -> None:
+    def sleep_until(self, t: float, poll=None) -> None:
         self.last_target = t
-        super().sleep_until(t)
+        super().sleep_until(t, poll)
 
 
 class ArrivalRecorder(BackendWrapper):
     """Stamps every command as it reaches the backend: perf_counter, the caller's thread CPU
     time, the deadline the loop was keeping (the clock's last target, perf_counter s), and
-    the wall time spent inside the backend's own reads since the last command (the
-    simulated controller's tick runs there, in the caller's thread)."""
+    the wall time spent inside the backend's own reads between that deadline and the
+    arrival (the simulated controller's tick runs there, in the caller's thread)."""
 
     def __init__(self, inner, clock: StampingClock) -> None:
         super().__init__(inner)
         self.stamp_clock = clock
         self.arrival, self.cpu, self.deadline, self.inside = [], [], [], []
-        self._inside = 0.0
+        self._reads: list[tuple[float, float]] = []   # (start, duration) since the last command
 
     def read_state(self, timeout: float = 0.1):
         t0 = time.perf_counter()
         try:
             return self.inner.read_state(timeout)
         finally:
-            self._inside += time.perf_counter() - t0
+            self._reads.append((t0, time.perf_counter() - t0))
 
     def read_wrench(self, timeout: float = 0.1):
         t0 = time.perf_counter()
         try:
             return self.inner.read_wrench(timeout)
         finally:
-            self._inside += time.perf_counter() - t0
+            self._reads.append((t0, time.perf_counter() - t0))
 
     def send_joint_command(self, q: np.ndarray) -> None:
         self.arrival.append(time.perf_counter())
         self.cpu.append(time.thread_time())
-        self.deadline.append(self.stamp_clock._t0 + self.stamp_clock.last_target)
-        self.inside.append(self._inside)
-        self._inside = 0.0
+        dl = self.stamp_clock._t0 + self.stamp_clock.last_target
+        self.deadline.append(dl)
+        self.inside.append(sum(d for t0, d in self._reads if t0 >= dl))
+        self._reads = []
         self.inner.send_joint_command(q)
 
 
@@ -161,22 +167,28 @@ def _arm(platform: str, log_path: str):
     return connect(platform, backend=rec, tissue=tissue, scene=scene, robot=robot, log=log_path), rec
 
 
-def wait_period(t_cycle_start: float, dt: float) -> None:
-    """ur_rtde's RTDEUtility::waitPeriod on Linux (perf_counter is CLOCK_MONOTONIC)."""
+def wait_period(t_cycle_start: float, dt: float, poll, poll_interval: float) -> None:
+    """ur_rtde's RTDEUtility::waitPeriod on Linux (perf_counter is CLOCK_MONOTONIC), calling
+    `poll` after its sleep and every `poll_interval` of its spin, as WallClock.sleep_until."""
     app = time.perf_counter() - t_cycle_start
     if app < dt:
         end = t_cycle_start + int(dt * 1000) / 1000.0
         rest = end - (SLACK + app) - time.perf_counter()
         if rest > 0:
             time.sleep(rest)
-        while time.perf_counter() < end:
-            pass
+            poll()
+        next_poll = 0.0
+        while (now := time.perf_counter()) < end:
+            if now >= next_poll:
+                poll()
+                next_poll = time.perf_counter() + poll_interval
 
 
 def waitperiod_run(arm, rec: ArrivalRecorder, traj) -> int:
     """The anchor loop as ur_rtde's servoJ examples are written: initPeriod, the command
     first (checked last cycle), then the next one prepared (reads and every safety check),
-    waitPeriod. Returns the ticks streamed."""
+    waitPeriod, delivering the backend's due ticks while it waits as ours does. Returns
+    the ticks streamed."""
     q, T, clock = traj.q, arm.period, arm.clock
     arm.move_jp(q[0]).wait()
     gc.collect()
@@ -192,7 +204,7 @@ def waitperiod_run(arm, rec: ArrivalRecorder, traj) -> int:
                 arm.measured_js()
                 arm.measured_cf()
                 nxt = arm.check_servo_jp(q[k + 1])
-            wait_period(t_start, T)
+            wait_period(t_start, T, arm.safety.deliver_ticks, clock.poll_interval)
             deadline = t_start + int(T * 1000) / 1000.0
             t_start = time.perf_counter()
     arm.hold()

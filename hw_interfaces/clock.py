@@ -4,7 +4,9 @@ Both measure seconds from their own start. `sleep_until(t)` returns at (or just 
 time `t`: the simulated clock jumps there; the wall clock sleeps (in slices of at most
 `max_sleep`) until `spin_margin` before the deadline and then busy-waits, which holds a
 1 kHz loop to a few tens of microseconds on a desktop Linux (``time.sleep`` alone
-overshoots by 50-100 us).
+overshoots by 50-100 us). `sleep_until(t, poll)` calls `poll()` while it waits (the wall
+clock: after each slice and every `poll_interval` of the spin), e.g. to let a backend
+deliver its due ticks before the deadline rather than at it.
 """
 from __future__ import annotations
 
@@ -13,7 +15,7 @@ import os
 import sys
 import time
 from contextlib import contextmanager
-from typing import Iterator, Protocol, runtime_checkable
+from typing import Callable, Iterator, Optional, Protocol, runtime_checkable
 
 
 @runtime_checkable
@@ -26,8 +28,9 @@ class Clock(Protocol):
         """Current time, s."""
         ...
 
-    def sleep_until(self, t: float) -> None:
-        """Return once `now() >= t` (immediately when `t` has passed)."""
+    def sleep_until(self, t: float, poll: Optional[Callable[[], None]] = None) -> None:
+        """Return once `now() >= t` (immediately when `t` has passed), calling `poll()`
+        (if given) while waiting."""
         ...
 
     def sleep(self, dt: float) -> None:
@@ -46,7 +49,8 @@ class SimClock:
     def now(self) -> float:
         return self._t
 
-    def sleep_until(self, t: float) -> None:
+    def sleep_until(self, t: float, poll: Optional[Callable[[], None]] = None) -> None:
+        """Jump to `t`; nothing waits, so `poll` is not called."""
         if t > self._t:
             self._t = float(t)
 
@@ -62,26 +66,38 @@ class WallClock:
     starts spinning (0.3 ms by default). `max_sleep` (s): the longest single sleep; a
     longer wait is slept in slices (on a virtual machine a sleep's overshoot grows with
     its length: here p99 ~30 us for 0.5 ms, ~220 us for 1.7 ms, near the spin margin).
+    `poll_interval` (s): how often the spin calls `sleep_until`'s `poll`.
     """
 
     realtime = True
 
-    def __init__(self, spin_margin: float = 3e-4, max_sleep: float = 5e-4) -> None:
+    def __init__(self, spin_margin: float = 3e-4, max_sleep: float = 5e-4,
+                 poll_interval: float = 2e-5) -> None:
         self.spin_margin = float(spin_margin)
         self.max_sleep = float(max_sleep)
+        self.poll_interval = float(poll_interval)
         self._t0 = time.perf_counter()
 
     def now(self) -> float:
         return time.perf_counter() - self._t0
 
-    def sleep_until(self, t: float) -> None:
+    def sleep_until(self, t: float, poll: Optional[Callable[[], None]] = None) -> None:
         target = self._t0 + t
         remaining = target - time.perf_counter()
         while remaining > self.spin_margin:
             time.sleep(min(remaining - self.spin_margin, self.max_sleep))
+            if poll is not None:
+                poll()
             remaining = target - time.perf_counter()
-        while time.perf_counter() < target:
-            pass
+        if poll is None:
+            while time.perf_counter() < target:
+                pass
+            return
+        next_poll = 0.0
+        while (now := time.perf_counter()) < target:
+            if now >= next_poll:
+                poll()
+                next_poll = time.perf_counter() + self.poll_interval
 
     def sleep(self, dt: float) -> None:
         self.sleep_until(self.now() + dt)

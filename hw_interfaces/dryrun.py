@@ -194,7 +194,8 @@ def dry_run(adapter: Adapter, trajectory: Any, *, approach: bool = True,
                     k_trip = k
                     break
                 deadline = t0 + k * T
-                clock.sleep_until(deadline)
+                # the ticks due before the deadline are monitored while waiting for it
+                clock.sleep_until(deadline, poll=adapter.safety.deliver_ticks)
                 ticks[k] = clock.now()
                 if ticks[k] - deadline > T:    # late (a stalled process): delay the rest of the
                     t0 += ticks[k] - deadline  # trajectory, never stream a catch-up burst

@@ -542,7 +542,8 @@ class SafetyLayer:
         with self._lock:
             # the ticks' log messages wait until the command is out: handing them to the
             # writer thread first would wake it to contend for the interpreter lock now
-            self._tick_log = [] if self.log is not None else None
+            if self.log is not None and self._tick_log is None:
+                self._tick_log = []
             try:
                 self._backend.read_state()  # every tick up to now monitored (a lazy backend runs them)
                 self.raise_if_stopped()
@@ -562,6 +563,16 @@ class SafetyLayer:
                 self._flush_tick_log()
             self._log_command(t, c.q, c.source)
             return c.q
+
+    def deliver_ticks(self) -> None:
+        """Let the backend deliver its due ticks now, each one monitored (a lazy backend
+        such as the simulator runs them here, a real one returns its latest packet), their
+        log messages held back until the next send_checked: a loop waiting for its
+        deadline polls it, so that the send finds no tick left to monitor."""
+        with self._lock:
+            if self.log is not None and self._tick_log is None:
+                self._tick_log = []
+            self._backend.read_state()
 
     def _flush_tick_log(self) -> None:
         """Hand the tick messages held back by send_checked to the log, in order."""
@@ -599,6 +610,7 @@ class SafetyLayer:
     def hold(self) -> None:
         """Stop where the arm is; the watchdog is disarmed until the next command."""
         with self._lock:
+            self._flush_tick_log()
             self._backend.hold()
             self._streaming = False
             self._v_cmd = [0.0] * self.n_joints
@@ -609,6 +621,7 @@ class SafetyLayer:
         """Stop streaming but keep the last setpoint (the arm settles on it): the end of
         a move. The watchdog is disarmed until the next command."""
         with self._lock:
+            self._flush_tick_log()
             self._streaming = False
             self._v_cmd = [0.0] * self.n_joints
             self._epoch += 1
@@ -624,6 +637,8 @@ class SafetyLayer:
         self._backend.open()
 
     def close(self) -> None:
+        with self._lock:
+            self._flush_tick_log()
         self._backend.set_tick_callback(None)
         self._backend.close()
 

@@ -137,3 +137,39 @@ def test_guard_decides_command_k_from_the_wrench_of_tick_k_minus_1():
         np.testing.assert_array_equal(seen[k], rep.wrench[k - 1])
     f_trip = float(n[rep.k_trip] @ rep.wrench[rep.k_trip - 1][:3])
     assert f_trip >= 1.0 and guard.f_trip == pytest.approx(f_trip)
+
+
+def test_ticks_delivered_while_waiting_are_logged_in_order_once_the_command_is_out(tmp_path):
+    """deliver_ticks monitors the due ticks at once and holds their log messages back until
+    the next send; every tick is logged once, in time order, before the command."""
+    from hw_interfaces import read_log
+    path = tmp_path / "log.mcap"
+    with connect("dvrk_psm", log=path) as arm:
+        T, safety = arm.period, arm.safety
+        c = arm.check_servo_jp(_step(arm))
+        t_check = arm.clock.now()
+        for _ in range(4):
+            arm.clock.sleep(T)
+            safety.deliver_ticks()
+        assert safety._last_tick.t == pytest.approx(t_check + 4 * T, abs=T)  # monitored now
+        n_held = len(safety._tick_log)
+        assert n_held == 3 * 4                               # 3 messages a tick, held back
+        arm.servo_checked(c)
+        assert safety._tick_log is None
+    log = read_log(path)
+    t_js = log["/PSM1/measured_js"]["t"]
+    assert np.all(np.diff(t_js) > 0)                          # once each, in order
+    t_cmd = log["/PSM1/servo_jp"]["t"]
+    assert np.sum((t_js > t_check) & (t_js <= t_cmd[-1] + 1e-12)) == 4
+
+
+def test_wall_clock_polls_while_it_waits_and_the_sim_clock_never():
+    from hw_interfaces import SimClock, WallClock
+    calls = []
+    clock = WallClock(spin_margin=3e-4, max_sleep=5e-4, poll_interval=2e-5)
+    t = clock.now() + 2e-3
+    clock.sleep_until(t, poll=lambda: calls.append(clock.now()))
+    assert clock.now() >= t and len(calls) >= 2 and all(x < t for x in calls[:-1])
+    sim = SimClock()
+    sim.sleep_until(1.0, poll=lambda: calls.append("sim"))
+    assert sim.now() == 1.0 and "sim" not in calls
