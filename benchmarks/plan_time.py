@@ -8,9 +8,10 @@ K = 3, initial spread init_sd 5, chosen on the development maps below: mean plan
 -0.716 / -0.770 / -0.777 / -0.779 / -0.779 at init_sd 1.5 / 3 / 4 / 5 / 6, the paper's
 CE -0.770; the validation cases of this script are the other maps); ours scores plans
 with the compiled time score (palpation.plan_kernel, numba; equal to the numpy cost to
-1e-12, tests/palpation/test_plan_kernel.py), the anchors with numpy as the paper's code
-does (given the compiled cost, the paper's CE would spend less than ours between cost
-calls: its one Gaussian is cheaper to sample and refit than our mixture). Timed: the
+1e-12, tests/palpation/test_plan_kernel.py). The anchor at its best is the paper's CE on
+that same compiled cost (the target's ratio); the paper's CE with numpy, as its code
+runs, is printed beside it for information only (a ratio against it would be won by
+the compiled cost, not by the CE). Timed: the
 planning step given the normalised map (TrajectoryPlanner.plan from a cold start, no
 warm start from an earlier plan); the AAS map itself is timed beside it.
 
@@ -252,12 +253,12 @@ def main() -> None:
         pl.reset()                                        # cold: no warm start from an earlier plan
         return pl.plan(amap, start, rng=seed(r)).z
 
+    # the anchor at its best: the paper's CE on our compiled cost (the planner's own closure, the same values)
+    compiled = pl._cost_fn(pl._sampler(amap), start, 0.0, acq=amap)
     sides = {"ours": ours,
+             "paper_compiled": lambda r: paper_ce(compiled, lo, hi, np.random.default_rng(seed(r))),
              "paper": lambda r: paper_ce(cost, lo, hi, np.random.default_rng(seed(r))),
              "mixture": lambda r: mixture_ce(cost, lo, hi, np.random.default_rng(seed(r)))}
-    # informative, not a target: the paper's CE on our compiled cost (the planner's own closure, the same values)
-    compiled = pl._cost_fn(pl._sampler(amap), start, 0.0, acq=amap)
-    sides["paper_compiled"] = lambda r: paper_ce(compiled, lo, hi, np.random.default_rng(seed(r)))
     times, _ = interleaved(sides, rounds, warmup=1)
     t_map = float(np.median(interleaved({"map": lambda r: acq0.normalised()}, max(3, rounds // 3))[0]["map"]))
     # plan quality over the cases, every planner cold, one seed per case
@@ -278,15 +279,15 @@ def main() -> None:
           f"medians of {rounds} interleaved rounds, load average {load_average()}")
     print(f"  {f'ours (mixture K={K}, sigmoid box, init_sd {cem.init_sd:g})':46s}{med['ours'] * 1e3:8.1f} ms  "
           f"(CPU {cpu['ours'] * 1e3:.1f})")
-    paper_label = "paper's CE (one Gaussian, numpy)"
-    print(f"  {paper_label:46s}{med['paper'] * 1e3:8.1f} ms   ratio {r_paper:5.2f}x  "
-          f"(CPU {cpu['paper'] * 1e3:.1f}, ratio {cpu['paper'] / cpu['ours']:.2f}x)")
-    print(f"  {f'warm-started sklearn mixture (K={K})':46s}{med['mixture'] * 1e3:8.1f} ms   ratio {r_mix:5.2f}x  "
-          f"(CPU {cpu['mixture'] * 1e3:.1f})")
     r_pc = median_ratio(times["paper_compiled"], times["ours"])
-    pc_label = "paper's CE on our compiled cost (info)"
+    pc_label = "paper's CE on our compiled cost (anchor)"
     print(f"  {pc_label:46s}{med['paper_compiled'] * 1e3:8.1f} ms   ratio {r_pc:5.2f}x  "
-          f"(CPU {cpu['paper_compiled'] * 1e3:.1f})")
+          f"(CPU {cpu['paper_compiled'] * 1e3:.1f}, ratio {cpu['paper_compiled'] / cpu['ours']:.2f}x)")
+    paper_label = "paper's CE, numpy cost (info)"
+    print(f"  {paper_label:46s}{med['paper'] * 1e3:8.1f} ms   ratio {r_paper:5.2f}x  "
+          f"(CPU {cpu['paper'] * 1e3:.1f})")
+    print(f"  {f'warm-started sklearn mixture (K={K}, info)':46s}{med['mixture'] * 1e3:8.1f} ms   ratio {r_mix:5.2f}x  "
+          f"(CPU {cpu['mixture'] * 1e3:.1f})")
     print(f"  plan cost under our J over {len(cases)} cases (lower is better), median [quartiles]:")
     for k in costs:
         print(f"    {k:8s} {q[k][1]:+.4g} [{q[k][0]:+.4g}, {q[k][2]:+.4g}]")
@@ -295,14 +296,14 @@ def main() -> None:
     print(f"AAS map for n = {N_OBS} on {MAP} x {MAP}: {t_map * 1e3:.1f} ms; map + plan "
           f"{(t_map + med['ours']) * 1e3:.1f} ms")
     verdicts = [check("CE plan step (ours)", med["ours"], "<=", TARGET_S, "s"),
-                check("paper's CE / ours", r_paper, ">=", TARGET_RATIO, "x"),
+                check("paper's CE (compiled cost) / ours", r_pc, ">=", TARGET_RATIO, "x"),
                 check("plan cost ours - paper's CE (mean paired, lower is better)", d_paper["diff"], "<=", 0.0,
                       note=f"se {d_paper['se']:.2g}, n = {d_paper['n']}")]
-    finish({"benchmark": "plan_time", "ours": med["ours"], "anchor": med["paper"], "unit": "s",
-            "ratio": r_paper, "anchor_name": "paper's CE (single Gaussian, numpy)", "mixture": med["mixture"],
+    finish({"benchmark": "plan_time", "ours": med["ours"], "anchor": med["paper_compiled"], "unit": "s",
+            "ratio": r_pc, "anchor_name": "paper's CE (single Gaussian) on our compiled cost",
+            "paper_numpy": med["paper"], "ratio_paper_numpy": r_paper, "mixture": med["mixture"],
             "ratio_mixture": r_mix, "cpu_s": cpu, "aas_map": t_map, "map_plus_plan": t_map + med["ours"], "rounds": rounds,
             "cases": len(cases), "cost_median": {k: q[k][1] for k in costs},
-            "paper_compiled": med["paper_compiled"], "ratio_paper_compiled": r_pc,
             "cost_ours_minus_paper": d_paper, "cost_ours_minus_mixture": d_mix, "load_average": load_average(),
             "target": f"ours <= {TARGET_S * 1e3:g} ms and paper / ours >= {TARGET_RATIO:g} at an equal or better "
                       "plan cost"}, verdicts)
