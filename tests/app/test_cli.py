@@ -279,16 +279,24 @@ def test_interrupted_run_leaves_a_summary_and_says_where(tmp_path):
     from pathlib import Path
     root = Path(__file__).resolve().parents[2]
     out = tmp_path / "runs"
+    def as_from_a_terminal():
+        """SIGINT unblocked and at its default, as a shell starts a command: a mask or an
+        ignore inherited from the test process (a library that blocked it) would hide it."""
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+
     p = subprocess.Popen([sys.executable, "-m", "palpation.app.cli", "run", "--mode", "discrete", "--budget", "50",
                           "--out", str(out)], cwd=str(tmp_path), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                         text=True, env=dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONPATH=str(root)))
+                         text=True, env=dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONPATH=str(root)),
+                         preexec_fn=as_from_a_terminal)
     t_end = time.monotonic() + 240
     while not (out / "latest" / "log.mcap").exists():
         assert p.poll() is None and time.monotonic() < t_end, p.communicate()
         time.sleep(0.05)
+    status = [x for x in Path(f"/proc/{p.pid}/status").read_text().splitlines() if x.startswith(("SigBlk", "SigIgn"))]
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=120)
-    assert p.returncode == 130, err
+    assert p.returncode == 130, (status, err)
     run_dir = (out / "latest").resolve()
     assert err.strip().splitlines()[-1].endswith(f"interrupted; what was measured is in {run_dir}"), err
     s = json.loads((run_dir / "summary.json").read_text())

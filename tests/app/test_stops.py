@@ -9,7 +9,7 @@ from hw_interfaces.faults import FaultConfig
 from palpation.app.session import run_session
 
 
-@pytest.mark.parametrize("mode, budget", [("discrete", 8), ("continuous", 12)])
+@pytest.mark.parametrize("mode, budget", [("discrete", 8), pytest.param("continuous", 12, marks=pytest.mark.slow)])
 def test_a_force_spike_mid_search_stops_one_action_and_the_search_goes_on(tmp_path, mode, budget):
     """Two sensor spikes of 50 N (one sample each) at 6 s and 9 s of robot time: each is a
     ForceCapStop; the session re-arms, retracts by a planned trajectory, goes on to its

@@ -36,7 +36,8 @@ def test_discrete_time_model_matches_the_adapter_clock(robot_name):
     assert model == pytest.approx(res.search.robot_time, rel=0.10)
 
 
-@pytest.mark.parametrize("robot_name", ["ur5", "dvrk_psm", "irep"])
+@pytest.mark.parametrize("robot_name", ["ur5", pytest.param("dvrk_psm", marks=pytest.mark.slow),
+                                        pytest.param("irep", marks=pytest.mark.slow)])
 def test_continuous_time_model_matches_the_adapter_clock(robot_name):
     """A 40 s continuous session with the default planner: the model's robot time (the
     start probe's cycle, then each executed plan's arc at palpation_speed plus

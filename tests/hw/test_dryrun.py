@@ -10,7 +10,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from hw_interfaces import CommandError, VelocityLimitStop, connect, dry_run
+from hw_interfaces import CommandError, StaleDataStop, VelocityLimitStop, connect, dry_run
 
 from hwkit import quintic_trajectory
 
@@ -66,10 +66,16 @@ def test_inputs_resampling_and_approach():
 
 
 def test_wall_clock_dry_run_reports_finite_figures():
-    with connect("ur5", realtime=True) as arm:
-        r = arm.robot
-        traj = quintic_trajectory(r.q_home, r.q_home + 0.005, r, arm.period, 0.3)
-        rep = dry_run(arm, traj)
+    """On the wall clock a stall of the machine (>= 5 periods, seen at load 3 on 2 cores)
+    is a StaleDataStop, the safety layer doing its job: such a run is repeated (up to 3)."""
+    for _ in range(3):
+        with connect("ur5", realtime=True) as arm:
+            r = arm.robot
+            traj = quintic_trajectory(r.q_home, r.q_home + 0.005, r, arm.period, 0.3)
+            rep = dry_run(arm, traj)
+        if not isinstance(rep.stop, StaleDataStop):
+            break
+    assert rep.completed, rep.stop
     d = rep.as_dict()
     assert d["n_ticks"] == len(traj.t) and np.isfinite(d["period_error_p99"])
     assert json.loads(str(rep))["platform"] == "ur5"
