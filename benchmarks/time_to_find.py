@@ -50,6 +50,12 @@ def time_model(robot_name: str, extent: tuple[float, float]) -> tuple[dict, floa
             "palpation_speed": tm.palpation_speed * scale, "plan_overhead": tm.plan_overhead}, scale
 
 
+def _mapped(pool: ProcessPoolExecutor, jobs: list[tuple], what: str) -> list[dict]:
+    """`_run` over `jobs` on `pool`, in order, with a progress bar on stderr (searches)."""
+    from tqdm import tqdm
+    return list(tqdm(pool.map(_run, jobs), total=len(jobs), desc=what, unit="search", leave=False))
+
+
 def _run(job: tuple) -> dict:
     """One search; one that raises never reaches recall 0.9 (counted at the budget) and says why."""
     try:
@@ -118,11 +124,12 @@ def main() -> None:
             for fam in families:
                 val = list(VAL_SEEDS[:n_val])       # the bundled map too: seeds move its start and noise
                 dev = list(DEV_SEEDS[:1] if fam == "bundled" else DEV_SEEDS[:n_dev])
-                tuned = list(pool.map(_run, [("raster", fam, s, tm, budget, sp) for sp in SPACINGS for s in dev]))
+                tuned = _mapped(pool, [("raster", fam, s, tm, budget, sp) for sp in SPACINGS for s in dev],
+                                f"{robot} {fam}: raster spacings (dev)")
                 med = {sp: float(np.median(_t90([r for r in tuned if r["spacing"] == sp], budget))) for sp in SPACINGS}
                 best = min(SPACINGS, key=lambda sp: med[sp])
                 jobs = [(m, fam, s, tm, budget, best) for m in ("continuous", "discrete", "raster") for s in val]
-                rows = list(pool.map(_run, jobs))
+                rows = _mapped(pool, jobs, f"{robot} {fam}: searches (validation)")
                 cell = {"raster_spacing_m": best}
                 print(f"  {fam:16s} (raster spacing {best * 1e3:.0f} mm on dev)  t(recall 0.9) median [q1, q3], "
                       f"never; recall @ {', '.join(f'{c:.0f}' for c in CHECKPOINTS if c <= budget)} s")
