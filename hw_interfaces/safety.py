@@ -542,8 +542,7 @@ class SafetyLayer:
         with self._lock:
             # the ticks' log messages wait until the command is out: handing them to the
             # writer thread first would wake it to contend for the interpreter lock now
-            if self.log is not None and self._tick_log is None:
-                self._tick_log = []
+            self._hold_tick_log()
             try:
                 self._backend.read_state()  # every tick up to now monitored (a lazy backend runs them)
                 self.raise_if_stopped()
@@ -570,9 +569,13 @@ class SafetyLayer:
         log messages held back until the next send_checked: a loop waiting for its
         deadline polls it, so that the send finds no tick left to monitor."""
         with self._lock:
-            if self.log is not None and self._tick_log is None:
-                self._tick_log = []
+            self._hold_tick_log()
             self._backend.read_state()
+
+    def _hold_tick_log(self) -> None:
+        """Hold the ticks' log messages back (until _flush_tick_log), keeping any held already."""
+        if self.log is not None and self._tick_log is None:
+            self._tick_log = []
 
     def _flush_tick_log(self) -> None:
         """Hand the tick messages held back by send_checked to the log, in order."""

@@ -349,8 +349,8 @@ def solve_ik(robot: Robot, scene, target, q0: np.ndarray | None = None, tol_pos:
     same DiffIK iterations and, with collision dampers, must keep the safety margin; a
     ``q0`` already on target (and keeping the margin) is returned as it is, so a move
     from there starts there. The numeric attempts above follow only when nothing
-    qualifies (and are all there is for a robot without a closed form). The roll is kept from ``q0`` unless the kept-alive
-    ``ik`` tracks the roll of a 4x4 target.
+    qualifies (and are all there is for a robot without a closed form). The roll is kept
+    from ``q0`` unless the kept-alive ``ik`` tracks the roll of a 4x4 target.
 
     Raises UnreachableError naming the target and the residual after ``max_iters`` per
     attempt or when progress stalls (on every attempt); CollisionError when the solution
@@ -368,7 +368,7 @@ def solve_ik(robot: Robot, scene, target, q0: np.ndarray | None = None, tol_pos:
     q = np.clip(q, robot.q_min, robot.q_max)
     w_post = ik.posture.weight
     try:
-        if seeds:
+        if seeds and robot.ik_seeder is not None:
             q_seed = _seeded(robot, ik, q, tol_pos, tol_ang, max_iters, w_post)
             if q_seed is not None:
                 return q_seed
