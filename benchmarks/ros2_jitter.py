@@ -11,8 +11,10 @@ enables it and streams a hold (the same setpoint) at 1 kHz the way dry_run does
 clock.servo_section). Each command's header stamp (wall clock, taken in
 send_joint_command) falls between the wall times just before and after that call, which
 joins it to its deadline. Figure: arrival at the receiving node - deadline (s), p50 /
-p99 / max over the commands received, and the share of commands received. Runs
-alternate ros2 and ros1; figures are pooled over runs.
+p99 / max over the commands received, and the share of commands received; beside it the
+part spent on the wire (arrival - header stamp). Runs alternate ros2 and ros1; only the
+peer of the transport under test runs during its run (the other's 1 kHz fake node would
+take a core of this 2-core machine); figures are pooled over runs.
 
 Target: p99 <= 100 us over ros2 (verdict printed; this is a shared 2-core machine:
 report what is measured).
@@ -100,13 +102,17 @@ def stream(transport: str, domain: int, seconds: float, env: dict, tmp: Path, ru
             time.sleep(0.3)  # the last commands arrive
     finally:
         rec.send_signal(signal.SIGTERM)
-        rec.wait(timeout=10)
+        try:
+            rec.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            rec.kill()  # never left behind to write into a removed directory
+            raise
     got = np.load(out)
     stamp, arrival = got[:, 0], got[:, 1]
     k = np.searchsorted(before, stamp, side="right") - 1
     ok = (k >= 0) & (after[np.clip(k, 0, n - 1)] >= stamp - 1e-6)
     late = arrival[ok] - (wall0 + deadline[k[ok]])
-    return late, ok.sum() / n
+    return late, arrival[ok] - stamp[ok], ok.sum() / n
 
 
 def main() -> None:
@@ -124,23 +130,29 @@ def main() -> None:
     from fakes.ros import RosCore
     from ros2kit import NodeProcess, loopback_env
     figures = {"ros2": [], "ros": []}
+    wire = {"ros2": [], "ros": []}
     received = {"ros2": [], "ros": []}
     with tempfile.TemporaryDirectory() as d, loopback_env() as dds:
         tmp = Path(d)
         dds = dds.other(60)
-        psm2 = NodeProcess(dds, "fakes.psm_node_ros2", duration=600)
         ros = RosCore(tmp / "ros")
+        os.environ["ROS_MASTER_URI"] = ros.uri
         try:
-            ros.start_node(duration=600)
-            os.environ["ROS_MASTER_URI"] = ros.uri
             for run in range(a.runs):
                 for transport in (("ros2", "ros") if run % 2 == 0 else ("ros", "ros2")):
-                    env = dds.env if transport == "ros2" else ros.env
-                    late, frac = stream(transport, dds.domain_id, a.seconds, env, tmp, run)
+                    if transport == "ros2":
+                        peer = NodeProcess(dds, "fakes.psm_node_ros2", duration=120)
+                    else:
+                        ros.start_node(duration=120)
+                    try:
+                        env = dds.env if transport == "ros2" else ros.env
+                        late, w, frac = stream(transport, dds.domain_id, a.seconds, env, tmp, run)
+                    finally:
+                        peer.kill() if transport == "ros2" else ros.kill_node()
                     figures[transport].append(late)
+                    wire[transport].append(w)
                     received[transport].append(frac)
         finally:
-            psm2.kill()
             ros.close()
     res = {}
     print(f"command arrival - deadline at the receiving node, dVRK 1 kHz, {a.runs} x "
@@ -148,12 +160,15 @@ def main() -> None:
           f"{os.getloadavg()[0]:.1f}")
     for transport, label in (("ros2", "ROS 2 (DDS)"), ("ros", "ROS 1 (TCPROS)")):
         x = np.concatenate(figures[transport]) * 1e6
+        w = np.concatenate(wire[transport]) * 1e6
         p50, p99, mx = np.percentile(x, 50), np.percentile(x, 99), x.max()
+        w50, w99 = np.percentile(w, 50), np.percentile(w, 99)
         frac = float(np.mean(received[transport]))
         res[transport] = {"p50_us": round(float(p50), 1), "p99_us": round(float(p99), 1),
-                          "max_us": round(float(mx), 1), "received": round(frac, 4)}
+                          "max_us": round(float(mx), 1), "received": round(frac, 4),
+                          "wire_p50_us": round(float(w50), 1), "wire_p99_us": round(float(w99), 1)}
         print(f"  {label:15s} p50 {p50:8.1f} us  p99 {p99:8.1f} us  max {mx:9.1f} us  "
-              f"received {100 * frac:.1f} %")
+              f"received {100 * frac:.1f} %   (on the wire: p50 {w50:.1f} us, p99 {w99:.1f} us)")
     ok = res["ros2"]["p99_us"] <= TARGET_P99 * 1e6
     print(f"target ros2 p99 <= {TARGET_P99 * 1e6:.0f} us: {'met' if ok else 'MISSED'} "
           f"(ros2 / ros1 p99 {res['ros2']['p99_us'] / res['ros']['p99_us']:.2f})")
