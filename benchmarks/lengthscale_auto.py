@@ -43,7 +43,7 @@ def _run(job: tuple) -> dict:
 
     family, seed, mode, auto = job
     ph = suite_phantom(family, seed)
-    opts = recommended_options(family, ph)
+    opts = {**recommended_options(family, ph), "lengthscale": ph.lengthscale_hint}   # the true one
     if auto:
         opts["lengthscale"] = "auto"
     t0 = time.perf_counter()

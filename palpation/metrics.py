@@ -1,8 +1,9 @@
 """Search quality: region recall and precision, pixel-level F1.
 
 Ground-truth regions (rule):
-- "gp" (default, as the paper): a region is a true tumour region when the inference GP
-  conditioned on every grid cell of the phantom gives P(f_g > tau) > theta.
+- "gp" (default, as the paper): a region is a true tumour region when the GP with the
+  phantom's own length-scale (`run_search` uses its lengthscale_hint, whatever the
+  belief's) conditioned on every grid cell of the phantom gives P(f_g > tau) > theta.
 - "mean": the phantom's own average over the region exceeds tau.
 
 Recall = found true regions / true regions (1 when there is none to find);

@@ -144,8 +144,10 @@ def prepare_search(phantom: Phantom, algorithm: str = "aas", mode: str = "discre
     if hyper is not None and not type(acq).follows_refits():
         raise ConfigError(f"algorithm {algorithm!r} keeps incremental state without a rebuild(), so it cannot "
                           "follow lengthscale='auto'; give a numeric lengthscale (m) or implement rebuild()")
-    # the ground truth is the phantom's own: with "auto" its length-scale hint, never the learned one
-    truth_kernel = belief.kernel if hyper is None else SEKernel(phantom.lengthscale_hint, o.signal_sd)
+    # the ground truth is the phantom's own (its length-scale hint), whatever length-scale the belief
+    # assumes or learns: a search is not scored against a truth its own kernel chose. The paper's
+    # protocols give the belief the phantom's length-scale, so there this is the paper's rule.
+    truth_kernel = SEKernel(phantom.lengthscale_hint, o.signal_sd)
     truth = true_regions(phantom.values, phantom.grid, regions, o.tau, o.theta,
                          o.ground_truth, truth_kernel, o.noise_sd)
     pos_sd = (0.0 if mode == "discrete" else 0.0005) if o.position_sd is None else o.position_sd

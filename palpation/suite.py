@@ -165,11 +165,23 @@ class Layout:
 
 class Family(NamedTuple):
     """A phantom family: `generate(seed) -> Phantom`, a one-line description, the
-    recommended region tiling (nx, ny)."""
+    recommended region tiling (nx, ny) and belief length-scale (m; None = the phantom's
+    hint, which is always the ground truth's)."""
 
     generate: Callable[[int], Phantom]
     description: str
     regions: tuple = (10, 10)
+    search_lengthscale: Optional[float] = None
+
+
+#: m, the belief length-scale recommended for the artery family (its truth keeps the hint,
+#: width / 2.355 = 1.0-1.5 mm). At the hint a measurement says almost nothing 2 mm away, so
+#: a 4 mm region is certain only where sampled nearly everywhere (benchmarks/oracle_recall.py:
+#: even the whole map on a 3 mm grid finds 0.17 of the truth). Chosen on development seeds
+#: 1000-1005 (UR5 time model, continuous AAS, dense preset, 120 s) as the widest that keeps
+#: the mean precision >= 0.5: recall at 120 s 0.23 at the hint (precision 1.00), 0.50 at
+#: 3 mm (0.79), 0.64 at 4 mm (0.60), 0.74 at 6 mm (0.32).
+ARTERY_SEARCH_LENGTHSCALE = 0.004
 
 
 # -- drawing pieces -------------------------------------------------------------------
@@ -444,7 +456,7 @@ FAMILIES: dict[str, Family] = {
                       "1-5 compact tumours, diameter 4-20 mm, peak 1.2-5 x tau, in host tissue 0.2-0.5"),
     "artery": Family(_inclusion_family("artery", _draw_artery_only),
                      "one thin curved artery (2-4 mm wide, 1.5-3 x tau) across the chart, no tumour",
-                     regions=(20, 20)),
+                     regions=(20, 20), search_lengthscale=ARTERY_SEARCH_LENGTHSCALE),
     "artery_tumours": Family(_inclusion_family("artery_tumours", _draw_artery_tumours),
                              "a thin curved artery plus 1-3 tumours clear of it"),
     "edge": Family(_inclusion_family("edge", _draw_edge),
@@ -489,10 +501,12 @@ def suite_layout(family: str, seed: int) -> Layout:
 
 def recommended_options(family: str, phantom: Phantom) -> dict:
     """The search options a user would pass for a phantom of `family` (run_search
-    keywords): the suite's ground-truth rule (tau 1, theta 0.8), the phantom's
-    length-scale hint and the family's region tiling."""
+    keywords): the suite's ground-truth rule (tau 1, theta 0.8), the family's belief
+    length-scale (the phantom's hint but on `artery`, see ARTERY_SEARCH_LENGTHSCALE) and
+    its region tiling. The ground truth is the phantom's own whatever the belief's."""
     fam = _family(family)
-    return {"tau": TAU, "theta": THETA, "lengthscale": phantom.lengthscale_hint, "regions": fam.regions}
+    ls = phantom.lengthscale_hint if fam.search_lengthscale is None else fam.search_lengthscale
+    return {"tau": TAU, "theta": THETA, "lengthscale": ls, "regions": fam.regions}
 
 
 def suite(split: str = "dev", families: Optional[Iterable[str]] = None,

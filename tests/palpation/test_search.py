@@ -385,3 +385,22 @@ def test_discrete_probes_never_enter_an_obstacle_not_even_the_first():
     with pytest.raises(InfeasiblePlanError, match="restricted"):
         run_search(ph, "unc", budget=2, obstacles=obstacles, tip_radius=tip, start=start)
     assert run_search(ph, "unc", budget=1, tip_radius=tip, start=start).points[0] == pytest.approx(start)
+
+
+def test_the_ground_truth_is_the_phantoms_whatever_length_scale_the_belief_assumes():
+    """A belief with a wider length-scale than the phantom's is scored against the same
+    truth: the suite's rule on the phantom's own hint (here the closed-form grid GP with
+    the hint's kernel), not a truth its own kernel chose."""
+    from palpation.kernel import SEKernel
+    from palpation.metrics import true_regions
+    from palpation.regions import Regions
+    ph = Phantom.random(3)                                           # hint 15 mm
+    wide = run_search(ph, "aas", budget=3, seed=0, lengthscale=0.04)
+    own = run_search(ph, "aas", budget=3, seed=0)
+    expect = true_regions(ph.values, ph.grid, Regions.tile(ph.extent, (10, 10)), 1.0, 0.8, "gp",
+                          SEKernel(ph.lengthscale_hint, 1.0), 0.01)
+    wider_truth = true_regions(ph.values, ph.grid, Regions.tile(ph.extent, (10, 10)), 1.0, 0.8, "gp",
+                               SEKernel(0.04, 1.0), 0.01)
+    assert not np.array_equal(expect, wider_truth)                    # the case tells them apart
+    np.testing.assert_array_equal(wide.truth, expect)
+    np.testing.assert_array_equal(own.truth, expect)

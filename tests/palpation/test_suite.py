@@ -60,9 +60,9 @@ def test_families_have_generator_description_regions():
     assert set(FAMILIES) == {"gp8", "gp15", "gp30", "tumours", "artery", "artery_tumours", "edge",
                              "marginal_artery", "bundled"}
     for name, fam in S.FAMILIES.items():
-        generate, description, regions = fam                  # a NamedTuple: unpacks too
+        generate, description, regions, search_ls = fam       # a NamedTuple: unpacks too
         assert callable(generate) and isinstance(description, str) and 20 < len(description) < 120
-        assert len(regions) == 2
+        assert len(regions) == 2 and (search_ls is None or search_ls > 0)
 
 
 @pytest.mark.parametrize("family", FAMILIES)
@@ -114,7 +114,10 @@ def test_recommended_options():
     ph = draw("tumours", 1000)
     assert S.recommended_options("tumours", ph) == {"tau": 1.0, "theta": 0.8,
                                                      "lengthscale": ph.lengthscale_hint, "regions": (10, 10)}
-    assert S.recommended_options("artery", draw("artery", 1000))["regions"] == (20, 20)
+    art = draw("artery", 1000)
+    assert S.recommended_options("artery", art)["regions"] == (20, 20)
+    # a belief wider than the artery's own 1-1.5 mm (the truth keeps the hint)
+    assert S.recommended_options("artery", art)["lengthscale"] == 0.004 > 2 * art.lengthscale_hint
     ma = draw("marginal_artery", 1000)
     assert S.recommended_options("marginal_artery", ma)["lengthscale"] == 0.008     # the case
     assert S.recommended_options("marginal_artery", ma)["regions"] == (10, 10)
