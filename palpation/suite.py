@@ -13,7 +13,8 @@ disjoint and fixed; changing them invalidates every figure reported on them.
         res = pp.run_search(ph, "aas", budget=30, seed=seed, **recommended_options(family, ph))
 
 Families (``FAMILIES[name]``: ``generate(seed) -> Phantom``, a one-line
-``description``, the recommended ``regions``). All synthetic families share an
+``description``, the recommended ``regions`` and ``search_lengthscale``, None but on
+``artery``). All synthetic families share an
 80 x 80 mm chart on an 81 x 81 grid (1 mm cells, fine enough to carry a 2 mm artery),
 values in units where the region threshold tau = 1 is the tumour threshold, and
 ``stiffness_scale`` = 300 N/m per unit (host 55-150 N/m, the stiffest point 360-1500 N/m,
