@@ -1,9 +1,9 @@
 """The recall the region model allows: every family's ground truth against a belief given
 the phantom itself on a full grid, as a diagnosis of families no search reaches.
 
-For each family and validation seed (the suite's `val` split), the belief is the GP of the
-recommended options (the family's length-scale hint, signal sd 1, noise sd 0.01, its
-region tiling) conditioned on the noise-free map at every node of a regular grid of
+For each family and validation seed (the suite's `val` split), the belief is the GP at
+the phantom's length-scale hint (the truth's own; signal sd 1, the search's default noise
+sd, the family's region tiling) conditioned on the noise-free map at every node of a regular grid of
 `spacing` mm (1, 2, 3, 4 mm: 6,561 to 441 measurements on the 80 mm chart, more than a
 120 s search takes), and a region is found when P(mean > tau) > theta, as in a search.
 Recall is against the suite's ground truth (the same GP conditioned on the whole 1 mm
@@ -27,10 +27,11 @@ from scipy.special import ndtr  # noqa: E402
 from palpation.grid import Grid  # noqa: E402
 from palpation.kernel import SEKernel  # noqa: E402
 from palpation.metrics import gp_region_posterior, true_regions  # noqa: E402
+from palpation.options import SearchOptions  # noqa: E402
 from palpation.regions import Regions  # noqa: E402
 from palpation.suite import FAMILIES, TAU, THETA, VAL_SEEDS, recommended_options  # noqa: E402
 
-NOISE_SD = 0.01       # the search's default (SearchOptions.noise_sd)
+NOISE_SD = SearchOptions.noise_sd   # the search's default
 SPACINGS = (1, 2, 3, 4)   # grid steps in map nodes (1 mm on the synthetic families)
 
 

@@ -148,7 +148,10 @@ def main() -> None:
                         env = dds.env if transport == "ros2" else ros.env
                         late, w, frac = stream(transport, dds.domain_id, a.seconds, env, tmp, run)
                     finally:
-                        peer.kill() if transport == "ros2" else ros.kill_node()
+                        if transport == "ros2":
+                            peer.kill()
+                        else:
+                            ros.kill_node()
                     figures[transport].append(late)
                     wire[transport].append(w)
                     received[transport].append(frac)
