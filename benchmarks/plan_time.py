@@ -38,8 +38,20 @@ one seed per case, every planner cold), the cost of each returned plan under our
 cost, as a distribution (median, quartiles) and as the paired difference ours - anchor
 (lower is better).
 
+Ours at a smaller CE budget (the target's "at an equal or better plan cost"): the mixture
+needs fewer samples than the single Gaussian for the same plan. The timed "ours" is the
+paper preset with OURS_SAMPLES x OURS_ITERS = 400 x 6 (2,400 cost evaluations against the
+anchor's 10,000), chosen on the development maps (phantom seeds 100-103, 4 starts each,
+16 cases) as the cheapest budget tried whose mean plan cost stays below the paper's CE at
+1000 x 10 by more than 1.5 standard errors; mean paired ours - paper there: 1000 x 10
+-0.0092 +- 0.0039, 500 x 10 -0.0082, 300 x 10 -0.0070, 300 x 8 -0.0060, 400 x 6 -0.0057 +-
+0.0028, 500 x 6 -0.0055, 500 x 5 -0.0039 +- 0.0024, 250 x 8 -0.0019, 400 x 5 -0.0007, 300 x 5
++0.0011, 600 x 4 +0.0021 (the paper's CE itself at 400 x 6: -0.757 against -0.770 at 1000 x
+10). Ours at the paper's full budget is timed beside it (information). The validation
+cases below are other maps.
+
 Targets: ours <= 40 ms; paper / ours >= 2 at an equal or better plan cost (mean paired
-difference ours - paper <= 0).
+difference ours - paper <= 0 on the validation cases).
 
     python benchmarks/plan_time.py [--quick] [--rounds 21] [--maps 8] [--starts 4]
 """
@@ -70,6 +82,7 @@ EXTENT = (0.15, 0.15)
 N_OBS, MAP, SAMPLES, ITERS, K, PER_PLAN = 200, 100, 1000, 10, 3, 50
 ELITE, SMOOTHING = 0.1, 0.8
 PAPER_INIT_SD, MIXTURE_INIT_SD = 2.0, 1.5     # x the range, chosen on development maps (docstring)
+OURS_SAMPLES, OURS_ITERS = 400, 6             # ours' CE budget, chosen on development maps (docstring)
 TARGET_S, TARGET_RATIO = 0.040, 2.0
 COST_RTOL = 1e-9
 
@@ -145,14 +158,15 @@ class PaperCost:
         return np.where(ok, J, np.inf)
 
 
-def paper_ce(cost: PaperCost, lo: np.ndarray, hi: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+def paper_ce(cost: PaperCost, lo: np.ndarray, hi: np.ndarray, rng: np.random.Generator,
+             samples: int = SAMPLES, iters: int = ITERS) -> np.ndarray:
     """The paper's CE: one Gaussian over the box (scaled to [0, 1]), samples clipped,
     the elite's mean and covariance smoothed; returns the best plan found (2m,)."""
-    d, n_el = lo.size, int(np.ceil(ELITE * SAMPLES))
+    d, n_el = lo.size, int(np.ceil(ELITE * samples))
     mean, cov = np.full(d, 0.5), np.eye(d) * PAPER_INIT_SD ** 2
     best, best_c = None, np.inf
-    for _ in range(ITERS):
-        U = np.clip(mean + rng.standard_normal((SAMPLES, d)) @ np.linalg.cholesky(cov).T, 0.0, 1.0)
+    for _ in range(iters):
+        U = np.clip(mean + rng.standard_normal((samples, d)) @ np.linalg.cholesky(cov).T, 0.0, 1.0)
         Z = lo + (hi - lo) * U
         c = cost(Z)
         el = np.argpartition(c, n_el - 1)[:n_el]
@@ -220,9 +234,11 @@ def main() -> None:
     ap.add_argument("--starts", type=int, default=4)
     args = ap.parse_args()
     rounds, n_maps, n_starts = (3, 2, 2) if args.quick else (args.rounds, args.maps, args.starts)
-    cem = PlannerOptions.preset("paper").cem_options()
-    assert (cem.n_samples, cem.n_iterations, cem.n_components, cem.elite_fraction) == (SAMPLES, ITERS, K, ELITE)
+    full = PlannerOptions.preset("paper").cem_options()
+    assert (full.n_samples, full.n_iterations, full.n_components, full.elite_fraction) == (SAMPLES, ITERS, K, ELITE)
+    cem = PlannerOptions.preset("paper", n_samples=OURS_SAMPLES, n_iterations=OURS_ITERS).cem_options()
     pl = TrajectoryPlanner(EXTENT, cem=cem, score_rate=PER_PLAN / 5.0, seed=0)
+    pl_full = TrajectoryPlanner(EXTENT, cem=full, score_rate=PER_PLAN / 5.0, seed=0)
     assert pl.score_times.size == PER_PLAN and pl.model.n_primitives == 5
     lo, hi = pl.model.lower, pl.model.upper
     cases = []
@@ -249,24 +265,27 @@ def main() -> None:
     def seed(r):                                          # round r's seed (warm-up rounds are r < 0)
         return r if r >= 0 else 10_000 - r
 
-    def ours(r):
-        pl.reset()                                        # cold: no warm start from an earlier plan
-        return pl.plan(amap, start, rng=seed(r)).z
+    def ours(r, planner=pl):
+        planner.reset()                                   # cold: no warm start from an earlier plan
+        return planner.plan(amap, start, rng=seed(r)).z
 
     # the anchor at its best: the paper's CE on our compiled cost (the planner's own closure, the same values)
     compiled = pl._cost_fn(pl._sampler(amap), start, 0.0, acq=amap)
-    sides = {"ours": ours,
+    sides = {"ours": ours, "ours_full": lambda r: ours(r, pl_full),
              "paper_compiled": lambda r: paper_ce(compiled, lo, hi, np.random.default_rng(seed(r))),
              "paper": lambda r: paper_ce(cost, lo, hi, np.random.default_rng(seed(r))),
              "mixture": lambda r: mixture_ce(cost, lo, hi, np.random.default_rng(seed(r)))}
     times, _ = interleaved(sides, rounds, warmup=1)
     t_map = float(np.median(interleaved({"map": lambda r: acq0.normalised()}, max(3, rounds // 3))[0]["map"]))
     # plan quality over the cases, every planner cold, one seed per case
-    costs = {k: [] for k in ("ours", "paper", "mixture")}
+    costs = {k: [] for k in ("ours", "ours_full", "paper", "paper_small", "mixture")}
     for amap, start, cost, case_seed in cases:
         pl.reset()
+        pl_full.reset()
         zs = {"ours": pl.plan(amap, start, rng=case_seed).z,
+              "ours_full": pl_full.plan(amap, start, rng=case_seed).z,
               "paper": paper_ce(cost, lo, hi, np.random.default_rng(case_seed)),
+              "paper_small": paper_ce(cost, lo, hi, np.random.default_rng(case_seed), OURS_SAMPLES, OURS_ITERS),
               "mixture": mixture_ce(cost, lo, hi, np.random.default_rng(case_seed))}
         for k, z in zs.items():
             costs[k].append(float(pl.cost(z, amap, start)[0]))
@@ -275,10 +294,13 @@ def main() -> None:
     r_paper, r_mix = median_ratio(times["paper"], times["ours"]), median_ratio(times["mixture"], times["ours"])
     d_paper, d_mix = paired(costs["ours"], costs["paper"]), paired(costs["ours"], costs["mixture"])
     q = {k: np.percentile(v, [25, 50, 75]) for k, v in costs.items()}
-    print(f"planning step (map given), {SAMPLES} x {ITERS} CE, elite {ELITE:g}, m = 5, {PER_PLAN} score samples; "
-          f"medians of {rounds} interleaved rounds, load average {load_average()}")
-    print(f"  {f'ours (mixture K={K}, sigmoid box, init_sd {cem.init_sd:g})':46s}{med['ours'] * 1e3:8.1f} ms  "
-          f"(CPU {cpu['ours'] * 1e3:.1f})")
+    r_full = median_ratio(times["ours_full"], times["ours"])
+    print(f"planning step (map given), elite {ELITE:g}, m = 5, {PER_PLAN} score samples; anchors {SAMPLES} x {ITERS} "
+          f"CE; medians of {rounds} interleaved rounds, load average {load_average()}")
+    ours_label = f"ours ({OURS_SAMPLES} x {OURS_ITERS}, mixture K={K}, init_sd {cem.init_sd:g})"
+    print(f"  {ours_label:46s}{med['ours'] * 1e3:8.1f} ms  (CPU {cpu['ours'] * 1e3:.1f})")
+    print(f"  {f'ours at {SAMPLES} x {ITERS} (info)':46s}{med['ours_full'] * 1e3:8.1f} ms   ratio {r_full:5.2f}x  "
+          f"(CPU {cpu['ours_full'] * 1e3:.1f})")
     r_pc = median_ratio(times["paper_compiled"], times["ours"])
     pc_label = "paper's CE on our compiled cost (anchor)"
     print(f"  {pc_label:46s}{med['paper_compiled'] * 1e3:8.1f} ms   ratio {r_pc:5.2f}x  "
@@ -291,8 +313,12 @@ def main() -> None:
     print(f"  plan cost under our J over {len(cases)} cases (lower is better), median [quartiles]:")
     for k in costs:
         print(f"    {k:8s} {q[k][1]:+.4g} [{q[k][0]:+.4g}, {q[k][2]:+.4g}]")
+    print(f"    (paper_small: the paper's CE at ours' {OURS_SAMPLES} x {OURS_ITERS}; ours_full: ours at {SAMPLES} x "
+          f"{ITERS})")
+    d_small = paired(costs["paper_small"], costs["paper"])
     print(f"  paired ours - paper {d_paper['diff']:+.4g} ± {d_paper['se']:.2g}, "
-          f"ours - mixture {d_mix['diff']:+.4g} ± {d_mix['se']:.2g} (se)")
+          f"ours - mixture {d_mix['diff']:+.4g} ± {d_mix['se']:.2g}, "
+          f"paper_small - paper {d_small['diff']:+.4g} ± {d_small['se']:.2g} (se)")
     print(f"AAS map for n = {N_OBS} on {MAP} x {MAP}: {t_map * 1e3:.1f} ms; map + plan "
           f"{(t_map + med['ours']) * 1e3:.1f} ms")
     verdicts = [check("CE plan step (ours)", med["ours"], "<=", TARGET_S, "s"),
@@ -301,6 +327,9 @@ def main() -> None:
                       note=f"se {d_paper['se']:.2g}, n = {d_paper['n']}")]
     finish({"benchmark": "plan_time", "ours": med["ours"], "anchor": med["paper_compiled"], "unit": "s",
             "ratio": r_pc, "anchor_name": "paper's CE (single Gaussian) on our compiled cost",
+            "ours_budget": [OURS_SAMPLES, OURS_ITERS], "anchor_budget": [SAMPLES, ITERS],
+            "ours_full": med["ours_full"], "ratio_ours_full": r_full,
+            "cost_paper_small_minus_paper": d_small,
             "paper_numpy": med["paper"], "ratio_paper_numpy": r_paper, "mixture": med["mixture"],
             "ratio_mixture": r_mix, "cpu_s": cpu, "aas_map": t_map, "map_plus_plan": t_map + med["ours"], "rounds": rounds,
             "cases": len(cases), "cost_median": {k: q[k][1] for k in costs},
