@@ -36,7 +36,10 @@ loop on Linux (RTDEUtility::waitPeriod): the cycle starts when the last wait ret
 absolute sleep (Python's time.sleep is clock_nanosleep with TIMER_ABSTIME) to the cycle
 end minus 300 us minus the time the cycle's work took, then a spin to the cycle end
 (its own deadline). Runs alternate ours and the anchor (order rotated); per figure the
-median over runs. Both run with SCHED_FIFO when the process may ask for it (--no-rt:
+median over runs; the comparison with the anchor is the mean of the paired differences
+of p99 jitter (run i of ours against run i of the anchor, adjacent in time) with its
+standard error, because the p99 of one run swings by several times between runs on
+this VM. Both run with SCHED_FIFO when the process may ask for it (--no-rt:
 never).
 
 Beside it: the CPU of the loop body alone (on a simulated clock, nothing waits) and the
@@ -63,7 +66,7 @@ from types import SimpleNamespace  # noqa: E402
 import numpy as np  # noqa: E402
 
 from _timing import load_average  # noqa: E402
-from _verdict import check, finish  # noqa: E402
+from _verdict import check, finish, paired  # noqa: E402
 from hw_interfaces import DepthAdmittance, ForceGuard, HardwareError, SimClock, WallClock, connect, dry_run  # noqa: E402
 from hw_interfaces.backend import BackendWrapper  # noqa: E402
 from hw_interfaces.clock import request_realtime_priority, servo_section  # noqa: E402
@@ -311,7 +314,7 @@ def guard_cost(platform: str, traj, n: int = 20000) -> tuple[float, float]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="one short run per side (smoke run)")
-    ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--runs", type=int, default=5, help="runs per side, interleaved in pairs")
     ap.add_argument("--seconds", type=float, default=4.0, help="trajectory length per run")
     ap.add_argument("--no-rt", action="store_true", help="do not ask for SCHED_FIFO priority")
     a = ap.parse_args()
@@ -333,6 +336,8 @@ def main() -> None:
                 fig[side] = ({k: float(np.median([r[k] for r in good])) for k in good[0] if k not in
                               ("completed", "ticks")} if good else None)
                 fig[f"{side}_completed"] = len(good) == len(rs) and all(r["completed"] for r in good)
+            pairs = [(o, w) for o, w in zip(res["ours"], res["waitperiod"]) if o is not None and w is not None]
+            fig["jitter_p99_paired"] = paired([o["jitter_p99"] for o, _ in pairs], [w["jitter_p99"] for _, w in pairs])
             fig["tick_work_cpu"] = tick_cost(platform, traj, d)
             fig["force_guard_cpu"], fig["admittance_cpu"] = guard_cost(platform, traj)
             out[platform] = fig
@@ -352,8 +357,13 @@ def main() -> None:
             print(f"{'':9s} loop body alone {fig['tick_work_cpu'] * 1e6:.1f} us CPU/tick; guards: force "
                   f"{fig['force_guard_cpu'] * 1e6:.2f} us, admittance {fig['admittance_cpu'] * 1e6:.2f} us [{src}]")
             verdicts.append(check(f"{platform} p99 arrival jitter (ours)", o and o["jitter_p99"], "<=", target, "s"))
-            verdicts.append(check(f"{platform} ours p99 jitter - waitPeriod anchor's",
-                                  (o["jitter_p99"] - w["jitter_p99"]) if o and w else None, "<=", 0.0, "s"))
+            dp = fig["jitter_p99_paired"]
+            if dp["n"]:
+                print(f"{'':9s} p99 jitter ours - anchor, paired over {dp['n']} interleaved pairs: "
+                      f"{dp['diff'] * 1e6:+.1f} ± {dp['se'] * 1e6:.1f} us (se)")
+            verdicts.append(check(f"{platform} ours p99 jitter - waitPeriod anchor's (mean paired)",
+                                  dp["diff"] if dp["n"] else None, "<=", 0.0, "s",
+                                  note=f"se {dp['se']:.2g} s, n = {dp['n']}" if dp["n"] else ""))
             verdicts.append(check(f"{platform} every run of ours completed", fig["ours_completed"], "is", True))
     worst = max(PLATFORMS, key=lambda p: (out[p]["ours"] or {"jitter_p99": np.inf})["jitter_p99"])
     wo, ww = out[worst]["ours"], out[worst]["waitperiod"]
