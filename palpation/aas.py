@@ -34,23 +34,37 @@ bound on the CDF's argument below the floor at which P is taken as 0), with the 
 scores; at n = 200 on 10^4 candidates that leaves a handful of the open regions and the
 step drops from ~12 to ~5 ms (benchmarks/step_time.py). `look_ahead_gain` is the
 scoring itself, shared with the benchmark's full-recompute anchor.
+
+When no candidate reaches the floor (no single measurement can find any open region:
+every region left is too far below tau for its uncertainty), the floored gains are 0
+everywhere and their argmax would be the first candidate, probed again and again (seen
+on gp30 phantoms of the suite: 40 of 60 probes at one corner). The gains are then
+computed exactly, in log space (log sum_g Phi(arg_gj), `look_ahead_log_gain`), over every
+open region, and returned as 1e-10 exp(log gain - its maximum): the exact gains'
+order (0 for candidates more than e^700 below the best), below anything the floored
+gains reach (Phi(-6) ~ 1e-9), so the search still goes where AAS's own criterion
+points, to the region nearest to being found.
 """
 from __future__ import annotations
 
 import numpy as np
-from scipy.special import ndtr, ndtri
+from scipy.special import log_ndtr, logsumexp, ndtr, ndtri
 
 from .acquisition import Acquisition
 from .belief import Belief, Observation
 from .errors import ConfigError
 from .predictive import AveragedPredictive
 
-__all__ = ["ActiveAreaSearch", "live_rows", "look_ahead_gain"]
+__all__ = ["ActiveAreaSearch", "live_rows", "look_ahead_gain", "look_ahead_log_gain"]
 
 # Below this argument Phi < 1e-9: such (region, candidate) pairs add nothing.
 _ARG_FLOOR = -6.0
 # A region is skipped only when its argument's bound is this far below the floor (float32 rounding).
 _BOUND_SLACK = 0.01
+# Scale of the exact gains returned when every floored gain is 0 (below Phi(_ARG_FLOOR) ~ 1e-9).
+_STALL_SCALE = 1e-10
+# Candidates per block of the exact log-space gains (bounds the (regions, block) temporaries).
+_LOG_BLOCK = 4096
 
 
 class ActiveAreaSearch(Acquisition):
@@ -144,8 +158,16 @@ class ActiveAreaSearch(Acquisition):
         return out
 
     def scores(self) -> np.ndarray:
+        """(N,) expected number of open regions a measurement at each candidate finds; where
+        that is 0 everywhere (below the floor), the exact gains' order scaled below 1e-9
+        (module docstring)."""
         rows, P = self._live_gain()
-        return P.sum(axis=0) if len(rows) else np.zeros(len(self.belief.grid))
+        s = P.sum(axis=0) if len(rows) else np.zeros(len(self.belief.grid))
+        if s.max() > 0.0 or self.found().all():
+            return s
+        open_, a, _, V, drift, scale = self._inputs()
+        L = look_ahead_log_gain(a, self.belief.region_post.beta2[open_], self.C[open_], V, self._c, drift, scale)
+        return _STALL_SCALE * np.exp(L - L.max())
 
 
 def live_rows(a: np.ndarray, beta2: np.ndarray, y_var: np.ndarray, V: np.ndarray,
@@ -169,16 +191,9 @@ def live_rows(a: np.ndarray, beta2: np.ndarray, y_var: np.ndarray, V: np.ndarray
     return np.flatnonzero(~(bound <= _ARG_FLOOR - _BOUND_SLACK))
 
 
-def look_ahead_gain(a: np.ndarray, beta2: np.ndarray, C: np.ndarray, V: np.ndarray, c: float,
-                    drift: np.ndarray | None = None, scale: np.ndarray | None = None) -> np.ndarray:
-    """(k, N) P(region g found after measuring y* at candidate j), in float32 arithmetic and
-    the normal CDF (float64) only above the floor.
-
-    a (k,) = s (mu_g - tau), beta2 (k,), C (k, N) = Cov(f_g, y*_j | data) (float64, or float32,
-    which is then overwritten: the caller's temporary is the only big one), V (N,) the
-    (tempered) look-ahead variance, c = Phi^-1(theta). With the averaged predictive,
-    drift (N,) = s (m_p - m*) / V and scale (N,) = sqrt(max(V_p / V, 1)): y* ~ N(m_p, V_p)
-    moves mu_g' = mu_g + C/V (y* - m*) by C drift on average, with sd nu scale."""
+def _argument(a: np.ndarray, beta2: np.ndarray, C: np.ndarray, V: np.ndarray, c: float,
+              drift: np.ndarray | None, scale: np.ndarray | None) -> np.ndarray:
+    """(k, N) float32 argument of Phi in `look_ahead_gain` (C may be overwritten if float32)."""
     a32 = a.astype(np.float32)[:, None]
     C32 = C if C.dtype == np.float32 else C.astype(np.float32)
     nu2 = np.square(C32)
@@ -194,7 +209,34 @@ def look_ahead_gain(a: np.ndarray, beta2: np.ndarray, C: np.ndarray, V: np.ndarr
     if scale is not None:
         nu *= scale.astype(np.float32)
     np.maximum(nu, np.float32(1e-30), out=nu)
-    bp /= nu                                     # the argument of Phi
+    bp /= nu
+    return bp
+
+
+def look_ahead_log_gain(a: np.ndarray, beta2: np.ndarray, C: np.ndarray, V: np.ndarray, c: float,
+                        drift: np.ndarray | None = None, scale: np.ndarray | None = None) -> np.ndarray:
+    """(N,) log of the exact gain sum_g Phi(arg_gj) over the regions given (no floor), by
+    blocks of candidates; arguments as `look_ahead_gain` (C is not overwritten)."""
+    out = np.empty(C.shape[1])
+    for j in range(0, C.shape[1], _LOG_BLOCK):
+        b = slice(j, j + _LOG_BLOCK)
+        arg = _argument(a, beta2, C[:, b].astype(np.float32), V[b], c,
+                        None if drift is None else drift[b], None if scale is None else scale[b])
+        out[b] = logsumexp(log_ndtr(arg.astype(np.float64)), axis=0)
+    return out
+
+
+def look_ahead_gain(a: np.ndarray, beta2: np.ndarray, C: np.ndarray, V: np.ndarray, c: float,
+                    drift: np.ndarray | None = None, scale: np.ndarray | None = None) -> np.ndarray:
+    """(k, N) P(region g found after measuring y* at candidate j), in float32 arithmetic and
+    the normal CDF (float64) only above the floor.
+
+    a (k,) = s (mu_g - tau), beta2 (k,), C (k, N) = Cov(f_g, y*_j | data) (float64, or float32,
+    which is then overwritten: the caller's temporary is the only big one), V (N,) the
+    (tempered) look-ahead variance, c = Phi^-1(theta). With the averaged predictive,
+    drift (N,) = s (m_p - m*) / V and scale (N,) = sqrt(max(V_p / V, 1)): y* ~ N(m_p, V_p)
+    moves mu_g' = mu_g + C/V (y* - m*) by C drift on average, with sd nu scale."""
+    bp = _argument(a, beta2, C, V, c, drift, scale)
     P = np.zeros(bp.shape)
     live = bp > _ARG_FLOOR
     P[live] = ndtr(bp[live].astype(np.float64))

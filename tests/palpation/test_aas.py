@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from numpy.polynomial.legendre import leggauss
 from scipy.linalg import cho_factor, cho_solve
+from scipy.special import logsumexp
 from scipy.stats import norm
 
 from palpation.aas import ActiveAreaSearch
@@ -288,6 +289,30 @@ def test_must_be_created_before_data():
         ActiveAreaSearch(b)
 
 
+def ref_arguments(aas, X, y, tau, sign, ls=0.012, sn=0.02):
+    """(open regions, N) argument of Phi in AAS's closed form, in float64 from a full refit of
+    the reporting GP (exploration 0.5; the predictive's moments from the acquisition's own
+    mixture, tested above; region terms from the belief, tested above)."""
+    b = aas.belief
+    ls = np.array([ls, ls])
+    K = ref_cov(X, X, np.zeros(len(X)), np.zeros(len(X)), ls) + sn ** 2 * np.eye(len(X))
+    cf = cho_factor(K)
+    P = b.grid.points
+    Ks = ref_cov(X, P, np.zeros(len(X)), np.zeros(len(P)), ls)
+    var = SF ** 2 - np.einsum("ij,ij->j", Ks, cho_solve(cf, Ks))
+    mean = Ks.T @ cho_solve(cf, y)
+    V = np.sqrt(var + sn ** 2) * np.sqrt(SF ** 2 + sn ** 2)            # exploration 0.5
+    mu, beta2, C = b.region_post.mu, b.region_post.beta2, aas.C
+    open_ = ~aas.found()
+    shift, scale = 0.0, 1.0
+    if aas.predictive is not None:
+        shift = C[open_] * (sign * (aas.predictive.mean - mean) / V)
+        scale = np.sqrt(np.maximum(aas.predictive.var / V, 1.0))
+    nu = np.abs(C[open_]) / np.sqrt(V)
+    bp = np.sqrt(np.maximum(beta2[open_, None] - nu ** 2, 0))
+    return (sign * (mu[open_, None] - tau) + shift - bp * norm.ppf(0.8)) / (nu * scale)
+
+
 @pytest.mark.parametrize("predictive, sign", [("averaged", 1.0), ("fixed", 1.0), ("averaged", -1.0)])
 def test_skipped_regions_cannot_be_found(predictive, sign):
     """Scoring skips open regions whose bound says no candidate can find them: the scores
@@ -303,26 +328,37 @@ def test_skipped_regions_cannot_be_found(predictive, sign):
     y = 2.0 * np.exp(-np.sum((X - [0.07, 0.03]) ** 2, axis=1) / (2 * 0.015 ** 2))
     for xi, yi in zip(X, y):
         aas.observe(b.observe(xi, yi))
-    ls, sn = np.array([0.012, 0.012]), 0.02
-    K = ref_cov(X, X, np.zeros(len(X)), np.zeros(len(X)), ls) + sn ** 2 * np.eye(len(X))
-    cf = cho_factor(K)
-    P = grid.points
-    Ks = ref_cov(X, P, np.zeros(len(X)), np.zeros(len(P)), ls)
-    var = SF ** 2 - np.einsum("ij,ij->j", Ks, cho_solve(cf, Ks))
-    mean = Ks.T @ cho_solve(cf, y)
-    V = np.sqrt(var + sn ** 2) * np.sqrt(SF ** 2 + sn ** 2)            # exploration 0.5
-    mu, beta2, C = b.region_post.mu, b.region_post.beta2, aas.C    # region terms: tested above
     open_ = ~aas.found()
-    shift, scale = 0.0, 1.0
-    if predictive == "averaged":
-        shift = C[open_] * (sign * (aas.predictive.mean - mean) / V)
-        scale = np.sqrt(np.maximum(aas.predictive.var / V, 1.0))
-    nu = np.abs(C[open_]) / np.sqrt(V)
-    bp = np.sqrt(np.maximum(beta2[open_, None] - nu ** 2, 0))
-    ref = norm.cdf((sign * (mu[open_, None] - tau) + shift - bp * norm.ppf(0.8)) / (nu * scale))
+    ref = norm.cdf(ref_arguments(aas, X, y, tau, sign))
     np.testing.assert_allclose(aas.scores(), ref.sum(axis=0), rtol=2e-4, atol=1e-9)
     kept, _ = aas._live_gain()
     skipped = np.setdiff1d(np.arange(open_.sum()), kept)
     assert len(skipped) and ref[kept].max() > 1e-3, "the set-up should skip some regions, keep others"
     assert ref[skipped].max() < 1e-9
     np.testing.assert_array_equal(aas.region_gain()[skipped], 0.0)
+
+
+@pytest.mark.parametrize("predictive", ["averaged", "fixed"])
+def test_a_stall_ranks_candidates_by_the_exact_gain_not_by_index(predictive):
+    """When no single measurement can find any open region (every floored gain 0), the
+    scores are the exact gains' order (log sum_g Phi of the float64 closed form, written
+    here), scaled below 1e-9 (0 where more than e^700 below the best); argmax of all-zero
+    scores would be candidate 0 every time."""
+    grid, regions = Grid.over(EXTENT, (21, 21)), Regions.tile(EXTENT, (5, 5))
+    b = Belief(grid, regions, 0.012, SF, 0.02)
+    aas = ActiveAreaSearch(b, tau=1.0, theta=0.8, predictive=predictive)
+    g = (np.arange(8) + 0.5) / 8 * EXTENT[0]
+    X = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)                 # the whole chart, 12.5 mm apart
+    y = 0.6 * np.exp(-np.sum((X - [0.07, 0.03]) ** 2, axis=1) / (2 * 0.03 ** 2))    # peak below tau
+    for xi, yi in zip(X, y):
+        aas.observe(b.observe(xi, yi))
+    assert not aas.found().any()
+    np.testing.assert_array_equal(aas.region_gain(), 0.0)            # stalled: nothing above the floor
+    s = aas.scores()
+    L = logsumexp(norm.logcdf(ref_arguments(aas, X, y, 1.0, 1.0)), axis=0)
+    assert L.max() < np.log(1e-9)
+    assert s.min() >= 0 and s.max() == pytest.approx(1e-10)
+    near = L - L.max() > -700                        # the rest underflow to 0 (hopeless candidates)
+    assert near.sum() >= 3
+    np.testing.assert_allclose(np.log(s[near] / s.max()), (L - L.max())[near], atol=1e-3)
+    assert aas.select() == int(np.argmax(L)) != 0
