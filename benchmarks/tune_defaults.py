@@ -2,7 +2,7 @@
 
 Every candidate runs on the same development phantoms and seeds of the suite
 (palpation.suite.DEV_SEEDS; the validation seeds the benchmarks report are never used
-here), and is compared with the first candidate of its mode by paired differences over
+here), and is compared with the first candidate of its mode (or --reference) by paired differences over
 the same (phantom, seed) cases (mean and standard error).
 
 - ``--mode continuous``: planner option changes on the "dense" preset, continuous AAS
@@ -45,6 +45,8 @@ CANDIDATES: dict[str, dict[str, dict]] = {
         "dense": {},                           # the preset now: coverage, replan_every 25
         "replan_15": {"replan_every": 15},
         "coverage_r5": {"coverage_radius": 5e-3},
+        "w_max_3": {"w_max": 3.0},
+        "w_max_5": {"w_max": 5.0},
     },
     "discrete": {
         "current": {"exploration": 0.5, "predictive": "averaged"},
@@ -108,10 +110,15 @@ def main() -> None:
     ap.add_argument("--budget", type=float, default=None, help="s (continuous, default 120) or probes (discrete, 60)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--only", default="", help="comma-separated candidate names (default all; the reference always)")
+    ap.add_argument("--reference", default=None, help="the candidate the paired differences are against "
+                                                      "(default: the mode's first)")
     args = ap.parse_args()
     mode = args.mode
     cands = CANDIDATES[mode]
-    names = [n for i, n in enumerate(cands) if i == 0 or not args.only or n in args.only.split(",")]
+    ref_name = args.reference or next(iter(cands))
+    if ref_name not in cands:
+        raise SystemExit(f"unknown reference {ref_name!r}; choose one of {', '.join(cands)}")
+    names = [ref_name] + [n for n in cands if n != ref_name and (not args.only or n in args.only.split(","))]
     budget = args.budget or (120.0 if mode == "continuous" else 60)
     tm = None
     if mode == "continuous":
