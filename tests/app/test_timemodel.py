@@ -21,7 +21,7 @@ def _time_model(robot_name):
     return robot_time_model(robot, scene, ex), ex, scale
 
 
-@pytest.mark.parametrize("robot_name", ["ur5", "dvrk_psm", "irep"])
+@pytest.mark.parametrize("robot_name", ["ur5", "dvrk_psm", pytest.param("irep", marks=pytest.mark.slow)])
 def test_discrete_time_model_matches_the_adapter_clock(robot_name):
     """10 guarded probes on the bundled phantom: the model's robot time (each transfer
     between the probed points transfer_overhead plus its distance at transfer_speed, a

@@ -83,7 +83,7 @@ def _press(platform, k, f_target, depth, v, seed):
         return max(f_run.max(), f_after.max()), rep, arm, guard
 
 
-@pytest.mark.parametrize("platform", list(PRESS))
+@pytest.mark.parametrize("platform", ["dvrk_psm", "ur5", pytest.param("irep", marks=pytest.mark.slow)])
 def test_press_guard_keeps_the_force_under_the_bound_and_the_bound_is_tight(platform):
     k, f_t, depth = PRESS[platform]
     P = _platform(platform)
