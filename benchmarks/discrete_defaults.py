@@ -2,9 +2,10 @@
 family, on VALIDATION seeds (#14: "at least as good as both on every family at 30 and
 60 probes").
 
-The defaults (exploration 0.5, the averaged predictive) were chosen on development seeds
-(benchmarks/tune_defaults.py --mode discrete); this script only reports them, on the
-suite's validation seeds, which the choice never saw. Candidates as in tune_defaults:
+The defaults (run_search's: exploration 0 in discrete mode, palpation.search.AAS_EXPLORATION,
+and the averaged predictive) were chosen on development seeds (benchmarks/tune_defaults.py
+--mode discrete); this script only reports them, on the suite's validation seeds, which
+the choice never saw. Candidates as in tune_defaults:
 "textbook" (exploration 0, fixed predictive) and "original" (exploration 1, fixed).
 Every candidate runs the same (family, seed) cases with the family's recommended
 options (palpation.suite.recommended_options); per family and checkpoint, the paired
@@ -25,6 +26,7 @@ import numpy as np
 from tqdm import tqdm
 
 from _verdict import check, finish, paired
+from palpation.search import AAS_EXPLORATION
 from tune_defaults import CHECKPOINTS, FAMILIES, _run
 
 REFERENCE, RIVALS = "current", ("textbook", "original")
@@ -49,7 +51,8 @@ def main() -> None:
     at = {(r["name"], r["family"], r["seed"]): r["at"] for r in rows}
     errors = [f"{r['name']} {r['family']}/{r['seed']}: {r['error']}" for r in rows if "error" in r]
     print(f"discrete AAS, {len(seeds)} validation seeds per family, recall at "
-          f"{' and '.join(str(c) for c in CHECKPOINTS['discrete'])} probes; default = exploration 0.5, averaged")
+          f"{' and '.join(str(c) for c in CHECKPOINTS['discrete'])} probes; default = run_search's "
+          f"(exploration {AAS_EXPLORATION['discrete']:g}, averaged predictive)")
     print(f"  {'family':16s} " + "  ".join(f"{n} @{c}" for n in names for c in CHECKPOINTS["discrete"]))
     out: dict = {"benchmark": "discrete_defaults", "split": "validation", "seeds": len(seeds), "families": {}}
     verdicts = []

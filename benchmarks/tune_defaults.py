@@ -48,12 +48,13 @@ CANDIDATES: dict[str, dict[str, dict]] = {
         "coverage_r5": {"coverage_radius": 5e-3},
         "w_max_3": {"w_max": 3.0},
         "w_max_5": {"w_max": 5.0},
+        "aas_g0": {"acquisition": {"exploration": 0.0}},      # an AAS parameter, not the planner's
     },
     "discrete": {
-        "current": {"exploration": 0.5, "predictive": "averaged"},
+        "current": {},                         # run_search's default: gamma 0 (search.AAS_EXPLORATION), averaged
         "textbook": {"exploration": 0.0, "predictive": "fixed"},
         "original": {"exploration": 1.0, "predictive": "fixed"},
-        "averaged_g0": {"exploration": 0.0, "predictive": "averaged"},
+        "averaged_g05": {"exploration": 0.5, "predictive": "averaged"},   # the default before 2026-12-24
         "averaged_g025": {"exploration": 0.25, "predictive": "averaged"},
         "fixed_g025": {"exploration": 0.25, "predictive": "fixed"},
     },
@@ -85,10 +86,12 @@ def _search(job: tuple) -> dict:
         res = pp.run_search(ph, "aas", "discrete", int(budget), seed, acquisition=change, **opts)
         at = [float(res.recall[c - 1]) for c in CHECKPOINTS[mode]]
         return {"name": name, "family": family, "seed": seed, "at": at, "t90": None}
+    acq = change.pop("acquisition", None)
     if "v_min" in change:                      # given as a fraction of the palpation speed
         change["v_min"] = change["v_min"] * tm["palpation_speed"]
     res = pp.run_search(ph, "aas", "continuous", None, seed, time_budget=budget, time_model=tm,
-                        planner={"preset": "dense", "v_max": tm["palpation_speed"], **change}, **opts)
+                        planner={"preset": "dense", "v_max": tm["palpation_speed"], **change}, acquisition=acq,
+                        **opts)
     hit = np.flatnonzero(res.recall >= 0.9)
     at = [float(res.recall[np.searchsorted(res.t, c, side="right") - 1]) if res.t.size and res.t[0] <= c else 0.0
           for c in CHECKPOINTS[mode]]

@@ -15,9 +15,12 @@ in one product, C = Omega* - W^T Q, after the belief's hyper-parameters changed
 `exploration` (gamma in [0, 1]) tempers the look-ahead variance,
 V_gamma = V^(1 - gamma) (sf^2 + sn^2)^gamma: gamma = 0 is the exact one-step
 look-ahead; gamma = 1 is what the original code computed by accident (the prior V
-cached forever), which spreads probes away from data. Measured on the paper's
-randomized protocol (100 runs, benchmarks/recall_discrete.py), gamma = 0.5 raises mean
-recall at 10/20/30 probes over gamma = 0 (0.44/0.71/0.90 -> 0.47/0.76/0.91): the default.
+cached forever), which spreads probes away from data. The class default is 0.5;
+`run_search` picks it per mode (`palpation.search.AAS_EXPLORATION`, chosen on the phantom
+suite's development split, docs/phantoms.md): 0 for discrete probing (with the averaged
+predictive and the stall ranking below, gamma 0 also does as well on the paper's protocol:
+0.482 / 0.807 / 0.945 / 0.998 at 10 / 20 / 30 / 60 probes against 0.488 / 0.803 / 0.933 /
+0.994, seeds 0-99) and 0.5 for continuous palpation, whose map gamma 0 made worse.
 
 `predictive` says what y* is likely to be. "fixed": the reporting GP's own predictive
 N(m*, V). "averaged" (default): SE GPs averaged over a grid of length-scales and signal

@@ -105,6 +105,14 @@ class SearchResult:
     extra: dict = field(default_factory=dict)  # events: failed actions; plan_lengths: m per executed plan
 
 
+#: AAS's exploration gamma (palpation.aas) when the acquisition options do not give one, per
+#: mode, chosen on the suite's development split (docs/phantoms.md): discrete 0, the exact
+#: one-step look-ahead (with the averaged predictive: at least as good as the textbook and
+#: the original look-ahead in 29 of 36 family x rival x checkpoint cells, against 23 for
+#: 0.5); continuous 0.5 (0 lost 0.13 +- 0.07 recall at 30 s of robot time and 6 +- 5 s to 0.9)
+AAS_EXPLORATION = {"discrete": 0.0, "continuous": 0.5}
+
+
 def prepare_search(phantom: Phantom, algorithm: str = "aas", mode: str = "discrete",
                    budget: Optional[int] = 30, seed: int | np.random.Generator = 0, *,
                    time_budget: Optional[float] = None, **options: Any) -> tuple[SearchState, np.ndarray]:
@@ -137,6 +145,8 @@ def prepare_search(phantom: Phantom, algorithm: str = "aas", mode: str = "discre
         ls = "auto"
         belief = Belief(grid, regions, hyper.lengthscale, o.signal_sd, o.noise_sd)
     params = dict(o.acquisition or {})
+    if algorithm == "aas":
+        params.setdefault("exploration", AAS_EXPLORATION[mode])
     for key, value in (("tau", o.tau), ("theta", o.theta), ("seed", rng)):
         if accepts(algorithm, key) and not (key == "theta" and algorithm == "lse"):
             params.setdefault(key, value)

@@ -291,7 +291,7 @@ def test_must_be_created_before_data():
 
 def ref_arguments(aas, X, y, tau, sign, ls=0.012, sn=0.02):
     """(open regions, N) argument of Phi in AAS's closed form, in float64 from a full refit of
-    the reporting GP (exploration 0.5; the predictive's moments from the acquisition's own
+    the reporting GP (the acquisition's exploration gamma; the predictive's moments from its own
     mixture, tested above; region terms from the belief, tested above)."""
     b = aas.belief
     ls = np.array([ls, ls])
@@ -301,7 +301,8 @@ def ref_arguments(aas, X, y, tau, sign, ls=0.012, sn=0.02):
     Ks = ref_cov(X, P, np.zeros(len(X)), np.zeros(len(P)), ls)
     var = SF ** 2 - np.einsum("ij,ij->j", Ks, cho_solve(cf, Ks))
     mean = Ks.T @ cho_solve(cf, y)
-    V = np.sqrt(var + sn ** 2) * np.sqrt(SF ** 2 + sn ** 2)            # exploration 0.5
+    g = aas.exploration
+    V = (var + sn ** 2) ** (1 - g) * (SF ** 2 + sn ** 2) ** g          # the tempered look-ahead variance
     mu, beta2, C = b.region_post.mu, b.region_post.beta2, aas.C
     open_ = ~aas.found()
     shift, scale = 0.0, 1.0
