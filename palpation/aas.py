@@ -143,10 +143,11 @@ class ActiveAreaSearch(Acquisition):
         p = self.predictive
         return open_, a, y_var, V, self.sign * (p.mean - b.post.mean) / V, np.sqrt(np.maximum(p.var / V, 1.0))
 
-    def _live_gain(self) -> tuple[np.ndarray, np.ndarray]:
+    def _live_gain(self, inputs: tuple | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(rows, P): P (len(rows), N) of `region_gain` for the open regions `rows` (indices
-        among the open ones) that `live_rows` keeps; every other row is 0."""
-        open_, a, y_var, V, drift, scale = self._inputs()
+        among the open ones) that `live_rows` keeps; every other row is 0. `inputs`: those of
+        `_inputs()`, if the caller has them."""
+        open_, a, y_var, V, drift, scale = self._inputs() if inputs is None else inputs
         beta2 = self.belief.region_post.beta2[open_]
         rows = live_rows(a, beta2, y_var, V, drift, scale)
         g = open_[rows]
@@ -164,11 +165,12 @@ class ActiveAreaSearch(Acquisition):
         """(N,) expected number of open regions a measurement at each candidate finds; where
         that is 0 everywhere (below the floor), the exact gains' order scaled below 1e-9
         (module docstring)."""
-        rows, P = self._live_gain()
+        inputs = self._inputs()
+        rows, P = self._live_gain(inputs)
         s = P.sum(axis=0) if len(rows) else np.zeros(len(self.belief.grid))
         if s.max() > 0.0 or self.found().all():
             return s
-        open_, a, _, V, drift, scale = self._inputs()
+        open_, a, _, V, drift, scale = inputs
         L = look_ahead_log_gain(a, self.belief.region_post.beta2[open_], self.C[open_], V, self._c, drift, scale)
         return _STALL_SCALE * np.exp(L - L.max())
 
