@@ -22,9 +22,11 @@ send_joint_command. Figures per run, over the streamed ticks:
   before the deadline still lands there. The targets are judged on the raw figures; the
   net ones say how much of the jitter is the simulator's.
 
-Ours: hw_interfaces.dryrun.dry_run on a WallClock (absolute deadlines t0 + k T, slept
-in slices of <= 0.5 ms to 0.3 ms before the deadline, then a spin), each command sent
-first thing at its deadline, prepared (reads, every safety check) in the cycle before.
+Ours: hw_interfaces.dryrun.dry_run on a WallClock (deadlines phase-locked half a control
+period after the backend's ticks, a late wake-up starting the next period and taken back
+5 us a tick, so the rate stays the controller's; slept in slices of <= 0.5 ms to 0.3 ms
+before the deadline, then a spin), each command sent first thing at its deadline,
+prepared (reads, every safety check) in the cycle before.
 Anchor, at its best: the same adapter set-up and per-tick work in the same structure, as
 ur_rtde's own servoJ examples are written (the command first after the wait, the next
 one computed after it): servo_checked of the command checked last cycle, then

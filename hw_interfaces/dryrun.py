@@ -10,11 +10,13 @@ the checks cost: tick k waits for its deadline, reads the tick time and sends co
 (`servo_checked`, first thing), then reads the joints and the calibrated wrench and
 prepares command k + 1: asks the guard (if any) for it and runs every safety check of it
 against command k (`check_servo_jp`), the setpoint it follows; command 0 is prepared
-before the first deadline from the wrench read then. A tick later than one period past
-its deadline (the process was stalled) delays the rest of the trajectory by that much
-(`n_slips` counts them): the stream pauses, it never catches up with a burst of setpoints, which the arm
-would take as one jump (a guard reading the force of before the burst would press on
-past its bound).
+before the first deadline from the wrench read then. The deadlines fall half a control
+period after the backend's ticks and stay there (`phase.TickPhaseLock`); a late wake-up
+starts the next period from itself and the lock takes the delay back a few microseconds
+a tick. A tick later than one period past its deadline (the process was stalled) delays
+the rest of the trajectory by whole periods (`n_slips` counts them): the stream pauses, it
+never catches up with a burst of setpoints, which the arm would take as one jump (a guard
+reading the force of before the burst would press on past its bound).
 
 A guard (`hw_interfaces.guards`: `ForceGuard`, `DepthAdmittance`, any `TickGuard`) turns
 the planned sample q[k] and the wrench read at tick k - 1 (right after command k - 1 was
@@ -27,6 +29,7 @@ from __future__ import annotations
 
 import gc
 import json
+import math
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
@@ -36,6 +39,7 @@ from .base import Adapter
 from .clock import servo_section
 from .errors import CommandError, SafetyStop
 from .guards import TickGuard
+from .phase import TickPhaseLock
 
 
 @dataclass
@@ -55,7 +59,8 @@ class DryRunReport:
     them). `stop`: the SafetyStop that ended the run early, or None.
     `guard_tripped`: a guard ended the stream (at tick `k_trip`, no command sent there;
     the arm holds its last setpoint). A guard trip is not a failure: `ok` stays True.
-    `n_slips`: ticks more than a period late, each delaying the rest of the stream.
+    `n_slips`: ticks more than a period late, each delaying the rest of the stream by
+    whole periods.
     """
 
     platform: str
@@ -187,7 +192,9 @@ def dry_run(adapter: Adapter, trajectory: Any, *, approach: bool = True,
                 cmd = q[j] if guard is None else guard.command(j, q[j], w)
                 return None if cmd is None else adapter.check_servo_jp(cmd)
 
-            t0 = clock.now() + T
+            lock = TickPhaseLock(T)
+            adapter.safety.deliver_ticks()
+            t0 = lock.first_deadline(clock.now(), adapter.safety.last_tick_time)
             nxt = prepare(0, adapter.measured_cf()[0])
             for k in range(m):
                 if nxt is None:
@@ -197,12 +204,16 @@ def dry_run(adapter: Adapter, trajectory: Any, *, approach: bool = True,
                 # the ticks due before the deadline are monitored while waiting for it
                 clock.sleep_until(deadline, poll=adapter.safety.deliver_ticks)
                 ticks[k] = clock.now()
-                if ticks[k] - deadline > T:    # late (a stalled process): delay the rest of the
-                    t0 += ticks[k] - deadline  # trajectory, never stream a catch-up burst
-                    n_slips += 1
+                late = ticks[k] - deadline
+                if late > T:                   # a stalled process: delay the rest of the trajectory
+                    t0 += math.ceil(late / T) * T  # by whole periods, in phase; never stream a
+                    n_slips += 1               # catch-up burst
+                elif late > 0:                 # a late wake: the next period starts from it, and the
+                    t0 += late                 # phase lock takes the delay back a us a tick
                 adapter.servo_checked(nxt)     # first thing at the deadline: checked last cycle
                 q_sent[k] = nxt.q
                 k_done = k + 1
+                t0 += lock.correction(adapter.safety.last_tick_time, deadline)
                 q_meas[k], _ = adapter.measured_js()
                 wrench[k], _ = adapter.measured_cf()
                 if k + 1 < m:

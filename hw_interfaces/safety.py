@@ -649,6 +649,11 @@ class SafetyLayer:
         raise StateError("the safety layer owns the backend's tick callback")
 
     @property
+    def last_tick_time(self) -> Optional[float]:
+        """Clock time (s) of the latest tick monitored, None before the first."""
+        return self._last_tick_t
+
+    @property
     def setpoint(self) -> tuple[Optional[np.ndarray], float]:
         """Last setpoint forwarded and its time."""
         return (None if self._q_cmd is None else self._q_cmd.copy()), self._t_cmd
