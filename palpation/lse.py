@@ -11,6 +11,9 @@ If the new band misses the old interval entirely (a misspecified model) the
 interval restarts from the new band rather than becoming empty. After a refit of the
 belief's hyper-parameters (`rebuild`) every interval restarts from the refit posterior's
 band: the old bands came from another model.
+Once every point is classified (where LSE would stop) the scores are the interval widths
+scaled by 1e-10, so a search with budget left probes where the intervals are widest
+rather than the first candidate again and again.
 """
 from __future__ import annotations
 
@@ -19,6 +22,11 @@ import numpy as np
 from .acquisition import Acquisition
 from .belief import Belief, Observation
 from .errors import ConfigError
+
+
+# Scale of the interval widths scored once every point is classified (LSE's own stopping
+# point): the search goes on where the model is least sure instead of at candidate 0.
+_DONE_SCALE = 1e-10
 
 
 class LevelSetEstimation(Acquisition):
@@ -76,4 +84,7 @@ class LevelSetEstimation(Acquisition):
         else:
             unknown |= self.hi >= self.lo.max()      # possible maximisers
             s = self.hi - self.lo
-        return np.where(unknown, np.maximum(s, 0.0), 0.0)
+        s = np.where(unknown, np.maximum(s, 0.0), 0.0)
+        if not s.any():       # every point classified: the widest interval, below any real score
+            s = _DONE_SCALE * (self.hi - self.lo)
+        return s

@@ -162,3 +162,16 @@ def test_bad_parameters():
     for omega in (0.0, 1.0, -0.5):
         with pytest.raises(ConfigError, match="omega"):
             LevelSetEstimation(b, omega=omega)
+
+
+def test_once_everything_is_classified_the_widest_interval_is_chosen_not_candidate_0():
+    """A level far below the data: every point ends classified high (LSE's stopping point);
+    with budget left the search must go where the intervals are widest."""
+    b, lse, X, y = setup(3, 40, tau=-10.0)
+    for xi, yi in zip(X, y):
+        observe(b, lse, xi, yi)
+    assert (lse.classify() == 1).all()
+    width = lse.hi - lse.lo
+    assert np.argmax(width) != 0                         # the old argmax of all zeros
+    assert lse.select() == int(np.argmax(width))
+    assert 0 < lse.scores().max() < 1e-9                 # below any real ambiguity score
