@@ -12,7 +12,10 @@ counts as the full budget and is counted), recall at 30, 60, 120 and 300 s, and 
 ratios continuous / discrete and continuous / raster of the median times (target <= 0.5).
 
     python benchmarks/time_to_find.py [--robots ur5] [--families bundled,tumours] [--seeds 20]
-                                      [--budget 300] [--workers 2] [--quick]
+                                      [--budget 300] [--workers 2] [--methods discrete] [--quick]
+
+--methods runs a subset (e.g. one method's column again after its defaults changed); the
+ratios and the verdict ("pass": null) need all three.
 
 Ends with one JSON line.
 """
@@ -28,6 +31,7 @@ import numpy as np
 
 CHECKPOINTS = (30.0, 60.0, 120.0, 300.0)
 SPACINGS = (0.004, 0.006, 0.008, 0.012, 0.016)     # m, raster line spacings tried on dev seeds
+METHODS = ("continuous", "discrete", "raster")
 
 
 def time_model(robot_name: str, extent: tuple[float, float]) -> tuple[dict, float]:
@@ -105,8 +109,13 @@ def main() -> None:
     ap.add_argument("--dev-seeds", type=int, default=5, help="development seeds per spacing for the raster")
     ap.add_argument("--budget", type=float, default=300.0, help="s of robot time per search")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--methods", default=",".join(METHODS),
+                    help="a subset of continuous,discrete,raster (the ratios need all three)")
     ap.add_argument("--quick", action="store_true", help="ur5, 2 families, 3 seeds, 120 s")
     args = ap.parse_args()
+    methods = [m for m in METHODS if m in args.methods.split(",")]
+    if not methods or set(args.methods.split(",")) - set(METHODS):
+        ap.error(f"--methods must name some of {','.join(METHODS)}, got {args.methods!r}")
     robots = ["ur5"] if args.quick else args.robots.split(",")
     families = ["bundled", "tumours"] if args.quick else args.families.split(",")
     n_val, n_dev = (3, 2) if args.quick else (args.seeds, args.dev_seeds)
@@ -124,16 +133,20 @@ def main() -> None:
             for fam in families:
                 val = list(VAL_SEEDS[:n_val])       # the bundled map too: seeds move its start and noise
                 dev = list(DEV_SEEDS[:1] if fam == "bundled" else DEV_SEEDS[:n_dev])
-                tuned = _mapped(pool, [("raster", fam, s, tm, budget, sp) for sp in SPACINGS for s in dev],
-                                f"{robot} {fam}: raster spacings (dev)")
-                med = {sp: float(np.median(_t90([r for r in tuned if r["spacing"] == sp], budget))) for sp in SPACINGS}
-                best = min(SPACINGS, key=lambda sp: med[sp])
-                jobs = [(m, fam, s, tm, budget, best) for m in ("continuous", "discrete", "raster") for s in val]
+                best = None
+                if "raster" in methods:
+                    tuned = _mapped(pool, [("raster", fam, s, tm, budget, sp) for sp in SPACINGS for s in dev],
+                                    f"{robot} {fam}: raster spacings (dev)")
+                    med = {sp: float(np.median(_t90([r for r in tuned if r["spacing"] == sp], budget)))
+                           for sp in SPACINGS}
+                    best = min(SPACINGS, key=lambda sp: med[sp])
+                jobs = [(m, fam, s, tm, budget, best) for m in methods for s in val]
                 rows = _mapped(pool, jobs, f"{robot} {fam}: searches (validation)")
                 cell = {"raster_spacing_m": best}
-                print(f"  {fam:16s} (raster spacing {best * 1e3:.0f} mm on dev)  t(recall 0.9) median [q1, q3], "
+                spacing = f"raster spacing {best * 1e3:.0f} mm on dev" if best else "no raster"
+                print(f"  {fam:16s} ({spacing})  t(recall 0.9) median [q1, q3], "
                       f"never; recall @ {', '.join(f'{c:.0f}' for c in CHECKPOINTS if c <= budget)} s")
-                for m in ("continuous", "discrete", "raster"):
+                for m in methods:
                     rs = [r for r in rows if r["method"] == m]
                     t90 = _t90(rs, budget)
                     q1, q2, q3 = np.percentile(t90, [25, 50, 75])
@@ -147,7 +160,10 @@ def main() -> None:
                         cell[m]["errors"] = errors
                     print(f"    {m:10s} {q2:6.1f} s [{q1:6.1f}, {q3:6.1f}]  never {never}/{len(rs)}   "
                           + "  ".join(f"{x:.3f}" for x in rec) + (f"   {len(errors)} raised: {errors[0]}" if errors else ""))
-                c, d, r = (cell[m]["t90_median_s"] for m in ("continuous", "discrete", "raster"))
+                if len(methods) < len(METHODS):
+                    out["robots"][robot][fam] = cell
+                    continue
+                c, d, r = (cell[m]["t90_median_s"] for m in METHODS)
                 cell["continuous_over_discrete"] = round(c / d, 3)
                 cell["continuous_over_raster"] = round(c / r, 3)
                 cell["pass"] = bool(c <= 0.5 * d and c <= 0.5 * r)
@@ -156,7 +172,8 @@ def main() -> None:
                       f"{'pass' if cell['pass'] else 'MISSED'}")
                 out["robots"][robot][fam] = cell
     out.update({"target": "continuous t90 <= 0.5 x discrete and <= 0.5 x raster, every robot and family",
-                "pass": bool(ok), "seconds": round(time.perf_counter() - t0, 1)})
+                "methods": methods, "pass": bool(ok) if len(methods) == len(METHODS) else None,
+                "seconds": round(time.perf_counter() - t0, 1)})
     print(json.dumps(out))
 
 

@@ -101,7 +101,7 @@ class HyperPrior:
         """The default prior of a search on a chart of `extent` (m) reporting regions whose
         shorter side is `region_side` (m), configured with `signal_sd`: l ~ logN(max(chart
         side / 8, its floor), 1) on [min(region_side, chart side / 2), chart side / 2];
-        sf ~ logN(signal_sd, 1) on [signal_sd / 30, 10 signal_sd]; host level sd signal_sd."""
+        sf ~ logN(signal_sd, 1) on [signal_sd / 30, signal_sd]; host level sd signal_sd."""
         side = float(min(extent))
         lo = min(float(region_side), side / 2.0)
         return cls(LogNormal(max(side / 8.0, lo), 1.0, lo, side / 2.0),

@@ -151,7 +151,7 @@ def test_ticks_delivered_while_waiting_are_logged_in_order_once_the_command_is_o
         for _ in range(4):
             arm.clock.sleep(T)
             safety.deliver_ticks()
-        assert safety._last_tick.t == pytest.approx(t_check + 4 * T, abs=T)  # monitored now
+        assert safety.last_tick_time == pytest.approx(t_check + 4 * T, abs=T)  # monitored now
         n_held = len(safety._tick_log)
         assert n_held == 3 * 4                               # 3 messages a tick, held back
         arm.servo_checked(c)
