@@ -81,6 +81,7 @@ def test_wall_clock_dry_run_reports_finite_figures():
     assert json.loads(str(rep))["platform"] == "ur5"
 
 
+@pytest.mark.slow                   # ~11 s: a subprocess streaming every platform on the wall clock
 def test_benchmark_quick_smoke():
     out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "servo_loop.py"), "--quick"],
                          capture_output=True, text=True, timeout=120, check=True).stdout
