@@ -209,7 +209,7 @@ def dry_run(adapter: Adapter, trajectory: Any, *, approach: bool = True,
                     t0 += math.ceil(late / T) * T  # by whole periods, in phase; never stream a
                     n_slips += 1               # catch-up burst
                 elif late > 0:                 # a late wake: the next period starts from it, and the
-                    t0 += late                 # phase lock takes the delay back a us a tick
+                    t0 += late                 # phase lock takes the delay back, a slew a tick
                 adapter.servo_checked(nxt)     # first thing at the deadline: checked last cycle
                 q_sent[k] = nxt.q
                 k_done = k + 1

@@ -10,9 +10,9 @@ runs at ~995 Hz against a 1 kHz controller) meets that moment over and over, and
 
 `TickPhaseLock` puts each deadline half a control period after a tick, as far from
 both boundaries as it gets, and holds it there: every tick it moves the deadline grid
-by the phase error of the latest tick, clipped to `slew` (s per tick: at 1 us a tick it
-follows a controller clock up to 1000 ppm off at 1 kHz, and no period changes by more
-than 1 us). Times are the clock's seconds; `period` is the control period (s).
+by the phase error of the latest tick, clipped to `slew` (s per tick; the default 5 us
+follows a controller clock up to 5000 ppm off at 1 kHz, and no period changes by more
+than 5 us). Times are the clock's seconds; `period` is the control period (s).
 """
 from __future__ import annotations
 
