@@ -51,7 +51,8 @@ def time_model(robot_name: str, extent: tuple[float, float]) -> tuple[dict, floa
         ex = executor_settings(Settings(robot=robot_name), robot, arm, default_depth(robot, ph), 1e-4)
     tm = robot_time_model(robot, scene, ex)
     return {"probe_cycle": tm.probe_cycle, "transfer_speed": tm.transfer_speed * scale,
-            "palpation_speed": tm.palpation_speed * scale, "plan_overhead": tm.plan_overhead}, scale
+            "palpation_speed": tm.palpation_speed * scale, "plan_overhead": tm.plan_overhead,
+            "contact_overhead": tm.contact_overhead}, scale
 
 
 def _mapped(pool: ProcessPoolExecutor, jobs: list[tuple], what: str) -> list[dict]:
@@ -128,7 +129,8 @@ def main() -> None:
             tm, scale = time_model(robot, (0.08, 0.08))
             print(f"\n{robot}: time model (phantom chart) probe {tm['probe_cycle']:.2f} s, transfer "
                   f"{tm['transfer_speed'] * 1e3:.1f} mm/s, palpation {tm['palpation_speed'] * 1e3:.1f} mm/s, "
-                  f"plan overhead {tm['plan_overhead']:.2f} s; chart scale {scale:.2f}")
+                  f"plan overhead {tm['plan_overhead']:.2f} s (+{tm['contact_overhead']:.2f} s out of "
+                  f"contact); chart scale {scale:.2f}")
             out["robots"][robot] = {}
             for fam in families:
                 val = list(VAL_SEEDS[:n_val])       # the bundled map too: seeds move its start and noise

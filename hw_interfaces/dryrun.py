@@ -117,11 +117,13 @@ def dry_run(adapter: Adapter, trajectory: Any, *, approach: bool = True,
             raise_on_stop: bool = False, guard: Optional[TickGuard] = None) -> DryRunReport:
     """Execute `trajectory` (with `t` (M,) s and `q` (M, nq)) through `adapter`.
 
-    The adapter must be enabled. If the arm's setpoint is further from q[0] than the
-    safety layer's rest deadband, it first moves there with move_jp (`approach=True`)
-    or raises CommandError. Samples are resampled to the servo rate when needed. A SafetyStop
+    The adapter must be enabled. If the arm's setpoint is further from the stream's
+    start (q[0], or `guard.start(q[0])` for a guard that has it) than the safety layer's
+    rest deadband, it first moves there with move_jp (`approach=True`) or raises
+    CommandError. Samples are resampled to the servo rate when needed. A SafetyStop
     ends the run: the report records it (`stop`, `completed=False`), or it is raised
-    when `raise_on_stop`. The arm is held at the end and on any exception.
+    when `raise_on_stop`. At the end the arm settles on its last setpoint; after a stop or on
+    any exception it is held where it is.
 
     `guard` (a TickGuard, e.g. ForceGuard or DepthAdmittance, built for the trajectory
     at the servo rate): asked every tick for command k given k, q[k] and the wrench read
@@ -160,8 +162,9 @@ def dry_run(adapter: Adapter, trajectory: Any, *, approach: bool = True,
         if p_g is not None and abs(p_g - T) > 1e-9 * T:
             raise CommandError(f"dry_run: the guard's period {p_g * 1e3:.3f} ms is not the "
                                f"arm's {T * 1e3:.3f} ms; build it with period=arm.period")
+    q_first = guard.start(q[0]) if callable(getattr(guard, "start", None)) else q[0]
     q_now, _ = adapter.setpoint_js()
-    gap = float(np.max(np.abs(q_now - q[0])))
+    gap = float(np.max(np.abs(q_now - q_first)))
     if gap > adapter.safety.config.rest_deadband and not approach:
         raise CommandError(f"dry_run: the arm's setpoint is {gap:.3g} from the "
                            "trajectory start; move there first or pass approach=True")
@@ -181,7 +184,7 @@ def dry_run(adapter: Adapter, trajectory: Any, *, approach: bool = True,
     try:
         with servo_section():
             if gap > adapter.safety.config.rest_deadband:
-                adapter.move_jp(q[0]).wait()      # a stop here propagates, as before streaming
+                adapter.move_jp(q_first).wait()   # a stop here propagates, as before streaming
             approached = True
             if guard is not None and hasattr(guard, "reset"):
                 guard.reset()
@@ -224,7 +227,7 @@ def dry_run(adapter: Adapter, trajectory: Any, *, approach: bool = True,
         stop = exc
     finally:
         try:
-            if k_trip is not None and stop is None:
+            if stop is None and (k_trip is not None or k_done == m):
                 adapter.safety.idle()  # the stream ended: the arm settles on its last setpoint
             else:
                 adapter.hold()

@@ -43,7 +43,8 @@ class TickGuard(Protocol):
     `reset()`: forget the state of a previous run (dry_run calls it before streaming).
     `command(k, q_k, wrench)`: joints to send at tick k (q_k: the planned sample (nq,),
     wrench: the latest calibrated wrench (6,) [f N; tau N m], base axes), or None to end
-    the stream.
+    the stream. Optional `start(q0)`: where the stream starts when the trajectory's first
+    sample is q0 (dry_run brings the arm there first; default q0).
     """
 
     n_ticks: Optional[int]
@@ -165,6 +166,10 @@ class DepthAdmittance:
     `directions` (M, 3) or (3,): unit outward normals (base frame). `f_target` (N).
     `admittance` ((m/s)/N; 0.1 is the Vanderbilt dVRK continuous-palpation controller's).
     `max_offset` (m), `max_rate` (m/s). `period` (s, default 1 / robot.servo_rate).
+    `offset0` (m, in [0, max_offset]): the offset a run starts from, at rate 0 (reset()
+    returns there); a plan that continues the previous one in contact starts from the
+    previous guard's last `offset`, so the command is continuous across the two (the arm
+    is at rest between them).
     `max_accel` (m/s^2): default half of the smallest a_max_j / |g_kj| over the samples
     and joints, the other half being the plan's (robots.timing uses half of each limit);
     the offset's own velocity must stay within half of v_max as well (SetupError).
@@ -175,7 +180,8 @@ class DepthAdmittance:
 
     def __init__(self, robot: Robot, q: object, directions: object, f_target: float,
                  admittance: float = 0.1, *, max_offset: float, max_rate: float,
-                 period: Optional[float] = None, max_accel: Optional[float] = None) -> None:
+                 period: Optional[float] = None, max_accel: Optional[float] = None,
+                 offset0: float = 0.0) -> None:
         what = "DepthAdmittance"
         Q = np.asarray(q, dtype=float)
         if Q.ndim != 2 or Q.shape[1] != robot.nq or len(Q) < 1 or not np.all(np.isfinite(Q)):
@@ -215,6 +221,10 @@ class DepthAdmittance:
         # stopping distance from max_rate at max_accel (plus a tick): no braking beyond it
         self._d_brake = (self.max_rate ** 2 / (2.0 * self.max_accel)
                          + 2.0 * self.max_rate * self.period)
+        if not (math.isfinite(offset0) and 0.0 <= offset0 <= self.max_offset):
+            raise SetupError(f"{what}: offset0 must lie in [0, max_offset = {self.max_offset * 1e3:g} mm], "
+                             f"got {offset0!r} m")
+        self._offset0 = float(offset0)
         self.directions = n
         self.g = G
         self.n_ticks: Optional[int] = len(Q)
@@ -223,9 +233,8 @@ class DepthAdmittance:
         self.reset()
 
     def reset(self) -> None:
-        """Offset 0 at rest; clear the history."""
-        self.offset = 0.0
-        self.rate = 0.0
+        """Back to offset0 at rate 0; clear the history."""
+        self.offset, self.rate = self._offset0, 0.0
         self._o: list[float] = []
         self._f: list[float] = []
         self._r: list[float] = []
@@ -240,6 +249,10 @@ class DepthAdmittance:
         n = math.floor((-1.0 + math.sqrt(1.0 + 8.0 * x)) / 2.0)  # n (n + 1) / 2 <= x
         r = (d / T + a_t * n * (n + 1) / 2.0) / (n + 1)
         return min(r, (n + 1) * a_t)
+
+    def start(self, q0: np.ndarray) -> np.ndarray:
+        """Where the run starts for the first sample q0 (rad): q0 + g_0 offset0."""
+        return np.asarray(q0, dtype=float) + self.g[0] * self._offset0
 
     def command(self, k: int, q_k: np.ndarray, wrench: np.ndarray) -> np.ndarray:
         nx, ny, nz = self._n[k]

@@ -16,8 +16,9 @@ Time model of PhantomExecutor (:class:`~palpation.options.TimeModel`, all settab
   ends;
 - a continuous plan costs its own duration (the planner's primitive timing), or, with
   `palpation_speed` set, its arc length at that speed plus `plan_overhead` (half of it
-  before the path: the robot's rests and ramps); each value is taken when the tool
-  passes its sample.
+  before the path: the robot's rests and ramps), plus `contact_overhead` before the path
+  when it does not start where the previous plan ended (the indentation: the first
+  plan, one after a probe); each value is taken when the tool passes its sample.
 """
 from __future__ import annotations
 
@@ -97,6 +98,7 @@ class PhantomExecutor:
         self.time_model = time_model
         self._t = 0.0
         self._at: np.ndarray | None = None          # the tool's last chart point (m)
+        self._pressed = False                         # still pressed in where the last plan ended
         self._hi = np.asarray(phantom.extent, dtype=float)
 
     @property
@@ -120,6 +122,7 @@ class PhantomExecutor:
         dist = 0.0 if self._at is None else float(np.linalg.norm(x - self._at))
         move = 0.0 if dist == 0.0 else tm.transfer_overhead + dist / tm.transfer_speed
         duration = move + tm.probe_cycle
+        self._pressed = False
         return self._measured(x[None].copy(), [self._sense(x)], np.array([self._t + duration]), duration)
 
     def palpate(self, plan: PlannedPath) -> Measurements:
@@ -129,8 +132,11 @@ class PhantomExecutor:
         if speed is None:
             times, duration = np.asarray(plan.times, dtype=float), plan.duration
         else:
+            tm = self.time_model
             cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(plan.dense, axis=0), axis=1))])
-            lead = 0.5 * self.time_model.plan_overhead
+            goes_on = self._pressed and bool(np.allclose(plan.dense[0], self._at, rtol=0.0, atol=1e-9))
+            lead = 0.5 * tm.plan_overhead + (0.0 if goes_on else tm.contact_overhead)
             times = lead + np.interp(plan.times, plan.dense_times, cum) / speed
-            duration = float(cum[-1]) / speed + self.time_model.plan_overhead
+            duration = float(cum[-1]) / speed + tm.plan_overhead + (0.0 if goes_on else tm.contact_overhead)
+        self._pressed = True
         return self._measured(pts.copy(), vals, self._t + times, float(duration))

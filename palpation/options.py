@@ -81,6 +81,8 @@ class TimeModel:
         timing (the planner's primitive durations: the paper's protocol).
     plan_overhead: s a robot spends per continuous plan beyond its arc at the palpation
         speed (at rest at both ends, speeding up and slowing down, the move between plans).
+    contact_overhead: s a continuous plan costs more when it does not continue the
+        previous plan in contact (the first plan, one after a probe): the indentation.
     transfer_overhead: s a transfer between probes costs beyond its distance at the
         transfer speed (speeding up and slowing down).
     """
@@ -90,11 +92,13 @@ class TimeModel:
     palpation_speed: Optional[float] = None
     plan_overhead: float = 0.0
     transfer_overhead: float = 0.0
+    contact_overhead: float = 0.0
 
     def __post_init__(self) -> None:
         _number("time_model.probe_cycle", self.probe_cycle, 0.0, unit="s")
         _number("time_model.transfer_overhead", self.transfer_overhead, 0.0, unit="s")
         _number("time_model.plan_overhead", self.plan_overhead, 0.0, unit="s")
+        _number("time_model.contact_overhead", self.contact_overhead, 0.0, unit="s")
         _number("time_model.transfer_speed", self.transfer_speed, 0.0, lo_open=True, unit="m/s")
         if self.palpation_speed is not None:
             _number("time_model.palpation_speed", self.palpation_speed, 0.0, lo_open=True, unit="m/s")

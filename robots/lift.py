@@ -93,7 +93,7 @@ def lift_path(robot: Robot, scene, path_uv: np.ndarray, depth: float = 0.003,
               approach_height: float = 0.01, speed: float = 0.01, approach_speed: float | None = None,
               q0: np.ndarray | None = None, spacing: float = 0.001, tol_pos: float = 2e-5,
               tol_ang: float = float(np.deg2rad(0.5)), clearance: float = 0.0005,
-              check_spacing: float = 2e-4) -> JointTrajectory:
+              check_spacing: float = 2e-4, approach: bool = True, retract: bool = True) -> JointTrajectory:
     """Timed joint trajectory that presses the tip ``depth`` (m) into the surface along ``path_uv``.
 
     path_uv (N, 2) chart points (m, the scene surface's chart), visited in order at
@@ -105,6 +105,9 @@ def lift_path(robot: Robot, scene, path_uv: np.ndarray, depth: float = 0.003,
     waypoints, a function of the tip's path length s, so they are verified (collision
     margin, configuration limits) wherever s has advanced by ``check_spacing`` (m), and
     at the first and last sample; the box joint limits are checked at every sample.
+    ``approach=False`` starts at rest already pressed in at the first point (a path that
+    continues the previous one in contact); ``retract=False`` ends at rest there, pressed
+    in at the last point; either needs a path of at least two distinct points.
     """
     uv = np.asarray(path_uv, dtype=float)
     if uv.ndim == 1 and uv.shape == (2,):
@@ -129,17 +132,22 @@ def lift_path(robot: Robot, scene, path_uv: np.ndarray, depth: float = 0.003,
 
     # --- tip targets: approach (down the normal), palpation, retract (up the normal)
     duv, src = _densify(uv, spacing)
+    if not (approach and retract) and len(duv) < 2:
+        raise PathError("a path without its approach or its retraction needs at least two distinct "
+                        "chart points; give the whole press (approach=True, retract=True) for one point")
     P = surf.point(duv) + surf.normal(duv) * (r - depth)
     Z = -surf.normal(duv)
     rise = approach_height + depth
     n_ap = max(2, int(np.ceil(rise / spacing)) + 1)
     h = np.linspace(rise, 0.0, n_ap)[:, None]
-    ap = P[0] - Z[0] * h
-    re = P[-1] - Z[-1] * h[::-1]
-    tips = np.vstack([ap, P[1:], re[1:]]) if len(P) > 1 else np.vstack([ap, re[1:]])
-    axes = np.vstack([np.repeat(Z[:1], n_ap, 0), Z[1:], np.repeat(Z[-1:], n_ap - 1, 0)])
-    chart = np.vstack([np.repeat(duv[:1], n_ap, 0), duv[1:], np.repeat(duv[-1:], n_ap - 1, 0)])
-    i_bottom = n_ap - 1                       # first palpation waypoint
+    n_in = n_ap if approach else 1            # waypoints down to the first palpation one
+    n_out = n_ap - 1 if retract else 0        # waypoints after the last palpation one
+    ap = P[0] - Z[0] * h[n_ap - n_in:]
+    re = (P[-1] - Z[-1] * h[::-1])[1:1 + n_out]
+    tips = np.vstack([ap, P[1:], re]) if len(P) > 1 else np.vstack([ap, re])
+    axes = np.vstack([np.repeat(Z[:1], n_in, 0), Z[1:], np.repeat(Z[-1:], n_out, 0)])
+    chart = np.vstack([np.repeat(duv[:1], n_in, 0), duv[1:], np.repeat(duv[-1:], n_out, 0)])
+    i_bottom = n_in - 1                       # first palpation waypoint
     i_top = i_bottom + len(P) - 1             # last palpation waypoint
     phase_of = np.zeros(len(tips), dtype=int)
     phase_of[i_bottom:i_top + 1] = 1
@@ -151,13 +159,15 @@ def lift_path(robot: Robot, scene, path_uv: np.ndarray, depth: float = 0.003,
                     f"uv={np.round(chart[i], 5)} m)")
         return f"{PHASES[phase_of[i]]} waypoint {i if phase_of[i] == 0 else i - i_top}"
 
-    if i_top > i_bottom:
-        stops, caps = (i_bottom, i_top), [a_speed, speed, a_speed]
-    else:
-        stops, caps = (i_bottom,), [a_speed, a_speed]
+    # the timing's sections, between rests: the approach, the palpation, the retraction
+    kept = [(approach, i_bottom, a_speed, 0), (i_top > i_bottom, i_top, speed, 1), (retract, None, a_speed, 2)]
+    kept = [k for k in kept if k[0]]
+    stops = tuple(k[1] for k in kept[:-1])
+    caps = [k[2] for k in kept]
+    section_phase = np.array([k[3] for k in kept])
 
     def phases(section: np.ndarray) -> np.ndarray:     # sections of the timing are the phases
-        return section.copy() if i_top > i_bottom else np.where(section == 0, 0, 2)
+        return section_phase[section]
 
     return _lift_tips(robot, scene, tips, axes, chart, where, q0, stops, caps, phases, float(depth),
                       tol_pos, tol_ang, clearance, check_spacing)

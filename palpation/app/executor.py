@@ -16,16 +16,21 @@ surface (r = tip radius) and the force the calibrated `measured_cf` along the no
 `press_speed` is sized so that the guard's bound (docs/hardware.md, "Force guard and
 recovery") keeps the force under the cap for tissue up to `k_max` N/m.
 
-Continuous: the planner's dense path pressed at `depth` (approach and retract by the
-indentation only, so the tip stays on the surface between plans), with a depth
-admittance (`hw_interfaces.guards.DepthAdmittance`, 0.1 (m/s)/N) that eases the tip
-off along the normal where the force exceeds `force_target`. A measurement is the
+Continuous: the planner's dense path pressed at `depth`, with a depth admittance
+(`hw_interfaces.guards.DepthAdmittance`, 0.1 (m/s)/N) that eases the tip off along the
+normal where the force exceeds `force_target`. A plan ends at rest, still pressed in.
+The next plan, which the loop starts where this one ended, continues from there in
+contact: no retraction, no approach, the admittance's offset carried over, so the
+command is continuous across the two (the robot pays only the slowing down and
+speeding up between plans). A plan that starts anywhere else, and any probe, first
+lifts the tip off (`hw_interfaces.retract` up the tool axis to `approach_height`), and
+then approaches by the indentation; `lift_off()` ends a search the same way. A measurement is the
 zero-intercept slope sum(delta f) / sum(delta^2) over `window` seconds of contact
 around the tick where the executed path reaches the planner's sample (matched by arc
 length). Points are reported where the tip measured them, times on the adapter's clock.
 
 Transfers: between probe tops a hover above the organ (`robots.transfer.lift_hover`);
-to any other start (from home, between continuous plans) a planned move on the tip's
+to any other start (from home, to a plan that does not continue the last) a planned move on the tip's
 straight line (`robots.transfer.lift_transfer`, IK with the collision dampers, checked
 not to dip into the tissue), at `transfer_speed` when it starts near the organ, else as
 fast as half the joint limits allow. Both stream through the safety layer's checks; a
@@ -130,6 +135,7 @@ class RobotExecutor:
         self.stops: list[str] = []
         self.fit_se: list[float] = []             # standard errors of the probes' stiffness fits (N/m)
         self.missed = 0
+        self._held: Optional[_Held] = None       # the tip pressed in at rest at a plan's end
 
     @property
     def time(self) -> float:
@@ -153,10 +159,22 @@ class RobotExecutor:
         rep, status, reason = self._execute(hover)
         return status, reason
 
+    def lift_off(self) -> tuple[str, str]:
+        """Lift the tip off the tissue if a plan left it pressed in (`_retract`, to
+        `approach_height`); ("ok", "") when there is nothing to lift. The session calls
+        it when the search ends."""
+        if self._held is None:
+            return "ok", ""
+        self._held = None
+        return self._retract()
+
     def probe(self, point: np.ndarray) -> Measurements:
         uv_scene = np.asarray(point, dtype=float).reshape(2) / self.scale
         s = self.settings
         depth = s.depth_limit if s.guarded else s.depth
+        status, reason = self.lift_off()
+        if status != "ok":
+            return Measurements.empty(self.time, status, reason)
         status, reason = self._hover_to(uv_scene)
         if status != "ok":
             return Measurements.empty(self.time, status, reason)
@@ -193,15 +211,25 @@ class RobotExecutor:
         s = self.settings
         surf = self.scene.surface
         path = np.clip(plan.dense / self.scale, 0.0, surf.extent)
+        held = self._held
+        go_on = held is not None and len(path) > 1 and float(np.linalg.norm(path[0] - held.uv)) < _CONTINUE
+        if held is not None and not go_on:
+            status, reason = self.lift_off()
+            if status != "ok":
+                return Measurements.empty(self.time, status, reason)
         try:
             traj = trim_final_rest(lift_path(self.robot, self.scene, path, depth=s.depth, approach_height=0.0,
-                                              speed=s.palpation_speed, q0=self.q))
+                                              speed=s.palpation_speed, q0=held.q if go_on else self.q,
+                                              approach=not go_on, retract=False))
             guard = DepthAdmittance(self.robot, traj.q, surf.normal(np.clip(traj.uv, 0.0, surf.extent)),
                                     s.force_target, s.admittance, max_offset=s.depth,
-                                    max_rate=s.palpation_speed)
+                                    max_rate=s.palpation_speed, offset0=held.offset if go_on else 0.0)
         except (RobotError, HardwareError) as e:
             return Measurements.empty(self.time, "unreachable", str(e))
-        rep, status, reason = self._execute(traj, guard)
+        self._held = None
+        rep, status, reason = self._execute(traj, guard, q_start=guard.start(traj.q[0]))
+        if status == "ok":                             # completed (the admittance never ends a stream)
+            self._held = _Held(traj.uv[-1].copy(), traj.q[-1].copy(), guard.offset)
         if rep is None or rep.n_ticks == 0:
             return Measurements.empty(self.time, status, reason)
         # planned chart point and phase of each executed tick (tick k <-> traj time t0 + k T)
@@ -245,16 +273,19 @@ class RobotExecutor:
         inside = np.asarray(surf.contains(uv, tol=0.0))
         return uv, np.where(inside, delta, -1.0), f_n
 
-    def _execute(self, traj: Any, guard: Any = None) -> tuple[Optional[Any], str, str]:
-        """Transfer to the trajectory's start (`_transfer`), stream it (with `guard`), keep the
+    def _execute(self, traj: Any, guard: Any = None, q_start: Optional[np.ndarray] = None
+                 ) -> tuple[Optional[Any], str, str]:
+        """Transfer to the trajectory's start (`_transfer`; `q_start`, default traj.q[0]: where
+        the first command is, the guard's offset included), stream it (with `guard`), keep the
         data. Returns (DryRunReport or None, status, reason): "ok", "unreachable" (no safe
         transfer, nothing moved), or after a safety stop the recovery's "stopped" /
         "aborted" (the report then holds what ran before the stop)."""
         arm = self.arm
         rep = None
+        q_start = traj.q[0] if q_start is None else q_start
         try:
             q_now, _ = arm.setpoint_js()
-            if np.max(np.abs(q_now - traj.q[0])) > arm.safety.config.rest_deadband:
+            if np.max(np.abs(q_now - q_start)) > arm.safety.config.rest_deadband:
                 status, reason = self._transfer(q_now, traj.q[0])
                 if status != "ok":
                     return None, status, reason
@@ -345,6 +376,20 @@ class RobotExecutor:
                 "margin_intrusions": int(np.sum(d < scene.margin)),
                 "min_clearance_m": float(d.min()) if d.size else None,
                 "checked_samples": int(len(sub))}
+
+
+_CONTINUE = 1e-5   # m (scene chart): a plan starting this close to where the last one ended continues it
+
+
+@dataclass(frozen=True)
+class _Held:
+    """The tip at rest, pressed in, where a completed plan ended: its chart point (m,
+    scene chart), the plan's last configuration (rad, without the offset) and the
+    admittance's last offset (m)."""
+
+    uv: np.ndarray
+    q: np.ndarray
+    offset: float
 
 
 def trim_final_rest(traj: Any, keep: int = 5) -> Any:

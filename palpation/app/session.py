@@ -240,12 +240,16 @@ def run_session(settings: Settings | None = None, phantom: Phantom | None = None
                 ended = f"{type(e).__name__}: {' '.join(str(e).split())}"     # the search ends; its data stays
             except KeyboardInterrupt:
                 ended, interrupted = "interrupted by the user (Ctrl-C)", True
-            finally:
-                robot_time = ex.time
-                sim_time = arm.clock.now()
-                events = [str(getattr(e, "cause", e)) for e in arm.safety.events]
-                max_force = float(arm.safety.max_force)
-                period = arm.period
+            if not interrupted:               # a plan leaves the tip pressed in: lift it off
+                phase = "lifting the tip off the tissue"
+                status, reason = ex.lift_off()
+                if status != "ok" and ended is None:
+                    ended = f"the lift-off after the search: {reason}"
+            robot_time = ex.time
+            sim_time = arm.clock.now()
+            events = [str(getattr(e, "cause", e)) for e in arm.safety.events]
+            max_force = float(arm.safety.max_force)
+            period = arm.period
             phase = "leaving the robot safe"
         phase = "writing the run directory"
         result = _result(settings, state, ex, ph, robot, reach, scale, depth, ended, robot_time, sim_time,

@@ -15,10 +15,11 @@ time_model=...)`) uses to count a robot's time:
   quarter of `transfer` and `transfer` apart: the slope's inverse and the intercept
   (speeding up and slowing down);
 - palpation_speed: the executor's tip speed along the organ; plan_overhead: what a
-  continuous plan costs beyond its arc at that speed (at rest at both ends, speeding up
-  and slowing down, the indentation at the start and the end), from a sample plan (a
+  continuous plan that continues the previous one in contact costs beyond its arc at
+  that speed (at rest at both ends, speeding up and slowing down), from a sample plan (a
   straight line `plan_length` long across the patch's centre) lifted and trimmed as the
-  executor does, plus the settling of the move between plans.
+  executor does, plus the settling of the move between plans; contact_overhead: what
+  the same plan costs more when it starts out of contact (the indentation before it).
 """
 from __future__ import annotations
 
@@ -59,9 +60,12 @@ def robot_time_model(robot, scene, settings: ExecutorSettings, transfer: float =
     over = max(0.0, durations[0] - d1 / speed)
     half = min(plan_length, 0.8 * float(min(surf.extent))) / 2
     line = np.linspace(c - [half, 0.0], c + [half, 0.0], 16)
-    plan = trim_final_rest(lift_path(robot, scene, line, depth=settings.depth, approach_height=0.0,
-                                     speed=settings.palpation_speed))
-    arc = 2 * half
-    overhead = float(plan.t[-1] - plan.t[0]) - arc / settings.palpation_speed + settle
+    plan = {approach: trim_final_rest(lift_path(robot, scene, line, depth=settings.depth, approach_height=0.0,
+                                                speed=settings.palpation_speed, approach=approach,
+                                                retract=False))
+            for approach in (False, True)}
+    took = {k: float(p.t[-1] - p.t[0]) for k, p in plan.items()}
+    overhead = took[False] - 2 * half / settings.palpation_speed + settle
     return TimeModel(probe_cycle=cycle, transfer_speed=speed, transfer_overhead=over,
-                     palpation_speed=settings.palpation_speed, plan_overhead=max(overhead, 0.0))
+                     palpation_speed=settings.palpation_speed, plan_overhead=max(overhead, 0.0),
+                     contact_overhead=max(took[True] - took[False], 0.0))

@@ -40,11 +40,13 @@ def test_discrete_time_model_matches_the_adapter_clock(robot_name):
                                         pytest.param("irep", marks=pytest.mark.slow)])
 def test_continuous_time_model_matches_the_adapter_clock(robot_name):
     """A 40 s continuous session with the default planner: the model's robot time (the
-    start probe's cycle, then each executed plan's arc at palpation_speed plus
-    plan_overhead) is within 10 % of the simulated adapter's clock."""
+    start probe's cycle, the first plan's indentation, then each executed plan's arc at
+    palpation_speed plus plan_overhead, the plans after the first continuing in contact)
+    is within 10 % of the simulated adapter's clock."""
     tm, ex, scale = _time_model(robot_name)
+    assert 0 < tm.plan_overhead < tm.contact_overhead
     res = run_session(robot=robot_name, mode="continuous", budget=None, time_budget=40.0, seed=1)
     arcs = np.array(res.search.extra["plan_lengths"]) / scale              # the scene chart (m)
     assert arcs.size >= 2 and res.search.robot_time >= 40.0
-    model = tm.probe_cycle + np.sum(arcs / tm.palpation_speed + tm.plan_overhead)
+    model = tm.probe_cycle + tm.contact_overhead + np.sum(arcs / tm.palpation_speed + tm.plan_overhead)
     assert model == pytest.approx(res.search.robot_time, rel=0.10)

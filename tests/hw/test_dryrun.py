@@ -37,6 +37,9 @@ def test_constant_velocity_lag_matches_delay_plus_tau(platform):
         lag = np.abs(rep.q[-50:, j] - rep.q_cmd[-50:, j]).mean()
         assert lag == pytest.approx(lag_expected, rel=0.05, abs=5 * p.encoder_sd)
         assert rep.max_tracking_error == pytest.approx(lag_expected, rel=0.2, abs=1e-5)
+        # the stream ended: the arm settles on its last setpoint, not where it lagged
+        np.testing.assert_array_equal(arm.setpoint_js()[0], rep.q_cmd[-1])
+        assert np.abs(arm.measured_js()[0][j] - rep.q_cmd[-1, j]) > 0.5 * lag_expected
 
 
 def test_inputs_resampling_and_approach():

@@ -278,3 +278,31 @@ def test_depth_admittance_holds_the_target_over_a_stiff_patch(platform):
     rate = np.abs(np.diff(o_cmd)) / arm.period
     assert rate.max() <= max_rate * 1.01 + 1e-9
     assert math.isclose(rate.max(), max_rate, rel_tol=0.05)  # the limit was reached
+
+
+def test_depth_admittance_starts_from_a_carried_offset():
+    """offset0: the run starts at q0 + g_0 offset0 (the tip offset0 along the normal, a
+    finite-difference check through the forward kinematics), reset() returns there, the
+    first command moves it by at most one tick's acceleration, and an offset0 outside
+    [0, max_offset] is refused."""
+    from robots.load import load_robot
+    r = load_robot("dvrk_psm")
+    T, o0 = 1e-3, 4e-4
+    q = np.repeat(r.q_home[None], 20, axis=0)
+    n = -r.fk(r.q_home)[:3, 2]
+    g = DepthAdmittance(r, q, n, f_target=1.0, max_offset=1e-3, max_rate=5e-3, period=T,
+                        max_accel=2.0, offset0=o0)
+    q_start = g.start(q[0])
+    np.testing.assert_allclose(r.fk(q_start)[:3, 3] - r.fk(q[0])[:3, 3], o0 * n, atol=1e-9)
+    on_target = np.r_[1.0 * n, 0.0, 0.0, 0.0]          # at the target: the offset stays
+    for k in range(5):
+        g.command(k, q[k], on_target)
+    np.testing.assert_allclose(g.offsets, o0, atol=1e-15)
+    g.reset()
+    assert g.offset == o0 and g.rate == 0.0
+    qc = g.command(0, q[0], np.r_[50.0 * n, 0.0, 0.0, 0.0])
+    assert abs(g.offset - o0) <= 2.0 * T * T * (1 + 1e-9)
+    np.testing.assert_allclose(qc, q_start + g.g[0] * (g.offset - o0), atol=1e-12)
+    for bad in (-1e-6, 1.1e-3, float("nan")):
+        with pytest.raises(SetupError, match="offset0"):
+            DepthAdmittance(r, q, n, 1.0, max_offset=1e-3, max_rate=5e-3, offset0=bad)

@@ -135,11 +135,15 @@ def test_planner_presets_and_the_default_by_budget_kind(phantom):
 
 
 def test_time_model_plan_overhead_is_paid_once_per_plan(phantom):
-    tm = {"palpation_speed": 0.01, "probe_cycle": 1.0, "plan_overhead": 2.0}
+    tm = {"palpation_speed": 0.01, "probe_cycle": 1.0, "plan_overhead": 2.0, "contact_overhead": 0.5}
     res = pp.run_search(phantom, "unc", mode="continuous", budget=11, seed=0, planner=FAST, time_model=tm)
-    # start probe, then two whole plans of 5 samples: 1 s + 2 x (2 s + arc / v)
+    # start probe, then two whole plans of 5 samples, the first pressing in after the
+    # probe, the second continuing it: 1 s + 0.5 s + 2 x (2 s + arc / v)
     arcs = np.linalg.norm(np.diff(res.path, axis=0), axis=1).sum()
-    assert res.robot_time == pytest.approx(1.0 + 2 * 2.0 + arcs / 0.01, rel=1e-9)
+    assert res.robot_time == pytest.approx(1.0 + 0.5 + 2 * 2.0 + arcs / 0.01, rel=1e-9)
+    # the first measurement: after the probe, the indentation and half the plan overhead
+    first = res.t[1]
+    assert first > 1.0 + 0.5 + 1.0
 
 
 def test_raster_baseline_covers_its_lines(phantom):

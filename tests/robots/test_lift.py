@@ -183,3 +183,32 @@ def test_a_tight_turn_slows_the_tip_only_near_it(name):
     legs = m & (((s > 0.005) & (s < leg - 0.005)) | ((s > total - leg + 0.005) & (s < total - 0.005)))
     assert legs.sum() * tr.dt > 1.5                # 30 mm of legs, at <= 20 mm/s
     assert v[legs].min() >= 0.9 * speed
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_a_path_continued_in_contact_starts_where_the_last_ended(name):
+    """Two plans chained in contact: the first ends at rest pressed in at its last point
+    (no retraction), the second, seeded there, starts at that very configuration (no
+    approach), every sample of it palpating; a one-point press needs both ends."""
+    margin, depth = CASES[name]
+    robot = load_robot(name)
+    scene = Scene.default(robot, margin=margin)
+    ext = np.array(scene.surface.extent)
+    c = 0.5 * ext
+    first = np.linspace(c - [0.2 * ext[0], 0.0], c, 9)
+    second = np.linspace(c, c + [0.0, 0.2 * ext[1]], 9)
+    speed = robot.palpation_speed
+    a = lift_path(robot, scene, first, depth=depth, approach_height=0.0, speed=speed, retract=False)
+    b = lift_path(robot, scene, second, depth=depth, approach_height=0.0, speed=speed, approach=False,
+                  retract=False, q0=a.q[-1])
+    surf = scene.surface
+    pressed = surf.point(c[None])[0] + surf.normal(c[None])[0] * (robot.tip_radius - depth)
+    np.testing.assert_allclose(a.tip[-1], pressed, atol=3e-5)
+    np.testing.assert_allclose(robot.fk(a.q[-1])[:3, 3], pressed, atol=3e-5)
+    assert a.mask("approach")[0] and not a.mask("retract").any()
+    np.testing.assert_array_equal(b.q[0], a.q[-1])
+    assert np.all(b.phase == 1)
+    for tr in (a, b):                               # at rest at both ends
+        assert np.abs(tr.qd[[0, -1]]).max() == 0.0
+    with pytest.raises(PathError, match="two distinct"):
+        lift_path(robot, scene, c[None], depth=depth, approach_height=0.0, speed=speed, approach=False)
