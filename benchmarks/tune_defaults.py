@@ -45,6 +45,7 @@ CANDIDATES: dict[str, dict[str, dict]] = {
         "coverage_vmin20": {"v_min": 0.2},
         "dense": {},                           # the preset now: coverage, replan_every 25
         "replan_15": {"replan_every": 15},
+        "replan_10": {"replan_every": 10},
         "coverage_r5": {"coverage_radius": 5e-3},
         "w_max_3": {"w_max": 3.0},
         "w_max_5": {"w_max": 5.0},

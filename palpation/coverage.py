@@ -43,24 +43,42 @@ class CoverageScore:
         kx, ky = (int(np.floor(radius / h)) for h in self._h)
         ox, oy = np.meshgrid(np.arange(-kx, kx + 1), np.arange(-ky, ky + 1))
         disc = (ox * self._h[0]) ** 2 + (oy * self._h[1]) ** 2 <= radius ** 2
-        self._ox, self._oy = ox[disc], oy[disc]
         width = 0.5 * ((2 * kx + 1) * self._h[0] + (2 * ky + 1) * self._h[1])
         self.weight = float(np.prod(self._h) / width)
+        # Cells live on the grid padded by 2k + 1 nodes (the spare cells weigh 0): a sample is
+        # clipped to k + 1 nodes off the chart, from where its stencil covers no chart cell
+        # and stays on the padded grid.
+        self._clip = (kx + 1, ky + 1)
+        self._pad = (2 * kx + 1, 2 * ky + 1)
+        self._width = nx + 2 * self._pad[0]
+        self._n_padded = self._width * (ny + 2 * self._pad[1])
+        self._offsets = (oy[disc] * self._width + ox[disc]).astype(np.intp)           # (D,)
+        iy, ix = np.divmod(np.arange(ny * nx), nx)
+        self._cells = (iy + self._pad[1]) * self._width + ix + self._pad[0]         # chart cell -> padded
+
+    def _marks(self, xy: np.ndarray) -> np.ndarray:
+        """(B * padded cells,) bool: the padded cells covered by each path xy (B, S, 2) m, row b
+        at offset b * padded cells."""
+        xy = np.asarray(xy, dtype=float)
+        ny, nx = self.shape
+        (cx, cy), (px, py), B = self._clip, self._pad, xy.shape[0]
+        ix = np.clip(np.rint(xy[..., 0] / self._h[0]), -cx, nx - 1 + cx).astype(np.intp) + px
+        iy = np.clip(np.rint(xy[..., 1] / self._h[1]), -cy, ny - 1 + cy).astype(np.intp) + py
+        node = (iy * self._width + ix).reshape(B, -1) + (np.arange(B) * self._n_padded)[:, None]
+        marks = np.zeros(B * self._n_padded, dtype=bool)
+        marks[(node[..., None] + self._offsets).reshape(-1)] = True
+        return marks
 
     def covered(self, xy: np.ndarray) -> np.ndarray:
         """(B, ny * nx) bool: the cells covered by each path of samples xy (B, S, 2) m."""
-        xy = np.asarray(xy, dtype=float)
-        ny, nx = self.shape
-        B = xy.shape[0]
-        ix = np.rint(xy[..., 0] / self._h[0]).astype(np.intp).reshape(B, -1, 1) + self._ox
-        iy = np.rint(xy[..., 1] / self._h[1]).astype(np.intp).reshape(B, -1, 1) + self._oy
-        inside = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
-        flat = np.where(inside, iy * nx + ix, ny * nx)         # out of the chart: a spare cell
-        mask = np.zeros((B, ny * nx + 1), dtype=bool)
-        mask[np.arange(B)[:, None], flat.reshape(B, -1)] = True
-        return mask[:, :-1]
+        B = np.shape(xy)[0]
+        return self._marks(xy).reshape(B, self._n_padded)[:, self._cells]
 
     def __call__(self, values: np.ndarray, xy: np.ndarray) -> np.ndarray:
         """(B,) S of each path xy (B, S, 2) m on the map `values` (ny, nx)."""
-        v = np.asarray(values, dtype=float).reshape(-1)
-        return self.covered(xy).astype(np.float64) @ v * self.weight
+        v = np.zeros(self._n_padded)
+        v[self._cells] = np.asarray(values, dtype=float).reshape(-1)
+        B = np.shape(xy)[0]
+        hit = np.flatnonzero(self._marks(xy))
+        row, cell = np.divmod(hit, self._n_padded)
+        return np.bincount(row, weights=v[cell], minlength=B) * self.weight

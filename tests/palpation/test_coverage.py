@@ -71,3 +71,18 @@ def test_coverage_planner_prefers_new_ground_the_time_score_does_not():
     c = TrajectoryPlanner(EXT, score="coverage", **kw).cost(np.vstack([line, circle]), acq, start)
     assert t[0] == pytest.approx(t[1], rel=1e-12)
     assert c[0] < 0.8 * c[1]                                 # more negative: the line covers more
+
+
+def test_samples_far_off_the_chart_cover_nothing_and_the_score_sums_covered_cells():
+    """Samples anywhere (far beyond every edge and corner) index within the grid; the score
+    is the covered mask's weighted sum (the brute-force reference's cells)."""
+    rng = np.random.default_rng(5)
+    cov = CoverageScore(SHAPE, EXT, 3e-3)
+    far = np.array([[-1.0, -1.0], [1.0, 1.0], [-1.0, 0.03], [0.04, 1.0], [0.0805, 0.03], [-0.0035, 0.0]])
+    paths = np.concatenate([far[None], rng.uniform([-0.01, -0.01], [0.09, 0.07], (4, 6, 2))])
+    values = rng.uniform(0.0, 1.0, SHAPE)
+    got = cov(values, paths)
+    for b in range(len(paths)):
+        ref = _brute(SHAPE, EXT, 3e-3, paths[b])
+        np.testing.assert_array_equal(cov.covered(paths[b:b + 1])[0], ref)
+        assert got[b] == pytest.approx(values.reshape(-1)[ref].sum() * cov.weight, rel=1e-12, abs=1e-15)
