@@ -11,7 +11,10 @@ the same (phantom, seed) cases (mean and standard error).
   32.4 s; coverage with v_min 0.2 x the palpation speed 0.61 / 0.87, 55.6 s; coverage
   re-planned every 25 measurements, the preset now, 0.74 / 0.96, 33.1 s, t90 paired
   -11.5 +- 5.4 s against the old setting; 2026-12-24, 25 cases, 120 s, against the preset:
-  w_max 3 rad/s t90 paired +9.8 +- 5.9 s, w_max 5 +16.3 +- 7.3 s)
+  w_max 3 rad/s t90 paired +9.8 +- 5.9 s, w_max 5 +16.3 +- 7.3 s; again with plans chained
+  in contact, whose re-plan costs the UR5 0.12 s instead of 0.71 s, 3 seeds a family:
+  re-planned every 15 measurements +7.1 +- 4.1 s, every 10 +9.1 +- 7.2 s, so the preset
+  keeps 25)
   under a time budget with a robot's time model (benchmarks/time_to_find.py). Printed:
   the median robot time to recall 0.9 (a run that never gets there counts as the
   budget), the mean recall at 30 and 60 s, and the paired difference of the time to 0.9.
