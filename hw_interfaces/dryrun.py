@@ -113,6 +113,12 @@ def resample(t: np.ndarray, q: np.ndarray, period: float) -> np.ndarray:
     return np.column_stack([np.interp(tk, t, q[:, j]) for j in range(q.shape[1])])
 
 
+def stream_start(q0: np.ndarray, guard: Optional[TickGuard] = None) -> np.ndarray:
+    """Where a stream whose first sample is q0 (rad) starts: `guard.start(q0)` for a guard
+    that has it (e.g. a DepthAdmittance carrying an offset), else q0."""
+    return guard.start(q0) if callable(getattr(guard, "start", None)) else np.asarray(q0, dtype=float)
+
+
 def dry_run(adapter: Adapter, trajectory: Any, *, approach: bool = True,
             raise_on_stop: bool = False, guard: Optional[TickGuard] = None) -> DryRunReport:
     """Execute `trajectory` (with `t` (M,) s and `q` (M, nq)) through `adapter`.
@@ -162,7 +168,7 @@ def dry_run(adapter: Adapter, trajectory: Any, *, approach: bool = True,
         if p_g is not None and abs(p_g - T) > 1e-9 * T:
             raise CommandError(f"dry_run: the guard's period {p_g * 1e3:.3f} ms is not the "
                                f"arm's {T * 1e3:.3f} ms; build it with period=arm.period")
-    q_first = guard.start(q[0]) if callable(getattr(guard, "start", None)) else q[0]
+    q_first = stream_start(q[0], guard)
     q_now, _ = adapter.setpoint_js()
     gap = float(np.max(np.abs(q_now - q_first)))
     if gap > adapter.safety.config.rest_deadband and not approach:

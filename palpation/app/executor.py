@@ -52,6 +52,7 @@ from typing import Any, Optional
 import numpy as np
 
 from hw_interfaces import dry_run, retract
+from hw_interfaces.dryrun import stream_start
 from hw_interfaces.errors import HardwareError, SafetyStop
 from hw_interfaces.guards import DepthAdmittance, ForceGuard
 from robots import lift_path
@@ -227,7 +228,7 @@ class RobotExecutor:
         except (RobotError, HardwareError) as e:
             return Measurements.empty(self.time, "unreachable", str(e))
         self._held = None
-        rep, status, reason = self._execute(traj, guard, q_start=guard.start(traj.q[0]))
+        rep, status, reason = self._execute(traj, guard)
         if status == "ok":                             # completed (the admittance never ends a stream)
             self._held = _Held(traj.uv[-1].copy(), traj.q[-1].copy(), guard.offset)
         if rep is None or rep.n_ticks == 0:
@@ -273,20 +274,18 @@ class RobotExecutor:
         inside = np.asarray(surf.contains(uv, tol=0.0))
         return uv, np.where(inside, delta, -1.0), f_n
 
-    def _execute(self, traj: Any, guard: Any = None, q_start: Optional[np.ndarray] = None
-                 ) -> tuple[Optional[Any], str, str]:
-        """Transfer to the trajectory's start (`_transfer`; `q_start`, default traj.q[0]: where
-        the first command is, the guard's offset included), stream it (with `guard`), keep the
-        data. Returns (DryRunReport or None, status, reason): "ok", "unreachable" (no safe
+    def _execute(self, traj: Any, guard: Any = None) -> tuple[Optional[Any], str, str]:
+        """Transfer to the stream's start (`_transfer`; `stream_start`: traj.q[0], plus the
+        guard's carried offset), stream it (with `guard`), keep the data. Returns (DryRunReport or None, status, reason): "ok", "unreachable" (no safe
         transfer, nothing moved), or after a safety stop the recovery's "stopped" /
         "aborted" (the report then holds what ran before the stop)."""
         arm = self.arm
         rep = None
-        q_start = traj.q[0] if q_start is None else q_start
+        q_start = stream_start(traj.q[0], guard)
         try:
             q_now, _ = arm.setpoint_js()
             if np.max(np.abs(q_now - q_start)) > arm.safety.config.rest_deadband:
-                status, reason = self._transfer(q_now, traj.q[0])
+                status, reason = self._transfer(q_now, q_start)
                 if status != "ok":
                     return None, status, reason
             if arm.log is not None:   # the plan, a line in Foxglove's 3-D panel (replaced by the next)
