@@ -216,6 +216,25 @@ def test_time_budget_continuous_uses_the_palpation_speed():
     assert np.all(np.diff(res.t) >= chord / v - 1e-9)
 
 
+@pytest.mark.parametrize("mode", ["discrete", "continuous"])
+def test_a_longer_time_budget_only_extends_the_search(mode):
+    """The budget stops the search and changes nothing before it: the search to 2 T
+    begins with the search to T, measurement for measurement (so time-to-find figures
+    below T are the same whichever budget they were measured with)."""
+    from palpation.cem import CEMOptions
+    ph = pp.Phantom.load("2tumors")
+    kw = {} if mode == "discrete" else {"planner": {"cem": CEMOptions(n_samples=100, n_iterations=3)}}
+    tm = {"palpation_speed": 0.01, "probe_cycle": 1.5, "transfer_speed": 0.02}
+    short = run_search(ph, "aas", mode, time_budget=10.0, seed=3, time_model=tm, **kw)
+    long = run_search(ph, "aas", mode, time_budget=20.0, seed=3, time_model=tm, **kw)
+    k = len(short.t)
+    assert len(long.t) > k and long.t[k] > 10.0 - 1e-12
+    np.testing.assert_array_equal(long.t[:k], short.t)
+    np.testing.assert_array_equal(long.points[:k], short.points)
+    np.testing.assert_array_equal(long.values[:k], short.values)
+    np.testing.assert_array_equal(long.recall[:k], short.recall)
+
+
 class _Scripted:
     """An executor whose k-th action has a scripted status (else the simulated tissue)."""
 
