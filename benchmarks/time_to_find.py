@@ -10,6 +10,10 @@ that robot, within 10 % of the simulated adapter's clock). Printed per robot and
 the robot time to reach recall 0.9 (median and quartiles; a run that never reaches it
 counts as the full budget and is counted), recall at 30, 60, 120 and 300 s, and the
 ratios continuous / discrete and continuous / raster of the median times (target <= 0.5).
+Beside each median: the same median had the robot waited for the loop's compute between
+actions (SearchResult.t_waiting: folding in, choosing the next probe, planning the next
+path; wall time on this machine with --workers searches at once, capped at the budget),
+which the simulated clock leaves out and a robot pays unless planning overlaps motion.
 
     python benchmarks/time_to_find.py [--robots ur5] [--families bundled,tumours] [--seeds 20]
                                       [--budget 300] [--workers 2] [--methods discrete] [--quick]
@@ -93,11 +97,14 @@ def _search(job: tuple) -> dict:
     at = [float(res.recall[np.searchsorted(res.t, c, side="right") - 1]) if res.t.size and res.t[0] <= c else 0.0
           for c in CHECKPOINTS if c <= budget]
     return {"method": method, "family": family, "seed": seed, "spacing": spacing,
-            "t90": float(res.t[hit[0]]) if hit.size else None, "recall_at": at, "n": int(len(res.values))}
+            "t90": float(res.t[hit[0]]) if hit.size else None, "recall_at": at, "n": int(len(res.values)),
+            "t90_waiting": float(res.t_waiting()[hit[0]]) if hit.size else None}
 
 
-def _t90(rows: list[dict], budget: float) -> np.ndarray:
-    return np.array([budget if r["t90"] is None else r["t90"] for r in rows])
+def _t90(rows: list[dict], budget: float, key: str = "t90") -> np.ndarray:
+    """(runs,) s to recall 0.9, a run that never got there at the budget (key "t90_waiting":
+    with the robot waiting for the loop's compute, which may then pass the budget)."""
+    return np.array([budget if r.get(key) is None else min(r[key], budget) for r in rows])
 
 
 def main() -> None:
@@ -154,14 +161,17 @@ def main() -> None:
                     q1, q2, q3 = np.percentile(t90, [25, 50, 75])
                     never = sum(r["t90"] is None for r in rs)
                     rec = np.mean([r["recall_at"] for r in rs], axis=0)
+                    waiting = float(np.median(_t90(rs, budget, "t90_waiting")))
                     cell[m] = {"t90_median_s": round(float(q2), 1), "t90_q1_s": round(float(q1), 1),
                                "t90_q3_s": round(float(q3), 1), "never": never, "runs": len(rs),
-                               "recall_at": [round(float(x), 3) for x in rec]}
+                               "recall_at": [round(float(x), 3) for x in rec],
+                               "t90_waiting_median_s": round(waiting, 1)}
                     errors = [f"{r['seed']}: {r['error']}" for r in rs if "error" in r]
                     if errors:
                         cell[m]["errors"] = errors
                     print(f"    {m:10s} {q2:6.1f} s [{q1:6.1f}, {q3:6.1f}]  never {never}/{len(rs)}   "
-                          + "  ".join(f"{x:.3f}" for x in rec) + (f"   {len(errors)} raised: {errors[0]}" if errors else ""))
+                          + "  ".join(f"{x:.3f}" for x in rec) + f"   waiting for compute {waiting:6.1f} s"
+                          + (f"   {len(errors)} raised: {errors[0]}" if errors else ""))
                 if len(methods) < len(METHODS):
                     out["robots"][robot][fam] = cell
                     continue

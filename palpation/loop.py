@@ -15,6 +15,11 @@ Budgets: `budget` measurements (the paper's protocols) and/or `time_budget` seco
 of robot time (the executor's clock). A measurement taken after the time budget ran
 out is not used; no action starts once it has.
 
+Compute: the wall time the loop spends between actions (folding in what was measured,
+choosing the next probe or planning the next path) is recorded per action in
+`SearchState.waits`, (measurements before the action, s). A simulated executor's clock
+does not count it; a robot waits for it (`SearchResult.t_waiting`).
+
 Start: an explicit start must lie in free space (InfeasiblePlanError otherwise); a
 random one is redrawn until it does. The start heading is random; when no plan exists
 from a pose, 16 evenly spaced headings are tried before giving up. An action the
@@ -25,6 +30,7 @@ actions in a search the loop gives up with InfeasiblePlanError. An action report
 """
 from __future__ import annotations
 
+import time as _time
 from dataclasses import dataclass, field
 from typing import Optional
 
@@ -75,6 +81,8 @@ class SearchState:
     claimed: Optional[np.ndarray] = None
     meta: dict = field(default_factory=dict)
     hyper: Optional[OnlineHyper] = None
+    waits: list = field(default_factory=list)    # (measurements before, wall s of compute) per action
+    _since: Optional[float] = field(default=None, repr=False)
 
     @property
     def n(self) -> int:
@@ -93,10 +101,19 @@ class SearchState:
         return (self.budget is not None and self.n >= self.budget) or \
             (self.time_budget is not None and time >= self.time_budget)
 
+    def lap(self) -> None:
+        """Record the wall time since the last action returned as the wait before the next
+        one (called just before an action; the first action waits for nothing)."""
+        now = _time.perf_counter()
+        if self._since is not None:
+            self.waits.append((self.n, now - self._since))
+        self._since = now
+
     def record(self, m: Measurements) -> int:
         """Fold the measurements of one action into the belief, the acquisition and the
         records, in order, while the budgets last; then the callback after each; then
         the hyper-parameters when a refit is due. Returns how many were used."""
+        self._since = _time.perf_counter()          # the action has returned: compute starts
         used = 0
         for x, y, s, t in zip(m.points, m.values, m.position_sd, m.t):
             if (self.budget is not None and self.n >= self.budget) or \
@@ -181,6 +198,7 @@ def _discrete(state: SearchState, ex: Executor, start: np.ndarray, allowed: Opti
             start = pts[state.rng.choice(np.flatnonzero(allowed))]
     target, fails = start, 0
     while not state.done(ex.time):
+        state.lap()
         m = ex.probe(target)
         if m.status == "unreachable":
             fails = _unreachable(state, fails, m)
@@ -237,6 +255,7 @@ def _continuous(state: SearchState, ex: Executor, start: np.ndarray) -> None:
     every = state.options.planner.replan_every
     start = _free_start(state, planner, start)
     state.path.append(start.copy())
+    state.lap()
     m = ex.probe(start)
     state.record(m)
     if m.status == "aborted":
@@ -252,6 +271,7 @@ def _continuous(state: SearchState, ex: Executor, start: np.ndarray) -> None:
         if state.budget is not None:
             k = min(k, state.budget - state.n)
         plan = plan.truncated(k)
+        state.lap()
         m = ex.palpate(plan)
         if m.status == "unreachable":
             fails = _unreachable(state, fails, m)

@@ -102,7 +102,21 @@ class SearchResult:
     settings: dict
     robot_time: float = 0.0        # s, robot time the whole search took
     path: Optional[np.ndarray] = None  # continuous: (m, 2) executed path (m)
-    extra: dict = field(default_factory=dict)  # events: failed actions; plan_lengths: m per executed plan
+    extra: dict = field(default_factory=dict)  # events: failed actions; plan_lengths: m per executed plan;
+    #                                            waits: (measurements before, wall s) per action
+
+    def t_waiting(self) -> np.ndarray:
+        """(n,) s: the robot time of each measurement had the robot waited, before each
+        action, for the loop's compute between actions (folding in, choosing, planning) as
+        measured on this machine (`extra["waits"]`; wall time, so it varies with load). A
+        simulated executor's clock (`t`) leaves it out; a robot session's clock has it."""
+        waits = self.extra.get("waits", [])
+        if not waits:
+            return self.t.copy()
+        before, s = np.array(waits, dtype=float).reshape(-1, 2).T
+        # the wait before an action that started with k measurements delays measurements k, k+1, ...
+        paid = np.cumsum(s)[np.searchsorted(before, np.arange(len(self.t)), side="right") - 1]
+        return self.t + np.where(np.arange(len(self.t)) >= before[0], paid, 0.0)
 
 
 #: AAS's exploration gamma (palpation.aas) when the acquisition options do not give one, per
@@ -202,7 +216,7 @@ def search_result(state: SearchState, robot_time: float, path: Optional[np.ndarr
         found=found, truth=state.truth, regions=regions, f1=f1_score(est, truth_map, o.tau),
         algorithm=m["algorithm"], mode=state.mode, settings=settings, robot_time=float(robot_time),
         path=path, extra={"events": list(state.events), "plan_lengths": [float(p.length) for p in state.plans],
-                          **_hyper_extra(state.hyper)})
+                          "waits": list(state.waits), **_hyper_extra(state.hyper)})
 
 
 def _hyper_extra(hyper: Optional[OnlineHyper]) -> dict:

@@ -423,3 +423,33 @@ def test_the_ground_truth_is_the_phantoms_whatever_length_scale_the_belief_assum
     assert not np.array_equal(expect, wider_truth)                    # the case tells them apart
     np.testing.assert_array_equal(wide.truth, expect)
     np.testing.assert_array_equal(own.truth, expect)
+
+
+def test_waits_record_the_compute_between_actions_and_t_waiting_adds_them():
+    """A callback that sleeps 20 ms per measurement is compute between actions: every wait
+    of a discrete search covers it, and t_waiting delays each measurement by the waits of
+    the actions up to its own (an independent running sum over the probes)."""
+    import time
+    ph = pp.Phantom.load("2tumors")
+    res = run_search(ph, "aas", budget=6, seed=2, callback=lambda state: time.sleep(0.02))
+    waits = res.extra["waits"]
+    assert [n for n, _ in waits] == [1, 2, 3, 4, 5]          # one wait before each probe after the first
+    assert all(s >= 0.02 for _, s in waits)
+    expected = res.t + np.r_[0.0, np.cumsum([s for _, s in waits])]
+    np.testing.assert_allclose(res.t_waiting(), expected, rtol=0, atol=1e-12)
+
+
+def test_t_waiting_of_a_continuous_search_is_the_clock_plus_its_plan_waits():
+    from palpation.cem import CEMOptions
+    ph = pp.Phantom.load("2tumors")
+    res = run_search(ph, "unc", mode="continuous", time_budget=12.0, seed=0,
+                     planner={"cem": CEMOptions(n_samples=100, n_iterations=3)})
+    before = [n for n, _ in res.extra["waits"]]
+    assert before[0] == 1 and np.all(np.diff(before) > 0)       # a wait before each plan
+    assert len(before) == len(res.extra["plan_lengths"]) >= 2
+    lag = res.t_waiting() - res.t
+    assert lag[0] == 0.0 and np.all(np.diff(lag) >= 0)
+    inside = [(n, s) for n, s in res.extra["waits"] if n < len(res.t)]   # the last plan may measure nothing in time
+    for n, s in inside:                                          # jumps where a plan starts, only there
+        np.testing.assert_allclose(lag[n] - lag[n - 1], s, rtol=0, atol=1e-12)
+    assert np.count_nonzero(np.diff(lag)) == len(inside) >= 2
