@@ -17,8 +17,8 @@ out is not used; no action starts once it has.
 
 Compute: the wall time the loop spends between actions (folding in what was measured,
 choosing the next probe or planning the next path) is recorded per action in
-`SearchState.waits`, (measurements before the action, s). A simulated executor's clock
-does not count it; a robot waits for it (`SearchResult.t_waiting`).
+`SearchState.waits`, (measurements before the action, s). A simulated clock does not
+count it; a robot waits for it (`SearchResult.t_waiting` adds it to a simulated clock).
 
 Start: an explicit start must lie in free space (InfeasiblePlanError otherwise); a
 random one is redrawn until it does. The start heading is random; when no plan exists

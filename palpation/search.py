@@ -108,8 +108,9 @@ class SearchResult:
     def t_waiting(self) -> np.ndarray:
         """(n,) s: the robot time of each measurement had the robot waited, before each
         action, for the loop's compute between actions (folding in, choosing, planning) as
-        measured on this machine (`extra["waits"]`; wall time, so it varies with load). A
-        simulated executor's clock (`t`) leaves it out; a robot session's clock has it."""
+        measured on this machine (`extra["waits"]`; wall time, so it varies with load). For
+        a search on a simulated clock, which leaves it out; on a robot's wall clock `t` has
+        it already."""
         waits = self.extra.get("waits", [])
         if not waits:
             return self.t.copy()
