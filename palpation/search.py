@@ -116,8 +116,7 @@ class SearchResult:
             return self.t.copy()
         before, s = np.array(waits, dtype=float).reshape(-1, 2).T
         # the wait before an action that started with k measurements delays measurements k, k+1, ...
-        paid = np.cumsum(s)[np.searchsorted(before, np.arange(len(self.t)), side="right") - 1]
-        return self.t + np.where(np.arange(len(self.t)) >= before[0], paid, 0.0)
+        return self.t + np.r_[0.0, np.cumsum(s)][np.searchsorted(before, np.arange(len(self.t)), side="right")]
 
 
 #: AAS's exploration gamma (palpation.aas) when the acquisition options do not give one, per

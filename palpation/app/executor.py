@@ -276,9 +276,10 @@ class RobotExecutor:
 
     def _execute(self, traj: Any, guard: Any = None) -> tuple[Optional[Any], str, str]:
         """Transfer to the stream's start (`_transfer`; `stream_start`: traj.q[0], plus the
-        guard's carried offset), stream it (with `guard`), keep the data. Returns (DryRunReport or None, status, reason): "ok", "unreachable" (no safe
-        transfer, nothing moved), or after a safety stop the recovery's "stopped" /
-        "aborted" (the report then holds what ran before the stop)."""
+        guard's carried offset), stream it (with `guard`), keep the data. Returns
+        (DryRunReport or None, status, reason): "ok", "unreachable" (no safe transfer,
+        nothing moved), or after a safety stop the recovery's "stopped" / "aborted" (the
+        report then holds what ran before the stop)."""
         arm = self.arm
         rep = None
         q_start = stream_start(traj.q[0], guard)
