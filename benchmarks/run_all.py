@@ -1,5 +1,9 @@
-"""Run every benchmark in benchmarks/, judge every target, and write the verdicts into
+"""Run the benchmark suite (EXPECTED), judge every target, and write the verdicts into
 docs/benchmarks.md.
+
+The suite is the per-commit benchmarks, about 20 minutes in all. The other scripts in
+benchmarks/ are studies (time_to_find, discrete_defaults, lengthscale_auto, ...) that take
+from minutes to hours and report in docs/ by hand; `--all` appends them, `--only` picks any.
 
 Each benchmark script runs as its own subprocess (one BLAS thread) and ends by printing
 one JSON line; this script reads that line and
@@ -15,7 +19,7 @@ one JSON line; this script reads that line and
 A benchmark that is missing, fails, times out or prints no JSON line is reported as such;
 the others still run.
 
-    python benchmarks/run_all.py [--quick] [--only step_time,ik_step] [--timeout 3600]
+    python benchmarks/run_all.py [--quick] [--only step_time,ik_step | --all] [--timeout 3600]
                                  [--out docs/benchmarks.md | --no-write] [--dir benchmarks]
 """
 import os
@@ -34,7 +38,7 @@ from _verdict import evaluate
 
 ROOT = Path(__file__).resolve().parents[1]
 BEGIN, END = "<!-- run_all: begin -->", "<!-- run_all: end -->"
-#: the suite in reading order; any other benchmarks/*.py found is appended
+#: the suite in reading order; `--all` appends every other benchmarks/*.py found
 EXPECTED = ("step_time", "recall_discrete", "plan_time", "belief_growth", "recall_continuous", "ik_step",
             "ik_success", "lift_path", "servo_loop", "growth")
 #: benchmarks without an "ours"/"anchor" pair: name -> (headline figure from the JSON, its
@@ -237,6 +241,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="pass --quick to every benchmark (smoke run)")
     ap.add_argument("--only", default=None, help="comma-separated benchmark names")
+    ap.add_argument("--all", action="store_true", help="the suite and then every other script in --dir "
+                    "(the studies: hours)")
     ap.add_argument("--timeout", type=float, default=None, help="seconds per benchmark (default 300 quick, 3600)")
     ap.add_argument("--dir", default=str(ROOT / "benchmarks"), help="where the benchmark scripts are")
     ap.add_argument("--out", default=str(ROOT / "docs" / "benchmarks.md"), help="the Markdown report")
@@ -245,7 +251,7 @@ def main(argv=None) -> int:
     bdir = Path(args.dir)
     timeout = args.timeout or (300.0 if args.quick else 3600.0)
     found = {p.stem: p for p in sorted(bdir.glob("*.py")) if p.stem != "run_all" and not p.stem.startswith("_")}
-    names = list(EXPECTED) + [n for n in found if n not in EXPECTED]
+    names = list(EXPECTED) + ([n for n in found if n not in EXPECTED] if args.all else [])
     if args.only:
         names = [n.strip() for n in args.only.split(",") if n.strip()]
     results = []

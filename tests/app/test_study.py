@@ -277,6 +277,9 @@ def test_run_all_collects_figures_judges_targets_and_tolerates_broken_benchmarks
                                           "'runs': 5, 'aas@10': 0.4, 'aas@30': 0.9, 'pass': False}))\n")
     (b / "plan_time.py").write_text("import sys\nprint('boom', file=sys.stderr)\nsys.exit(3)\n")
     (b / "ik_step.py").write_text("print('no json here')\n")
+    # a study outside the suite: run only with --all
+    (b / "long_study.py").write_text("import json, pathlib\npathlib.Path(__file__).with_suffix('.ran').touch()\n"
+                                     "print(json.dumps({'benchmark': 'long_study', 'pass': True}))\n")
     out = tmp_path / "bench.md"
     out.write_text("# old\n\n## Notes\n\nhand-written study timing\n")
     cmd = [sys.executable, str(root / "benchmarks" / "run_all.py"), "--quick", "--dir", str(b), "--out", str(out)]
@@ -305,6 +308,11 @@ def test_run_all_collects_figures_judges_targets_and_tolerates_broken_benchmarks
     doc2 = out.read_text()
     assert "Read me first." in doc2 and "stale" not in doc2 and "no JSON line printed" in doc2
     assert doc2.count("<!-- run_all: begin -->") == 1 and doc2.rstrip().endswith("hand-written study timing")
+    assert not (b / "long_study.ran").exists() and "long_study" not in doc2
+    p = subprocess.run(cmd[:-2] + ["--all", "--no-write"], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert (b / "long_study.ran").exists() and json.loads(p.stdout.strip().splitlines()[-1])["total"] == 11
+    assert out.read_text() == doc2
 
 
 @pytest.mark.parametrize("address", ["notanaddress", "tcp://host-without-port"])
