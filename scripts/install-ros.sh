@@ -4,6 +4,8 @@
 # Idempotent: exits at once when roscore and rospy are already there. Needs root (or sudo).
 # The project venv (Python 3.11) imports rospy from /usr/lib/python3/dist-packages; the
 # transport adds that path itself only when rospy is asked for.
+# Safe to run concurrently (parallel test workers): one apt run at a time, under a lock
+# shared with install-browser.sh, and the check is repeated once the lock is held.
 set -euo pipefail
 
 PKGS=(ros-core python3-rospy python3-sensor-msgs python3-geometry-msgs python3-std-msgs)
@@ -20,6 +22,15 @@ if have_all; then
   exit 0
 fi
 
+lock="${TMPDIR:-/tmp}/palpate-apt.lock"
+(umask 0; : >>"$lock") 2>/dev/null || true   # readable by root and by a user's sudo run alike
+exec 9<"$lock"
+flock 9
+if have_all; then
+  echo "install-ros: ROS 1 core installed by a concurrent run"
+  exit 0
+fi
+
 SUDO=""
 if [ "$(id -u)" -ne 0 ]; then
   if command -v sudo >/dev/null 2>&1; then SUDO="sudo"; else
@@ -28,7 +39,7 @@ if [ "$(id -u)" -ne 0 ]; then
 fi
 
 export DEBIAN_FRONTEND=noninteractive
-$SUDO apt-get update -qq
-$SUDO apt-get install -y -qq --no-install-recommends "${PKGS[@]}"
+$SUDO apt-get -o DPkg::Lock::Timeout=600 update -qq
+$SUDO apt-get -o DPkg::Lock::Timeout=600 install -y -qq --no-install-recommends "${PKGS[@]}"
 have_all || { echo "install-ros: packages installed but roscore/rospy still missing" >&2; exit 1; }
 echo "install-ros: ROS 1 core installed"

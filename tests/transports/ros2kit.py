@@ -2,8 +2,9 @@
 
 `loopback_env()`: for the duration of a `with`, this process and its children talk DDS
 on the loopback interface only (CYCLONEDDS_URI = `ros2_node.loopback_config()`) on a
-domain id of this test run's own (from the process id, so that two test runs on one
-machine do not meet). `tolerant_safety(platform)`: the platform's safety config with the
+domain id of this test worker's own: a slot of `SLOT` domains per worker (pytest-xdist's
+workers of one run take consecutive slots, so none meets another's nodes; the slots
+start from the run's process id, so two test runs on one machine rarely meet). `tolerant_safety(platform)`: the platform's safety config with the
 test windows of wirekit (stale data 2000 periods, watchdog 500) from the moment the
 adapter opens (a fake node on a loaded 2-core machine can stall for tens of ms while the
 adapter connects). `NodeProcess`: a fake node (`python -m fakes.<module>`) on that
@@ -25,6 +26,7 @@ from hw_interfaces.transports.ros2_node import loopback_config
 from robots import Scene, load_robot
 
 TEST_DOMAINS = (120, 230)  # test domain ids are drawn from [120, 230): Cyclone allows <= 232
+SLOT = 8                   # domains per test worker: its own and other(1) ... other(7)
 
 
 @dataclass(frozen=True)
@@ -35,15 +37,25 @@ class DdsEnv:
     def other(self, k: int) -> "DdsEnv":
         """The same environment on another domain (k = 1, 2, ...): a second fake node
         that must not meet the first."""
-        lo, hi = TEST_DOMAINS
-        domain = lo + (self.domain_id - lo + k) % (hi - lo)
+        if not 0 < k < SLOT:
+            raise ValueError(f"other({k}): a worker's slot has {SLOT} domains, k must be in 1..{SLOT - 1}")
+        first = self.domain_id - (self.domain_id - TEST_DOMAINS[0]) % SLOT
+        domain = first + (self.domain_id - first + k) % SLOT
         return DdsEnv(domain, dict(self.env, ROS_DOMAIN_ID=str(domain)))
+
+
+def worker_domain() -> int:
+    """The first domain id of this test worker's slot."""
+    lo, hi = TEST_DOMAINS
+    worker = os.environ.get("PYTEST_XDIST_WORKER")            # "gw0", "gw1", ... under xdist
+    run = os.getppid() if worker else os.getpid()             # an xdist worker's parent is the run
+    index = int(worker[2:]) if worker else 0
+    return lo + SLOT * ((run + index) % ((hi - lo) // SLOT))
 
 
 @contextmanager
 def loopback_env() -> Iterator[DdsEnv]:
-    lo, hi = TEST_DOMAINS
-    domain = lo + os.getpid() % (hi - lo)
+    domain = worker_domain()
     old = os.environ.get("CYCLONEDDS_URI")
     os.environ["CYCLONEDDS_URI"] = loopback_config()
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), OPENBLAS_NUM_THREADS="1",

@@ -23,7 +23,7 @@ STIFFNESS = 2000.0  # N/m
 @pytest.fixture(scope="module")
 def dds():
     with loopback_env() as env:
-        yield env.other(40)  # away from the dVRK tests' domains
+        yield env.other(4)  # away from the dVRK tests' domains (their module uses 0-3 of the slot)
 
 
 @pytest.fixture(scope="module")
