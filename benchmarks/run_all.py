@@ -39,8 +39,8 @@ from _verdict import evaluate
 ROOT = Path(__file__).resolve().parents[1]
 BEGIN, END = "<!-- run_all: begin -->", "<!-- run_all: end -->"
 #: the suite in reading order; `--all` appends every other benchmarks/*.py found
-EXPECTED = ("step_time", "recall_discrete", "plan_time", "belief_growth", "recall_continuous", "ik_step",
-            "ik_success", "lift_path", "servo_loop", "growth")
+EXPECTED = ("step_time", "recall_discrete", "plan_time", "coverage_score", "belief_growth", "recall_continuous",
+            "ik_step", "ik_success", "lift_path", "servo_loop", "growth")
 #: benchmarks without an "ours"/"anchor" pair: name -> (headline figure from the JSON, its
 #: label, the published anchor or None, the anchor's source)
 HEADLINE = {

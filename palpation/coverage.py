@@ -16,11 +16,15 @@ the same units as the time score times a speed. It is submodular in the samples,
 sweeps new ground beats one that crosses its own trace.
 
 A sample covers the cells whose node lies within ``radius`` of the sample's nearest
-node (a disc stencil, precomputed): exact up to half a cell.
+node (a disc stencil, precomputed): exact up to half a cell. The score of a batch runs
+in one loop compiled by numba (`_covered_sums`), path by path, each cell stamped with
+the path's number when first counted, instead of a (B, cells) mask and its nonzero
+pass; ``covered`` keeps the mask.
 """
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from .errors import ConfigError
 
@@ -56,29 +60,49 @@ class CoverageScore:
         iy, ix = np.divmod(np.arange(ny * nx), nx)
         self._cells = (iy + self._pad[1]) * self._width + ix + self._pad[0]         # chart cell -> padded
 
-    def _marks(self, xy: np.ndarray) -> np.ndarray:
-        """(B * padded cells,) bool: the padded cells covered by each path xy (B, S, 2) m, row b
-        at offset b * padded cells."""
+    def _nodes(self, xy: np.ndarray) -> np.ndarray:
+        """(B, S) padded-grid index of the node nearest each sample of xy (B, S, 2) m."""
         xy = np.asarray(xy, dtype=float)
         ny, nx = self.shape
-        (cx, cy), (px, py), B = self._clip, self._pad, xy.shape[0]
+        (cx, cy), (px, py) = self._clip, self._pad
         ix = np.clip(np.rint(xy[..., 0] / self._h[0]), -cx, nx - 1 + cx).astype(np.intp) + px
         iy = np.clip(np.rint(xy[..., 1] / self._h[1]), -cy, ny - 1 + cy).astype(np.intp) + py
-        node = (iy * self._width + ix).reshape(B, -1) + (np.arange(B) * self._n_padded)[:, None]
-        marks = np.zeros(B * self._n_padded, dtype=bool)
-        marks[(node[..., None] + self._offsets).reshape(-1)] = True
-        return marks
+        return (iy * self._width + ix).reshape(xy.shape[0], -1)
 
     def covered(self, xy: np.ndarray) -> np.ndarray:
         """(B, ny * nx) bool: the cells covered by each path of samples xy (B, S, 2) m."""
-        B = np.shape(xy)[0]
-        return self._marks(xy).reshape(B, self._n_padded)[:, self._cells]
+        node = self._nodes(xy)
+        B = node.shape[0]
+        marks = np.zeros((B, self._n_padded), dtype=bool)
+        marks[np.arange(B)[:, None], (node[..., None] + self._offsets).reshape(B, -1)] = True
+        return marks[:, self._cells]
 
     def __call__(self, values: np.ndarray, xy: np.ndarray) -> np.ndarray:
         """(B,) S of each path xy (B, S, 2) m on the map `values` (ny, nx)."""
         v = np.zeros(self._n_padded)
         v[self._cells] = np.asarray(values, dtype=float).reshape(-1)
-        B = np.shape(xy)[0]
-        hit = np.flatnonzero(self._marks(xy))
-        row, cell = np.divmod(hit, self._n_padded)
-        return np.bincount(row, weights=v[cell], minlength=B) * self.weight
+        return _covered_sums(v, self._nodes(xy), self._offsets) * self.weight
+
+
+@njit(cache=True)
+def _covered_sums(v: np.ndarray, node: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """(B,) sum of v over the set of cells node[b, s] + offsets[d] of each path b; a
+    cell is counted once per path (stamped with the path's number)."""
+    B, S = node.shape
+    stamp = np.zeros(v.size, dtype=np.int32)
+    out = np.zeros(B)
+    for b in range(B):
+        total = 0.0
+        last = -1
+        for s in range(S):
+            base = node[b, s]
+            if base == last:                     # the same node as the sample before: nothing new
+                continue
+            last = base
+            for d in range(offsets.size):
+                c = base + offsets[d]
+                if stamp[c] != b + 1:
+                    stamp[c] = b + 1
+                    total += v[c]
+        out[b] = total
+    return out

@@ -286,8 +286,8 @@ def test_run_all_collects_figures_judges_targets_and_tolerates_broken_benchmarks
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
     summary = json.loads(p.stdout.strip().splitlines()[-1])
-    assert summary["ok"] == 2 and summary["total"] == 10 and summary["targets"] == 2
-    assert set(summary["not_ok"]) == {"plan_time", "ik_step", "belief_growth", "recall_continuous", "ik_success",
+    assert summary["ok"] == 2 and summary["total"] == 11 and summary["targets"] == 2
+    assert set(summary["not_ok"]) == {"plan_time", "coverage_score", "ik_step", "belief_growth", "recall_continuous", "ik_success",
                                       "lift_path", "servo_loop", "growth"}
     assert summary["missed"] == ["aas_step: ratio", "recall_discrete"] and summary["inconsistent"] == ["step_time"]
     assert "MISSED aas_step: ratio" in p.stdout
@@ -311,7 +311,7 @@ def test_run_all_collects_figures_judges_targets_and_tolerates_broken_benchmarks
     assert not (b / "long_study.ran").exists() and "long_study" not in doc2
     p = subprocess.run(cmd[:-2] + ["--all", "--no-write"], capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
-    assert (b / "long_study.ran").exists() and json.loads(p.stdout.strip().splitlines()[-1])["total"] == 11
+    assert (b / "long_study.ran").exists() and json.loads(p.stdout.strip().splitlines()[-1])["total"] == 12
     assert out.read_text() == doc2
 
 

@@ -86,3 +86,36 @@ def test_samples_far_off_the_chart_cover_nothing_and_the_score_sums_covered_cell
         ref = _brute(SHAPE, EXT, 3e-3, paths[b])
         np.testing.assert_array_equal(cov.covered(paths[b:b + 1])[0], ref)
         assert got[b] == pytest.approx(values.reshape(-1)[ref].sum() * cov.weight, rel=1e-12, abs=1e-15)
+
+
+def test_dense_paths_that_dwell_and_retrace_score_each_cell_once():
+    """Samples denser than the nodes (runs of samples on one node), a path that comes back
+    over its own trace, and many paths in one batch: each path's score is the sum over
+    its brute-force covered cells, whatever the order of the paths in the batch."""
+    rng = np.random.default_rng(11)
+    cov = CoverageScore(SHAPE, EXT, 3e-3)
+    values = rng.uniform(0.0, 1.0, SHAPE)
+    s = np.linspace(0.0, 1.0, 120)[:, None]
+    dwell = np.array([0.02, 0.03]) + s * np.array([0.01, 0.0])            # ~0.08 mm steps on 1 mm nodes
+    retrace = np.vstack([dwell, dwell[::-1], dwell])
+    walks = np.cumsum(rng.normal(0.0, 8e-4, (6, 360, 2)), axis=1) + np.array([0.04, 0.03])
+    paths = np.concatenate([retrace[None], walks])
+    got = cov(values, paths)
+    assert got[0] == pytest.approx(cov(values, dwell[None])[0], rel=1e-12)
+    for b in range(len(paths)):
+        ref = _brute(SHAPE, EXT, 3e-3, paths[b])
+        assert got[b] == pytest.approx(values.reshape(-1)[ref].sum() * cov.weight, rel=1e-12, abs=1e-15)
+    np.testing.assert_allclose(cov(values, paths[::-1]), got[::-1], rtol=1e-12)
+
+
+def test_coverage_benchmark_quick():
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[2]
+    out = subprocess.run([sys.executable, str(root / "benchmarks" / "coverage_score.py"), "--quick"],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    last = json.loads(out.stdout.strip().splitlines()[-1])
+    assert last["benchmark"] == "coverage_score" and last["verdicts"][0]["target"].startswith("numpy mask")
