@@ -31,7 +31,7 @@ from .log import McapLog
 from .motion import MoveHandle, plan_move
 from .planner import MotionPlanner, at_period
 from .safety import CheckedCommand, SafetyConfig, SafetyLayer
-from .sim import SimParams
+from .sim import SimBackend, SimParams
 
 
 class OperatingState(str, enum.Enum):
@@ -75,8 +75,16 @@ class PlatformSpec:
     workspace_margin: float = 0.1
     watchdog_periods: int = 10
     stale_periods: int = 5
+    stuck_periods: int = 100        # ticks of one repeated raw wrench that stop the arm (SafetyConfig)
     settle_tol: float = 2e-4
     bias_samples: int = 50
+
+
+def _noise_free_sim(backend: Backend) -> bool:
+    """True for a simulated backend whose F/T sensor has no noise: it reads one wrench
+    out of contact, so the stuck-sensor check must be off."""
+    return isinstance(backend, SimBackend) and backend.params.ft_noise_sd == 0.0 \
+        and backend.params.ft_torque_noise_sd == 0.0
 
 
 def default_workspace(robot: Robot, scene: Any, margin: float) -> tuple[np.ndarray, np.ndarray]:
@@ -120,7 +128,8 @@ class Adapter:
             ws = workspace or default_workspace(robot, scene, spec.workspace_margin)
             safety = SafetyConfig(force_cap=robot.force_cap, workspace=ws,
                                   watchdog_periods=spec.watchdog_periods,
-                                  stale_periods=spec.stale_periods)
+                                  stale_periods=spec.stale_periods,
+                                  stuck_periods=None if _noise_free_sim(backend) else spec.stuck_periods)
         if isinstance(log, (str, Path)):
             log = McapLog(log)
         self.log: Optional[McapLog] = log

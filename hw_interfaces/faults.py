@@ -12,6 +12,8 @@
 - adds `spike_force` newtons along the sensor z to the raw wrench at each time in
   `spikes` (one sample each);
 - makes the joint and force readings NaN at each time in `nan_at` (one sample each);
+- from `stuck_after` (s) on, the raw wrench repeats the one it read then, bit for bit,
+  with fresh timestamps and live joints (a stuck force sensor);
 - stops answering from `unresponsive_after` (s): every call waits its timeout on the
   backend clock and raises BackendTimeout; no ticks arrive.
 
@@ -42,6 +44,7 @@ class FaultConfig:
     spikes: tuple[float, ...] = ()
     spike_force: float = 50.0
     nan_at: tuple[float, ...] = ()
+    stuck_after: Optional[float] = None
     unresponsive_after: Optional[float] = None
 
 
@@ -56,6 +59,7 @@ class FaultInjector(BackendWrapper):
         self._late: deque[Tick] = deque()
         self._cmds: deque[tuple[float, np.ndarray]] = deque()
         self._delivered: Optional[Tick] = None
+        self._stuck: Optional[tuple[FaultConfig, np.ndarray]] = None   # (its config, the wrench)
         self.n_dropped_commands = 0
         self.n_dropped_readings = 0
         inner.set_tick_callback(self._on_inner_tick)
@@ -89,6 +93,10 @@ class FaultInjector(BackendWrapper):
                 w = tick.wrench.copy()
                 w[2] += cfg.spike_force
                 tick = Tick(tick.t, tick.q, tick.qd, w)
+            if cfg.stuck_after is not None and tick.t >= cfg.start + cfg.stuck_after - 0.5 * T:
+                if self._stuck is None or self._stuck[0] is not cfg:
+                    self._stuck = (cfg, tick.wrench.copy())
+                tick = Tick(tick.t, tick.q, tick.qd, self._stuck[1].copy())
             if self._hit(tick.t - cfg.start, cfg.nan_at, T):
                 tick = Tick(tick.t, np.full_like(tick.q, np.nan), tick.qd,
                             np.full_like(tick.wrench, np.nan))

@@ -45,7 +45,7 @@ class IndustrialArm(Adapter):
         sim=SimParams(delay_periods=2, tau=0.008, encoder_sd=2e-6, ft_noise_sd=0.03,
                       ft_torque_noise_sd=2e-3, ft_bias_sd=0.8),
         mount=SensorMount(pin.utils.rotate("z", np.pi / 6), np.array([0.0, 0.0, -0.12])),
-        workspace_margin=0.15, watchdog_periods=10, stale_periods=5)
+        workspace_margin=0.15, watchdog_periods=10, stale_periods=5, stuck_periods=50)
 
 
 class PsmArm(Adapter):

@@ -14,7 +14,10 @@ commands (`send_joint_command`, refused with a SafetyStop, the arm held):
   A command is also refused (StaleDataStop) when the latest reading is older than
   `stale_periods` periods: nothing is forwarded on readings that stopped coming.
 every control tick (the backend's tick callback; `stop within one control period`):
-  non-finite readings -> SensorFaultStop; a gap in the ticks or a reading older than
+  non-finite readings -> SensorFaultStop; the raw wrench the same, bit for bit, on
+  `stuck_periods` ticks in a row -> SensorFaultStop (a stuck sensor or amplifier, or a
+  force stream that died while the joint stream goes on: a real sensor's last bits
+  always move); a gap in the ticks or a reading older than
   `stale_periods` periods -> StaleDataStop; the calibrated contact force above
   `force_cap` -> ForceCapStop; no fresh command for `watchdog_periods` while streaming
   -> WatchdogStop.
@@ -96,6 +99,8 @@ class SafetyConfig:
     the cap does not stop a retraction in progress.
     `collision_margin` (m): with a scene, a command that puts a robot link closer than
     this to a scene body is refused (0: touching; plans keep `scene.margin`).
+    `stuck_periods`: ticks in a row with the same raw wrench, bit for bit, that stop the
+    arm as a stuck force sensor (None: off, for a simulated sensor without noise).
     """
 
     force_cap: float
@@ -109,6 +114,7 @@ class SafetyConfig:
     recovery_tolerance: float = 1e-4
     recovery_hysteresis: float = 0.1
     collision_margin: float = 0.0
+    stuck_periods: Optional[int] = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.force_cap) and self.force_cap > 0):
@@ -125,6 +131,10 @@ class SafetyConfig:
         if not 0.0 <= self.recovery_hysteresis < 1.0:
             raise SetupError(f"SafetyConfig: recovery_hysteresis must be in [0, 1), got "
                              f"{self.recovery_hysteresis}")
+        if self.stuck_periods is not None and not (isinstance(self.stuck_periods, int)
+                                                   and self.stuck_periods >= 2):
+            raise SetupError(f"SafetyConfig: stuck_periods must be an integer >= 2 (ticks) or None "
+                             f"(off), got {self.stuck_periods!r}")
         if not math.isfinite(self.collision_margin):
             raise SetupError(f"SafetyConfig: collision_margin must be a finite length (m), got "
                              f"{self.collision_margin}")
@@ -196,6 +206,8 @@ class SafetyLayer:
         self._rec_force = 0.0
         self._last_tick_t: Optional[float] = None
         self._last_tick: Optional[Tick] = None
+        self._last_wrench: Optional[tuple] = None   # raw wrench of the last tick
+        self._same_wrench = 0                       # ticks in a row it repeated, bit for bit
         self.max_force = 0.0
         self._fk_cache: dict[bytes, np.ndarray] = {}
         self._wrench_memo: Optional[tuple[bytes, object, np.ndarray]] = None
@@ -260,6 +272,11 @@ class SafetyLayer:
             return memo[2]
 
     # ---- stops -----------------------------------------------------------------
+    def _stuck(self) -> bool:
+        """True when the raw wrench has repeated, bit for bit, for `stuck_periods` ticks."""
+        n = self.config.stuck_periods
+        return n is not None and self._same_wrench >= n
+
     def _trip(self, exc: SafetyStop, pending: bool) -> SafetyStop:
         """Hold the arm, record and log the stop; FAULT until reset(). The same cause found
         again while in FAULT (a NaN sample seen by the tick, then by a read) is the stop
@@ -354,6 +371,12 @@ class SafetyLayer:
                             "cannot re-arm: the force sensor reads NaN/Inf, so the contact "
                             "force is unknown; the arm stays held in FAULT: check the sensor "
                             "and its cable, then call enable() again")
+                    if self._stuck():
+                        raise StateError(
+                            f"cannot re-arm: the force sensor has read the same wrench, bit for "
+                            f"bit, for {self._same_wrench} ticks, so the contact force is unknown; "
+                            "the arm stays held in FAULT: check the sensor, its amplifier and its "
+                            "stream, then call enable() again")
                     if age > cfg.stale_periods * self.period + 1e-9:
                         raise StateError(
                             f"cannot re-arm: no reading from the backend for {age * 1e3:.1f} ms "
@@ -706,6 +729,15 @@ class SafetyLayer:
                     f"periods); held", tick.t, gap=gap), pending=True)
             self._last_tick_t = tick.t
             self._last_tick = tick
+            raw = tuple(tick.wrench.tolist())
+            self._same_wrench = self._same_wrench + 1 if raw == self._last_wrench else 0
+            self._last_wrench = raw
+            if self.fault is None and self._stuck():
+                self._trip(SensorFaultStop(
+                    f"the force sensor has read the same wrench, bit for bit, on {self._same_wrench} "
+                    f"ticks in a row ({self._same_wrench * self.period * 1e3:.0f} ms) at t={tick.t:.4f} "
+                    "s: a stuck sensor or a dead force stream; held at the last setpoint", tick.t),
+                    pending=True)
             T_tip = self.fk(tick.q)
             w = self._tip_wrench(tick.q, tick.wrench)
             fx, fy, fz = w[:3].tolist()

@@ -143,6 +143,23 @@ def frozen_sensor(arm, rec):
     return ["stale_data", "no_safe_retraction"]
 
 
+def stuck_sensor(arm, rec):
+    """The force sensor repeats one wrench (fresh stamps, live joints) in contact: the arm
+    stops within stuck_periods ticks; re-arming is refused while it stays stuck."""
+    traj = _press(arm)
+    _inject(arm, traj.t[-1] - 0.3, stuck_after=0.0)
+    stop = dry_run(arm, traj).stop
+    assert isinstance(stop, SensorFaultStop) and "same wrench" in str(stop)
+    assert stop.t - arm.safety._backend.config.start <= (arm.safety.config.stuck_periods + 2) * arm.period
+    with pytest.raises(NoSafeRetraction, match="same wrench"):
+        retract(arm, _height(arm, rec))
+    assert _held(arm, rec)
+    arm.safety._backend.config = FaultConfig()     # the sensor reads again
+    arm.clock.sleep(0.05)
+    _recover(arm, rec)
+    return ["sensor_fault", "no_safe_retraction"]
+
+
 def nan_readings(arm, rec):
     traj = _press(arm)
     _inject(arm, traj.t[-1] - 0.25, nan_at=(0.0,))
@@ -169,6 +186,7 @@ FAULTS = {
     "stalled planner: the stream stops (watchdog)": stalled_stream,
     "stalled planner: the retraction never answers": stalled_retraction_planner,
     "sensor freezes in contact": frozen_sensor,
+    "force sensor stuck in contact (one wrench repeated)": stuck_sensor,
     "NaN readings in contact": nan_readings,
     "peer stops answering in contact": unanswering_peer,
 }

@@ -135,3 +135,38 @@ def test_backend_that_stops_answering_times_out(platform, tmp_path):
             arm.measured_js()
     log = read_log(path)  # the context exit still closed the log
     assert log.complete and len(log[f"/{arm.spec.arm_name}/servo_jp"]["t"]) > 0
+
+
+@pytest.mark.parametrize("platform", ["ur5", "dvrk_psm", "irep"])
+def test_a_stuck_force_sensor_stops_the_arm_after_stuck_periods_and_not_before(platform, tmp_path):
+    """The raw wrench repeated bit for bit (fresh stamps, live joints): stuck_periods - 3
+    repeated ticks pass, stuck_periods + 3 stop the arm with a SensorFaultStop."""
+    with connect(platform, tissue=UniformTissue(500.0), faults=FaultConfig()) as arm:
+        n, T = arm.safety.config.stuck_periods, arm.period
+        assert n is not None and n * T == pytest.approx(0.1)           # 100 ms on every platform
+        fi = arm.safety._backend
+        for ticks, stops in ((n - 3, False), (n + 3, True)):
+            fi.config = FaultConfig(start=arm.clock.now() + T, stuck_after=0.0)
+            arm.clock.sleep((ticks + 1) * T)
+            arm.measured_js()                                            # a lazy backend ticks up to now
+            fi.config = FaultConfig()                                    # readings move again
+            arm.clock.sleep(5 * T)
+            arm.measured_js()
+            assert (arm.safety.fault is not None) is stops
+        assert isinstance(arm.safety.fault, SensorFaultStop) and "same wrench" in str(arm.safety.fault)
+
+
+def test_stuck_check_is_off_for_a_noise_free_simulated_sensor_and_validated():
+    from hw_interfaces import SafetyConfig, SetupError, SimParams
+    exact = SimParams(ft_noise_sd=0.0, ft_torque_noise_sd=0.0)
+    with connect("ur5", sim_params=exact) as arm:
+        assert arm.safety.config.stuck_periods is None
+        arm.clock.sleep(0.5)                       # out of contact: one wrench, 250 ticks
+        arm.measured_js()
+        assert arm.safety.fault is None
+    with connect("ur5") as arm:
+        assert arm.safety.config.stuck_periods == 50
+    ws = (np.zeros(3), np.ones(3))
+    for bad in (1, 0, 2.5):
+        with pytest.raises(SetupError, match="stuck_periods"):
+            SafetyConfig(force_cap=5.0, workspace=ws, stuck_periods=bad)

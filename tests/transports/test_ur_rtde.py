@@ -103,7 +103,9 @@ def test_frozen_controller_and_silent_sensor_end_in_stale_stops(rig, tmp_path):
     fake, ft = rig
     with _arm(rig, tmp_path) as arm:
         from dataclasses import replace
-        arm.safety.config = replace(arm.safety.config, stale_periods=250)  # 0.5 s
+        # 0.5 s; the age checks under test (a silent sensor's repeated wrench would trip the
+        # stuck-sensor check first, 50 ticks)
+        arm.safety.config = replace(arm.safety.config, stale_periods=250, stuck_periods=None)
         q0, _ = arm.measured_js()
         traj = C.quintic_trajectory(q0, q0, arm.robot, arm.period, 0.3, hold=2.0)
         fake.frozen = True  # RTDE samples stop updating
