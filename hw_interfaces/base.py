@@ -23,7 +23,7 @@ import numpy as np
 
 from robots.robot import Robot
 
-from .backend import Backend
+from .backend import Backend, BackendWrapper
 from .calibration import SensorMount, ToolCalibration
 from .clock import Clock
 from .errors import HardwareError, SetupError, StateError
@@ -81,8 +81,11 @@ class PlatformSpec:
 
 
 def _noise_free_sim(backend: Backend) -> bool:
-    """True for a simulated backend whose F/T sensor has no noise: it reads one wrench
-    out of contact, so the stuck-sensor check must be off."""
+    """True for a simulated backend (under any wrappers, e.g. a FaultInjector) whose F/T
+    sensor has no noise: it reads one wrench out of contact, so the stuck-sensor check
+    must be off."""
+    while isinstance(backend, BackendWrapper):
+        backend = backend.inner
     return isinstance(backend, SimBackend) and backend.params.ft_noise_sd == 0.0 \
         and backend.params.ft_torque_noise_sd == 0.0
 
