@@ -280,6 +280,52 @@ def test_depth_admittance_holds_the_target_over_a_stiff_patch(platform):
     assert math.isclose(rate.max(), max_rate, rel_tol=0.05)  # the limit was reached
 
 
+@pytest.mark.parametrize("platform, k1", [("dvrk_psm", 4000.0), ("ur5", 4000.0), ("ur5", 16000.0)])
+def test_depth_admittance_tracks_stiff_tissue_with_its_gain_scheduled(platform, k1):
+    """On a patch 4-16 x stiffer than stiffness_ref, the constant admittance oscillates
+    (the loop gain admittance x k against the arm's lag); scheduled on the tick's
+    f_n / (depth - o), the force stays within 0.25 N of the target, as at 1000 N/m."""
+    depth, half, rad, ramp, max_rate = PATCH[platform]
+    probe = connect(platform)
+    r, scene = probe.robot, probe.scene
+    probe.close()
+    c = np.array(scene.surface.extent) / 2
+    tissue = PatchTissue(200.0, k1, c, rad, ramp)
+    traj = lift_path(r, scene, np.array([[c[0] - half, c[1]], [c[0] + half, c[1]]]),
+                     depth=depth, speed=min(0.01, r.palpation_speed), approach_height=0.002)
+    n = scene.surface.normal(traj.uv)
+    on_patch = traj.mask("palpate") & (tissue.blend(traj.uv) >= 1.0)
+    err = {}
+    for ref in (None, 1000.0):
+        with connect(platform, tissue=tissue) as arm:
+            guard = DepthAdmittance(r, traj.q, n, 1.0, max_offset=depth, max_rate=max_rate,
+                                    period=arm.period, stiffness_ref=ref)
+            rep = dry_run(arm, traj, guard=guard)
+            assert rep.ok and arm.safety.events == []
+        f = np.einsum("ij,ij->i", rep.wrench[:, :3], n[:rep.n_ticks])
+        err[ref] = np.abs(f[on_patch] - 1.0)
+    assert err[None].max() > 0.5                  # the constant gain oscillates
+    assert err[1000.0].max() < 0.25 and np.median(err[1000.0]) < 0.05
+
+
+def test_depth_admittance_schedule_in_closed_form():
+    """The rate of one tick: admittance x (f - f_target), the admittance scaled by
+    stiffness_ref / (f / (depth - o)) only where f / (depth - o) > stiffness_ref."""
+    from robots.load import load_robot
+    r = load_robot("dvrk_psm")
+    q = np.repeat(r.q_home[None], 3, axis=0)
+    n = -r.fk(r.q_home)[:3, 2]
+    o0 = 5e-4                                               # the commanded indentation 0.5 mm
+    for f, want in ((0.3, 0.01 * (0.3 - 1.0)),              # 600 N/m: the plain admittance
+                    (2.0, 0.01 * 1000.0 / 4000.0 * (2.0 - 1.0))):   # 4000 N/m: scaled by 1/4
+        g = DepthAdmittance(r, q, n, f_target=1.0, admittance=0.01, max_offset=1e-3, max_rate=0.04,
+                            period=1e-3, max_accel=1e6, offset0=1e-3 - o0, stiffness_ref=1000.0)
+        g.command(0, q[0], np.r_[f * n, 0.0, 0.0, 0.0])
+        assert g.rates[0] == pytest.approx(want, rel=1e-12)
+    with pytest.raises(SetupError, match="stiffness_ref"):
+        DepthAdmittance(r, q, n, 1.0, max_offset=1e-3, max_rate=1e-2, stiffness_ref=-1.0)
+
+
 def test_depth_admittance_starts_from_a_carried_offset():
     """offset0: the run starts at q0 + g_0 offset0 (the tip offset0 along the normal, a
     finite-difference check through the forward kinematics), reset() returns there, the
