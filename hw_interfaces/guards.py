@@ -169,9 +169,9 @@ class DepthAdmittance:
     `stiffness_ref` (N/m; None: a constant admittance): the loop gain admittance x k
     against the arm's lag oscillates on stiff tissue (at 4000 N/m, +-0.6 N sd on the
     dVRK), so on tissue stiffer than this, as seen by the tick (f_n over the commanded
-    indentation `depth` - o), the admittance is scaled by stiffness_ref / (f_n / (depth -
-    o)), which holds admittance x k at admittance x stiffness_ref. `depth` (m, default
-    max_offset): the plan's indentation below the surface.
+    indentation max_offset - o: the offset lifts the tip at most to the surface, so
+    max_offset is the plan's depth), the admittance is scaled by stiffness_ref / (f_n /
+    (max_offset - o)), which holds admittance x k at admittance x stiffness_ref.
     `offset0` (m, in [0, max_offset]): the offset a run starts from, at rate 0 (reset()
     returns there); a plan that continues the previous one in contact starts from the
     previous guard's last `offset`, so the command is continuous across the two (the arm
@@ -187,8 +187,7 @@ class DepthAdmittance:
     def __init__(self, robot: Robot, q: object, directions: object, f_target: float,
                  admittance: float = 0.1, *, max_offset: float, max_rate: float,
                  period: Optional[float] = None, max_accel: Optional[float] = None,
-                 offset0: float = 0.0, stiffness_ref: Optional[float] = 1000.0,
-                 depth: Optional[float] = None) -> None:
+                 offset0: float = 0.0, stiffness_ref: Optional[float] = 1000.0) -> None:
         what = "DepthAdmittance"
         Q = np.asarray(q, dtype=float)
         if Q.ndim != 2 or Q.shape[1] != robot.nq or len(Q) < 1 or not np.all(np.isfinite(Q)):
@@ -234,7 +233,6 @@ class DepthAdmittance:
         self._offset0 = float(offset0)
         self.stiffness_ref = (None if stiffness_ref is None
                               else _positive(stiffness_ref, "stiffness_ref", what))
-        self.depth = self.max_offset if depth is None else _positive(depth, "depth", what)
         self.directions = n
         self.g = G
         self.n_ticks: Optional[int] = len(Q)
@@ -273,9 +271,10 @@ class DepthAdmittance:
         o, r0, v = self.offset, self.rate, self.max_rate
         # a non-finite reading (the safety layer stops on it) asks for no offset motion
         gain = self.admittance
-        i_cmd = self.depth - o                        # the commanded indentation (m)
-        if self.stiffness_ref is not None and f > self.stiffness_ref * i_cmd > 0.0:
-            gain *= self.stiffness_ref * i_cmd / f    # admittance x stiffness_ref / (f / i_cmd)
+        if self.stiffness_ref is not None:
+            i_cmd = self.max_offset - o               # the commanded indentation (m)
+            if f > self.stiffness_ref * i_cmd > 0.0:
+                gain *= self.stiffness_ref * i_cmd / f    # admittance x stiffness_ref / (f / i_cmd)
         r = gain * (f - self.f_target) if math.isfinite(f) else 0.0
         # braking curves only near a bound (beyond the stopping distance of max_rate)
         room = self.max_offset - o

@@ -729,9 +729,10 @@ class SafetyLayer:
                     f"periods); held", tick.t, gap=gap), pending=True)
             self._last_tick_t = tick.t
             self._last_tick = tick
-            raw = tuple(tick.wrench.tolist())
-            self._same_wrench = self._same_wrench + 1 if raw == self._last_wrench else 0
-            self._last_wrench = raw
+            if cfg.stuck_periods is not None:
+                raw = tuple(tick.wrench.tolist())
+                self._same_wrench = self._same_wrench + 1 if raw == self._last_wrench else 0
+                self._last_wrench = raw
             if self.fault is None and self._stuck():
                 self._trip(SensorFaultStop(
                     f"the force sensor has read the same wrench, bit for bit, on {self._same_wrench} "

@@ -287,8 +287,8 @@ def test_run_all_collects_figures_judges_targets_and_tolerates_broken_benchmarks
     assert p.returncode == 0, p.stderr
     summary = json.loads(p.stdout.strip().splitlines()[-1])
     assert summary["ok"] == 2 and summary["total"] == 11 and summary["targets"] == 2
-    assert set(summary["not_ok"]) == {"plan_time", "coverage_score", "ik_step", "belief_growth", "recall_continuous", "ik_success",
-                                      "lift_path", "servo_loop", "growth"}
+    assert set(summary["not_ok"]) == {"plan_time", "coverage_score", "ik_step", "belief_growth",
+                                      "recall_continuous", "ik_success", "lift_path", "servo_loop", "growth"}
     assert summary["missed"] == ["aas_step: ratio", "recall_discrete"] and summary["inconsistent"] == ["step_time"]
     assert "MISSED aas_step: ratio" in p.stdout
     doc = out.read_text()

@@ -159,7 +159,8 @@ def test_a_stuck_force_sensor_stops_the_arm_after_stuck_periods_and_not_before(p
 def test_stuck_check_is_off_for_a_noise_free_simulated_sensor_and_validated():
     from hw_interfaces import SafetyConfig, SetupError, SimParams
     exact = SimParams(ft_noise_sd=0.0, ft_torque_noise_sd=0.0)
-    with connect("ur5", sim_params=exact) as arm, connect("ur5", sim_params=exact, faults=FaultConfig()) as wrapped:
+    with connect("ur5", sim_params=exact) as arm, \
+            connect("ur5", sim_params=exact, faults=FaultConfig()) as wrapped:
         assert arm.safety.config.stuck_periods is None and wrapped.safety.config.stuck_periods is None
         arm.clock.sleep(0.5)                       # out of contact: one wrench, 250 ticks
         arm.measured_js()

@@ -5,9 +5,10 @@ on the loopback interface only (CYCLONEDDS_URI = `ros2_node.loopback_config()`) 
 domain id of this test worker's own: a slot of `SLOT` domains per worker (pytest-xdist's
 workers of one run take consecutive slots, so none meets another's nodes; the slots
 start from the run's process id, so two test runs on one machine rarely meet).
-`tolerant_safety(platform)`: the platform's safety config with the test windows of wirekit (stale data 2000 periods, watchdog 500) from the moment the
-adapter opens (a fake node on a loaded 2-core machine can stall for tens of ms while the
-adapter connects). `NodeProcess`: a fake node (`python -m fakes.<module>`) on that
+`tolerant_safety(platform)`: the platform's safety config with the test windows of
+wirekit (stale data 2000 periods, watchdog 500) from the moment the adapter opens (a
+fake node on a loaded 2-core machine can stall for tens of ms while the adapter
+connects). `NodeProcess`: a fake node (`python -m fakes.<module>`) on that
 domain as a child process: started, SIGSTOPped, resumed, killed, restarted.
 """
 from __future__ import annotations
