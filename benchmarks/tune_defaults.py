@@ -14,7 +14,11 @@ the same (phantom, seed) cases (mean and standard error).
   w_max 3 rad/s t90 paired +9.8 +- 5.9 s, w_max 5 +16.3 +- 7.3 s; again with plans chained
   in contact, whose re-plan costs the UR5 0.12 s instead of 0.71 s, 3 seeds a family:
   re-planned every 15 measurements +7.1 +- 4.1 s, every 10 +9.1 +- 7.2 s, so the preset
-  keeps 25)
+  keeps 25; 2026-12-24 again, 25 cases, 120 s: coverage radius 5 mm +11.7 +- 5.7 s, 7 mm
+  +5.8 +- 5.4 s, 10 mm +4.5 +- 5.9 s, so it keeps 3 mm; and a prototype of planning the
+  next segment while the current one runs, from the map before the current segment's
+  data with the cells it covers set to 0, +5.0 +- 4.1 s on the simulated clock, more
+  than the 2-4 % wait it would save, so it was not kept)
   under a time budget with a robot's time model (benchmarks/time_to_find.py). Printed:
   the median robot time to recall 0.9 (a run that never gets there counts as the
   budget), the mean recall at 30 and 60 s, and the paired difference of the time to 0.9.
@@ -50,6 +54,8 @@ CANDIDATES: dict[str, dict[str, dict]] = {
         "replan_15": {"replan_every": 15},
         "replan_10": {"replan_every": 10},
         "coverage_r5": {"coverage_radius": 5e-3},
+        "coverage_r7": {"coverage_radius": 7e-3},
+        "coverage_r10": {"coverage_radius": 10e-3},
         "w_max_3": {"w_max": 3.0},
         "w_max_5": {"w_max": 5.0},
         "aas_g0": {"acquisition": {"exploration": 0.0}},      # an AAS parameter, not the planner's
@@ -162,12 +168,16 @@ def main() -> None:
             cell |= {"t90_median_s": round(float(np.median(t90)), 1), "t90_mean_s": round(float(t90.mean()), 1),
                      "paired_t90_diff_s": round(float(d.mean()), 1), "paired_t90_se_s": round(_se(d), 1)}
             line += f"; t90 median {np.median(t90):.1f} s, paired {d.mean():+.1f}+-{_se(d):.1f} s"
+            cell["family_t90_median_s"] = {f: round(float(np.median(t90[[r["family"] == f for r in rs]])), 1)
+                                           for f in families}
         errors = [r for r in rs if "error" in r]
         if errors:
             cell["errors"] = [f"{r['family']}/{r['seed']}: {r['error']}" for r in errors]
             line += f"; {len(errors)} run(s) raised (counted as misses): {cell['errors'][0]}"
         print(line)
         print("      " + "  ".join(f"{f}:{'/'.join(f'{x:.2f}' for x in v)}" for f, v in cell["family_recall_at"].items()))
+        if mode == "continuous":
+            print("      t90 " + "  ".join(f"{f}:{v:.1f}" for f, v in cell["family_t90_median_s"].items()))
         out["candidates"][n] = cell
     out["seconds"] = round(time.perf_counter() - t0, 1)
     print(json.dumps(out))
