@@ -11,7 +11,7 @@ the checks cost: tick k waits for its deadline, reads the tick time and sends co
 prepares command k + 1: asks the guard (if any) for it and runs every safety check of it
 against command k (`check_servo_jp`), the setpoint it follows; command 0 is prepared
 before the first deadline from the wrench read then. The deadlines fall half a control
-period after the backend's ticks and stay there (`phase.TickPhaseLock`); a late wake-up
+period after the backend's ticks and stay there (`phase.DeadlineGrid`); a late wake-up
 starts the next period from itself and the lock takes the delay back a few microseconds
 a tick. A tick later than one period past its deadline (the process was stalled) delays
 the rest of the trajectory by whole periods (`n_slips` counts them): the stream pauses, it
@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import gc
 import json
-import math
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
@@ -39,7 +38,7 @@ from .base import Adapter
 from .clock import servo_section
 from .errors import CommandError, SafetyStop
 from .guards import TickGuard
-from .phase import TickPhaseLock
+from .phase import DeadlineGrid
 
 
 @dataclass
@@ -181,7 +180,7 @@ def dry_run(adapter: Adapter, trajectory: Any, *, approach: bool = True,
     stop: Optional[SafetyStop] = None
     clock = adapter.clock
     k_done = 0
-    n_slips = 0
+    grid: Optional[DeadlineGrid] = None
     k_trip: Optional[int] = None
     # Real-time hygiene for the whole streamed part (approach included), after a full
     # collection now, while nothing streams yet.
@@ -201,28 +200,19 @@ def dry_run(adapter: Adapter, trajectory: Any, *, approach: bool = True,
                 cmd = q[j] if guard is None else guard.command(j, q[j], w)
                 return None if cmd is None else adapter.check_servo_jp(cmd)
 
-            lock = TickPhaseLock(T)
             adapter.safety.deliver_ticks()
-            t0 = lock.first_deadline(clock.now(), adapter.safety.last_tick_time)
+            grid = DeadlineGrid(T, clock.now(), adapter.safety.last_tick_time)
             nxt = prepare(0, adapter.measured_cf()[0])
             for k in range(m):
                 if nxt is None:
                     k_trip = k
                     break
-                deadline = t0 + k * T
                 # the ticks due before the deadline are monitored while waiting for it
-                clock.sleep_until(deadline, poll=adapter.safety.deliver_ticks)
-                ticks[k] = clock.now()
-                late = ticks[k] - deadline
-                if late > T:                   # a stalled process: delay the rest of the trajectory
-                    t0 += math.ceil(late / T) * T  # by whole periods, in phase; never stream a
-                    n_slips += 1               # catch-up burst
-                elif late > 0:                 # a late wake: the next period starts from it, and the
-                    t0 += late                 # phase lock takes the delay back, a slew a tick
+                ticks[k] = grid.wait(clock, poll=adapter.safety.deliver_ticks)
                 adapter.servo_checked(nxt)     # first thing at the deadline: checked last cycle
                 q_sent[k] = nxt.q
                 k_done = k + 1
-                t0 += lock.correction(adapter.safety.last_tick_time, deadline)
+                grid.relock(adapter.safety.last_tick_time)
                 q_meas[k], _ = adapter.measured_js()
                 wrench[k], _ = adapter.measured_cf()
                 if k + 1 < m:
@@ -262,5 +252,5 @@ def dry_run(adapter: Adapter, trajectory: Any, *, approach: bool = True,
         max_tip_error=float(np.max(np.linalg.norm(tip_meas - tip_cmd, axis=1)[q_ok], initial=0.0)),
         max_force=float(np.max(np.linalg.norm(wrench[:, :3], axis=1)[w_ok], initial=0.0)),
         completed=stop is None and k_done == m, stop=stop,
-        guard_tripped=k_trip is not None, k_trip=k_trip, n_slips=n_slips,
+        guard_tripped=k_trip is not None, k_trip=k_trip, n_slips=0 if grid is None else grid.n_slips,
         t=ticks, q_cmd=q_cmd, q_plan=q_plan, q=q_meas, wrench=wrench, tip=tip_meas)

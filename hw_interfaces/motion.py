@@ -9,6 +9,7 @@ from ruckig import InputParameter, Result, Ruckig, Trajectory
 
 from .clock import servo_section
 from .errors import CommandError, MotionCancelled, MotionTimeout
+from .phase import DeadlineGrid
 
 if TYPE_CHECKING:  # pragma: no cover
     from .base import Adapter
@@ -88,12 +89,17 @@ class MoveHandle:
 
     def _stream(self, timeout: float) -> None:
         """Stream the remaining setpoints, then the goal until the arm settles on it
-        (MotionTimeout, the arm held, after `timeout` s of the adapter's clock)."""
+        (MotionTimeout, the arm held, after `timeout` s of the adapter's clock), one a
+        deadline of a `DeadlineGrid`: phase-locked to the backend's ticks, and after a
+        stall the rest delayed by whole periods, never sent as a catch-up burst."""
         a = self._adapter
-        clock, T = a.clock, a.period
+        clock = a.clock
         t_start = clock.now()
-        t_next = t_start
+        a.safety.deliver_ticks()
+        grid = DeadlineGrid(a.period, t_start, a.safety.last_tick_time)
         while True:
+            # the ticks due before the deadline are monitored while waiting for it
+            grid.wait(clock, poll=a.safety.deliver_ticks)
             if self.cancelled:
                 raise MotionCancelled("move_jp was pre-empted by another command or a hold")
             if clock.now() - t_start > timeout:
@@ -111,5 +117,4 @@ class MoveHandle:
                 if np.max(np.abs(q - self.q_goal)) <= self.settle_tol:
                     return
                 a._servo(self.q_goal, "move")
-            t_next += T
-            clock.sleep_until(t_next)
+            grid.relock(a.safety.last_tick_time)

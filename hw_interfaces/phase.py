@@ -13,11 +13,19 @@ both boundaries as it gets, and holds it there: every tick it moves the deadline
 by the phase error of the latest tick, clipped to `slew` (s per tick; the default 5 us
 follows a controller clock up to 5000 ppm off at 1 kHz, and no period changes by more
 than 5 us). Times are the clock's seconds; `period` is the control period (s).
+
+`DeadlineGrid` is one stream's deadlines on that lock (`dry_run` and `move_jp` both
+stream on it): one period apart; a late wake-up starts the next period from itself
+(the lock takes the delay back a slew a tick); a wake-up more than a period late (a
+stalled process) moves the rest of the grid by whole periods, in phase, so the
+setpoints that fell due meanwhile are never sent as a catch-up burst, which the arm
+would take as one jump (its velocity never checked: every check assumes one period
+between setpoints).
 """
 from __future__ import annotations
 
 import math
-from typing import Optional
+from typing import Callable, Optional
 
 
 class TickPhaseLock:
@@ -48,3 +56,38 @@ class TickPhaseLock:
         if t_tick is None:
             return 0.0
         return -max(-self.slew, min(self.slew, self.error(t_tick, deadline)))
+
+
+class DeadlineGrid:
+    """The deadlines of one servo stream (see the module docstring): `wait` sleeps to
+    the next one and returns the wake-up time (s, the clock's); `relock` after the
+    send steers the grid towards mid-cycle. `n_slips` counts the stalls."""
+
+    def __init__(self, period: float, now: float, t_tick: Optional[float], slew: float = 5e-6) -> None:
+        self.lock = TickPhaseLock(period, slew)
+        self.period = float(period)
+        self.t0 = self.lock.first_deadline(now, t_tick)
+        self.k = 0
+        self.n_slips = 0
+        self.deadline = self.t0
+
+    def wait(self, clock, poll: Optional[Callable[[], None]] = None) -> float:
+        """Sleep on `clock` until the next deadline (calling `poll` while waiting) and
+        return the wake-up time; a late wake-up moves the grid (module docstring)."""
+        T = self.period
+        self.deadline = deadline = self.t0 + self.k * T
+        clock.sleep_until(deadline, poll=poll)
+        now = clock.now()
+        late = now - deadline
+        if late > T:
+            self.t0 += math.ceil(late / T) * T
+            self.n_slips += 1
+        elif late > 0:
+            self.t0 += late
+        self.k += 1
+        return now
+
+    def relock(self, t_tick: Optional[float]) -> None:
+        """Move the grid by the phase error of the tick at `t_tick` after the last
+        deadline, clipped to the slew (nothing when no tick has been seen)."""
+        self.t0 += self.lock.correction(t_tick, self.deadline)

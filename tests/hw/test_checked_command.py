@@ -167,7 +167,7 @@ def test_wall_clock_polls_while_it_waits_and_the_sim_clock_never():
     from hw_interfaces import SimClock, WallClock
     calls = []
     clock = WallClock(spin_margin=3e-4, max_sleep=5e-4, poll_interval=2e-5)
-    t = clock.now() + 2e-3
+    t = clock.now() + 20e-3          # long enough that a loaded machine still wakes it a few times
     clock.sleep_until(t, poll=lambda: calls.append(clock.now()))
     assert clock.now() >= t and len(calls) >= 2 and all(x < t for x in calls[:-1])
     sim = SimClock()

@@ -1,13 +1,17 @@
-"""dry_run's timing: deadlines half a control period after the backend's ticks; a late
-wake delays the grid and the phase lock takes it back a few microseconds a tick; a stalled
-tick delays the rest by whole periods, never streamed as a catch-up burst (which the arm
-would take as one jump)."""
+"""dry_run's and move_jp's timing: deadlines half a control period after the backend's
+ticks; a late wake delays the grid and the phase lock takes it back a few microseconds a
+tick; a stalled tick delays the rest by whole periods, never streamed as a catch-up burst
+(which the arm would take as one jump)."""
 from __future__ import annotations
 
 import numpy as np
 
 from hw_interfaces import connect, dry_run
+from hw_interfaces.backend import BackendWrapper
+from hw_interfaces.clock import SimClock
 from hw_interfaces.phase import TickPhaseLock
+from hw_interfaces.platforms import make_backend
+from robots import load_robot
 
 from hwkit import quintic_trajectory
 
@@ -93,3 +97,52 @@ def test_phase_error_is_the_wrapped_offset_from_mid_cycle():
     assert abs(lock.error(10.0, 10.0055) - 0.5e-3) < 1e-12          # two cycles on: the same phase
     assert abs(lock.error(10.0, 10.0002) + 0.8e-3) < 1e-12          # early
     assert lock.correction(None, 1.0) == 0.0 and lock.first_deadline(1.0, None) == 1.0 + 2e-3
+
+
+class StallingRecorder(BackendWrapper):
+    """Records (clock time, q) of every joint command; stalls the process for `stall` s
+    after command `k_stall` (the stream's next deadline is then long past)."""
+
+    def __init__(self, inner, k_stall: int, stall: float) -> None:
+        super().__init__(inner)
+        self.k_stall, self.stall, self.sent = k_stall, stall, []
+
+    def send_joint_command(self, q):
+        self.inner.send_joint_command(q)
+        self.sent.append((self.clock.now(), np.array(q, dtype=float)))
+        if len(self.sent) == self.k_stall + 1:
+            self.clock.sleep(self.stall)
+
+
+def _move(stall_periods: float):
+    robot = load_robot("dvrk_psm")
+    clock = SimClock()
+    be = StallingRecorder(make_backend("dvrk_psm", "sim", robot, clock=clock), 50, 0.0)
+    with connect("dvrk_psm", backend=be, robot=robot) as arm:
+        T = arm.period
+        goal = arm.robot.q_home + 0.2 * (arm.robot.q_max - arm.robot.q_home)
+        be.sent.clear()
+        be.stall = stall_periods * T
+        h = arm.move_jp(goal)
+        h.wait()
+        t = np.array([s[0] for s in be.sent])
+        q = np.array([s[1] for s in be.sent])
+        return h, t, q, T
+
+
+def test_move_jp_streams_on_the_phase_locked_grid():
+    h, t, q, T = _move(0.0)
+    np.testing.assert_allclose(np.diff(t), T, atol=1e-9)
+    np.testing.assert_allclose(np.mod(t, T), T / 2, atol=1e-9)       # mid-cycle, like dry_run
+    np.testing.assert_allclose(q[:len(h.setpoints)], h.setpoints, atol=0)
+
+
+def test_a_stalled_move_jp_delays_the_rest_instead_of_a_burst():
+    h, t, q, T = _move(5.5)
+    gaps = np.diff(t)
+    # the stall after command 50 makes 51 late by 4.5 periods past its deadline; the grid
+    # moves by 5 periods: 51 goes out 5.5 T after 50 and 52 1.5 T after 51, back in phase;
+    # without the delay, commands 51-55 would go out 0 s apart
+    assert abs(gaps[50] - 5.5 * T) < 1e-9 and abs(gaps[51] - 1.5 * T) < 1e-9
+    np.testing.assert_allclose(np.delete(gaps, [50, 51]), T, atol=1e-9)
+    np.testing.assert_allclose(q[:len(h.setpoints)], h.setpoints, atol=0)   # every setpoint, in order
