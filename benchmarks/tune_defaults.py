@@ -67,6 +67,7 @@ CANDIDATES: dict[str, dict[str, dict]] = {
         "averaged_g05": {"exploration": 0.5, "predictive": "averaged"},   # the default before 2026-12-24
         "averaged_g025": {"exploration": 0.25, "predictive": "averaged"},
         "fixed_g025": {"exploration": 0.25, "predictive": "fixed"},
+        "averaged_g1": {"exploration": 1.0, "predictive": "averaged"},
     },
 }
 FAMILIES = ("bundled", "tumours", "gp8", "gp15", "gp30", "artery", "artery_tumours", "marginal_artery", "edge")
