@@ -44,47 +44,39 @@ from typing import Any, Optional
 
 import numpy as np
 
-from ..backend import JointReading, TickCallback, WrenchReading
-from ..clock import Clock, WallClock
-from ..errors import BackendTimeout, CommandError, SetupError
+from ..clock import Clock
+from ..errors import BackendTimeout, CommandError
 from . import ros2_msgs as M
 from .dvrk_ros import pose_matrix, tip_in_cp
 from .errors import PeerRestartedError
-from .ros2_feedback import Feedback
-from .ros2_node import Ros2Node, ros_name
+from .ros2_arm import Ros2ArmBackend, check_real_arm_options
+from .ros2_node import ros_name
 
 
 def _stamped_pose(msg: Any) -> tuple[np.ndarray, float]:
     return pose_matrix(msg.pose.position, msg.pose.orientation), M.from_time(msg.header.stamp)
 
 
-class DvrkRos2Backend:
+class DvrkRos2Backend(Ros2ArmBackend):
     """Backend over CRTK ROS 2 topics (see the module docstring). Times s, joints rad / m."""
-
-    name = "ros2"
 
     def __init__(self, arm_name: str = "PSM1", *, namespace: str = "/",
                  domain_id: Optional[int] = None, dds_config: Optional[str] = None,
                  n_joints: int = 6, period: float = 0.001, clock: Optional[Clock] = None,
                  wrench_topic: Optional[str] = None, connect_timeout: float = 5.0,
                  tip_radius: float = 0.0) -> None:
+        super().__init__(n_joints, period, clock, domain_id=domain_id, dds_config=dds_config,
+                         connect_timeout=connect_timeout)
         self.arm = arm_name.strip("/")
         self.prefix = ros_name(namespace, self.arm)
+        self.joint_topic = self._topic("measured_js")
         self.wrench_topic = ros_name(wrench_topic) if wrench_topic else self._topic("measured_cf")
-        self.domain_id = domain_id
-        self.dds_config = dds_config
-        self.n_joints = int(n_joints)
-        self.period = float(period)
-        self.clock = clock if clock is not None and clock.realtime else WallClock()
-        self.connect_timeout = float(connect_timeout)
-        self.feedback = Feedback(self.n_joints, self.period, self.clock)
         self.tip_in_cp = tip_in_cp(tip_radius)
         self.state = ""           # CRTK operating state, as the arm last reported it
         self.is_homed = False
         self.is_busy = False
         self._t_state = -np.inf
         self._last: dict[str, tuple[Any, float]] = {}   # topic leaf -> (value, stamp)
-        self.node: Optional[Ros2Node] = None
         self._pubs: dict[str, Any] = {}
 
     def _topic(self, leaf: str) -> str:
@@ -150,19 +142,10 @@ class DvrkRos2Backend:
         return self._got("operating_state")
 
     # ---- Backend protocol -------------------------------------------------------------------
-    @property
-    def n_peer_restarts(self) -> int:
-        return self.feedback.n_peer_restarts
-
     def open(self) -> None:
         if self.node is not None:
             return
-        node = self.node = Ros2Node(self.domain_id, dds_config=self.dds_config)
-        fb = self.feedback
-        fb.start()
-        node.subscribe(self._topic("measured_js"), M.JointState, fb.on_joint_state,
-                       sensor_data=True)
-        node.subscribe(self.wrench_topic, M.WrenchStamped, fb.on_wrench, sensor_data=True)
+        node = self._start_node()
         node.subscribe(self._topic("measured_cp"), M.PoseStamped, self._on_cp("measured_cp"))
         node.subscribe(self._topic("setpoint_cp"), M.PoseStamped, self._on_cp("setpoint_cp"))
         node.subscribe(self._topic("setpoint_js"), M.JointState, self._on_setpoint_js)
@@ -170,26 +153,17 @@ class DvrkRos2Backend:
         self._pubs = {leaf: node.publisher(self._topic(leaf), typ) for leaf, typ in
                       (("servo_jp", M.JointState), ("hold", M.Empty),
                        ("state_command", M.StringStamped))}
-        if not fb.wait_first(self.connect_timeout):
-            self.close()
-            raise BackendTimeout(f"no {self._topic('measured_js')} message on ROS 2 domain "
-                                 f"{node.domain_id} within {self.connect_timeout:.1f} s: is the "
-                                 "dVRK console running, with the same ROS_DOMAIN_ID, and does "
-                                 "CYCLONEDDS_URI name the interface it is on?")
-        t_end = self.clock.now() + self.connect_timeout
-        while any(Ros2Node.n_matched(p) == 0 for p in self._pubs.values()):
-            if self.clock.now() > t_end:
-                self.close()
-                raise BackendTimeout(f"nobody subscribes to {self._topic('servo_jp')}, "
-                                     f"{self._topic('hold')} and {self._topic('state_command')}"
-                                     f": is the arm {self.arm} up?")
-            self.clock.sleep(0.01)
+        self._await_peer(
+            self._pubs.values(),
+            f"no {self.joint_topic} message on ROS 2 domain {node.domain_id} within "
+            f"{self.connect_timeout:.1f} s: is the dVRK console running, with the same "
+            "ROS_DOMAIN_ID, and does CYCLONEDDS_URI name the interface it is on?",
+            f"nobody subscribes to {self._topic('servo_jp')}, {self._topic('hold')} and "
+            f"{self._topic('state_command')}: is the arm {self.arm} up?")
 
     def close(self) -> None:
-        self.feedback.stop()  # no tick (and so no safety-layer hold) after this
-        if self.node is not None:
-            self.node.close()
-        self.node, self._pubs = None, {}
+        super().close()
+        self._pubs = {}
 
     def _write(self, leaf: str, msg: Any) -> None:
         pub = self._pubs.get(leaf)
@@ -231,15 +205,6 @@ class DvrkRos2Backend:
     def hold(self) -> None:
         self._write("hold", M.Empty())
 
-    def read_state(self, timeout: float = 0.1) -> JointReading:
-        return self.feedback.read_state(timeout, self._topic("measured_js"))
-
-    def read_wrench(self, timeout: float = 0.1) -> WrenchReading:
-        return self.feedback.read_wrench(timeout, self.wrench_topic)
-
-    def set_tick_callback(self, cb: Optional[TickCallback]) -> None:
-        self.feedback.set_tick_callback(cb)
-
 
 def dvrk_ros2_factory(adapter_cls, robot, *, clock: Clock, tissue=None, q0=None,
                       arm_name: Optional[str] = None, namespace: str = "/",
@@ -248,15 +213,8 @@ def dvrk_ros2_factory(adapter_cls, robot, *, clock: Clock, tissue=None, q0=None,
                       **options: Any) -> DvrkRos2Backend:
     """`connect("dvrk_psm", backend="ros2", arm_name="PSM1", namespace="/", domain_id=0,
     dds_config=None, wrench_topic=None, connect_timeout=5.0)`."""
-    if tissue is not None or q0 is not None:
-        raise SetupError("the ros2 backend talks to a real arm: do not pass tissue= or q0=")
-    if options:
-        raise SetupError(f"ros2 backend (dvrk_psm): unknown options {sorted(options)}; valid: "
-                         "arm_name, namespace, domain_id, dds_config, wrench_topic, "
-                         "connect_timeout")
-    if not (isinstance(connect_timeout, (int, float)) and 0 < connect_timeout <= 600):
-        raise SetupError(f"ros2 backend: connect_timeout must be a number of seconds in "
-                         f"(0, 600], got {connect_timeout!r}")
+    check_real_arm_options("dvrk_psm", tissue, q0, options, "arm_name, namespace, domain_id, "
+                           "dds_config, wrench_topic, connect_timeout", connect_timeout)
     return DvrkRos2Backend(arm_name or adapter_cls.spec.arm_name, namespace=namespace,
                            domain_id=domain_id, dds_config=dds_config,
                            n_joints=robot.nq, period=1.0 / adapter_cls.spec.servo_rate,

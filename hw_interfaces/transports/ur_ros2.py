@@ -34,18 +34,16 @@ Registered as `connect("ur5", backend="ros2", namespace="/", domain_id=0)`.
 """
 from __future__ import annotations
 
-import time
 from typing import Any, Optional, Sequence
 
 import numpy as np
 
-from ..backend import JointReading, TickCallback, WrenchReading
-from ..clock import Clock, WallClock
-from ..errors import BackendTimeout, CommandError, SetupError, StateError
+from ..clock import Clock
+from ..errors import BackendTimeout, CommandError, StateError
 from . import ros2_msgs as M
 from .errors import PeerRestartedError
-from .ros2_feedback import Feedback
-from .ros2_node import Ros2Node, ros_name
+from .ros2_arm import Ros2ArmBackend, check_real_arm_options
+from .ros2_node import ros_name
 
 JOINT_STATES = "joint_states"
 WRENCH = "force_torque_sensor_broadcaster/wrench"
@@ -53,38 +51,27 @@ PROGRAM_RUNNING = "io_and_status_controller/robot_program_running"
 COMMANDS = "forward_position_controller/commands"
 
 
-class UrRos2Backend:
+class UrRos2Backend(Ros2ArmBackend):
     """Backend over ur_robot_driver's ROS 2 topics (see the module docstring). Times s,
     joints rad."""
-
-    name = "ros2"
 
     def __init__(self, joint_names: Sequence[str], *, namespace: str = "/",
                  domain_id: Optional[int] = None, dds_config: Optional[str] = None,
                  period: float = 0.002, clock: Optional[Clock] = None,
                  wrench_topic: Optional[str] = None, connect_timeout: float = 5.0) -> None:
-        self.namespace = ros_name(namespace)
         self.joint_names = list(joint_names)
-        self.n_joints = len(self.joint_names)
-        self.period = float(period)
-        self.clock = clock if clock is not None and clock.realtime else WallClock()
-        self.domain_id = domain_id
-        self.dds_config = dds_config
+        super().__init__(len(self.joint_names), period, clock, domain_id=domain_id,
+                         dds_config=dds_config, connect_timeout=connect_timeout,
+                         joint_names=self.joint_names)
+        self.namespace = ros_name(namespace)
+        self.joint_topic = self._topic(JOINT_STATES)
         self.wrench_topic = ros_name(wrench_topic) if wrench_topic else self._topic(WRENCH)
-        self.connect_timeout = float(connect_timeout)
-        self.feedback = Feedback(self.n_joints, self.period, self.clock,
-                                 joint_names=self.joint_names)
         self.program_running: Optional[bool] = None
         self.commanding = False
-        self.node: Optional[Ros2Node] = None
         self._cmd: Any = None
 
     def _topic(self, name: str) -> str:
         return ros_name(self.namespace, name)
-
-    @property
-    def n_peer_restarts(self) -> int:
-        return self.feedback.n_peer_restarts
 
     def _on_program(self, msg: M.Bool, _writer: int) -> None:
         with self.feedback.cond:
@@ -94,35 +81,21 @@ class UrRos2Backend:
     def open(self) -> None:
         if self.node is not None:
             return
-        node = self.node = Ros2Node(self.domain_id, dds_config=self.dds_config)
-        fb = self.feedback
-        fb.start()
-        node.subscribe(self._topic(JOINT_STATES), M.JointState, fb.on_joint_state,
-                       sensor_data=True)
-        node.subscribe(self.wrench_topic, M.WrenchStamped, fb.on_wrench, sensor_data=True)
+        node = self._start_node()
         node.subscribe(self._topic(PROGRAM_RUNNING), M.Bool, self._on_program)
         self._cmd = node.publisher(self._topic(COMMANDS), M.Float64MultiArray)
-        if not fb.wait_first(self.connect_timeout):
-            self.close()
-            raise BackendTimeout(f"no {self._topic(JOINT_STATES)} with the joints "
-                                 f"{', '.join(self.joint_names)} on ROS 2 domain "
-                                 f"{node.domain_id} within {self.connect_timeout:.1f} s: is "
-                                 "ur_robot_driver running, with the same ROS_DOMAIN_ID, and "
-                                 "does CYCLONEDDS_URI name the interface it is on?")
-        t_end = self.clock.now() + self.connect_timeout
-        while Ros2Node.n_matched(self._cmd) == 0:
-            if self.clock.now() > t_end:
-                self.close()
-                raise BackendTimeout(f"nobody subscribes to {self._topic(COMMANDS)}: is "
-                                     "forward_position_controller active (ros2 control "
-                                     "switch_controllers --activate forward_position_controller)?")
-            self.clock.sleep(0.01)
+        self._await_peer(
+            [self._cmd],
+            f"no {self.joint_topic} with the joints {', '.join(self.joint_names)} on ROS 2 "
+            f"domain {node.domain_id} within {self.connect_timeout:.1f} s: is ur_robot_driver "
+            "running, with the same ROS_DOMAIN_ID, and does CYCLONEDDS_URI name the interface "
+            "it is on?",
+            f"nobody subscribes to {self._topic(COMMANDS)}: is forward_position_controller "
+            "active (ros2 control switch_controllers --activate forward_position_controller)?")
 
     def close(self) -> None:
-        self.feedback.stop()
-        if self.node is not None:
-            self.node.close()
-        self.node, self._cmd, self.commanding = None, None, False
+        super().close()
+        self._cmd, self.commanding = None, False
 
     def set_enabled(self, on: bool, timeout: float = 1.0) -> None:
         if not on:
@@ -162,15 +135,6 @@ class UrRos2Backend:
         if self.feedback.latest is not None and not self.feedback.restarted:
             self._write(self.feedback.latest.q)
 
-    def read_state(self, timeout: float = 0.1) -> JointReading:
-        return self.feedback.read_state(timeout, self._topic(JOINT_STATES))
-
-    def read_wrench(self, timeout: float = 0.1) -> WrenchReading:
-        return self.feedback.read_wrench(timeout, self.wrench_topic)
-
-    def set_tick_callback(self, cb: Optional[TickCallback]) -> None:
-        self.feedback.set_tick_callback(cb)
-
 
 def ur_ros2_factory(adapter_cls, robot, *, clock: Clock, tissue=None, q0=None,
                     namespace: str = "/", domain_id: Optional[int] = None,
@@ -178,14 +142,8 @@ def ur_ros2_factory(adapter_cls, robot, *, clock: Clock, tissue=None, q0=None,
                     connect_timeout: float = 5.0, **options: Any) -> UrRos2Backend:
     """`connect("ur5", backend="ros2", namespace="/", domain_id=0, dds_config=None,
     wrench_topic=None, connect_timeout=5.0)`."""
-    if tissue is not None or q0 is not None:
-        raise SetupError("the ros2 backend talks to a real arm: do not pass tissue= or q0=")
-    if options:
-        raise SetupError(f"ros2 backend (ur5): unknown options {sorted(options)}; valid: "
-                         "namespace, domain_id, dds_config, wrench_topic, connect_timeout")
-    if not (isinstance(connect_timeout, (int, float)) and 0 < connect_timeout <= 600):
-        raise SetupError(f"ros2 backend: connect_timeout must be a number of seconds in "
-                         f"(0, 600], got {connect_timeout!r}")
+    check_real_arm_options("ur5", tissue, q0, options, "namespace, domain_id, dds_config, "
+                           "wrench_topic, connect_timeout", connect_timeout)
     return UrRos2Backend(robot.joint_names, namespace=namespace, domain_id=domain_id,
                          dds_config=dds_config, period=1.0 / adapter_cls.spec.servo_rate,
                          clock=clock, wrench_topic=wrench_topic,
