@@ -47,6 +47,12 @@ never).
 Beside it: the CPU of the loop body alone (on a simulated clock, nothing waits) and the
 per-tick cost of the tick guards (ForceGuard, DepthAdmittance), as before.
 
+A stall probe (benchmarks/_timing.py::StallProbe: a separate process at SCHED_FIFO
+priority 1 that sleeps 1 ms at a time) records the largest stall the machine imposed during
+each run, so a run stopped on stale data can be told apart: a probe stall as long as the
+data's age is the host's, not the loop's. It is printed per platform and beside every
+failed run; the verdicts do not use it.
+
 Targets per platform: p99 arrival jitter <= 100 us at 1 kHz and <= 200 us at 500 Hz,
 at least level with the waitPeriod anchor (ours' p99 jitter <= the anchor's), every run
 completed; the CPU share is reported.
@@ -67,7 +73,7 @@ from types import SimpleNamespace  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from _timing import load_average  # noqa: E402
+from _timing import StallProbe, load_average  # noqa: E402
 from _verdict import check, finish, paired  # noqa: E402
 from hw_interfaces import DepthAdmittance, ForceGuard, HardwareError, SimClock, WallClock, connect, dry_run  # noqa: E402
 from hw_interfaces.backend import BackendWrapper  # noqa: E402
@@ -232,25 +238,29 @@ def figures(rec: ArrivalRecorder, m: int, T: float) -> dict:
             "rate_hz": (m - 1) / (a[-1] - a[0]), "cpu_per_tick": cpu, "cpu_share": cpu / T}
 
 
-def one_run(platform: str, traj, side: str, log_dir: str, i: int):
-    """One streamed run of `traj`, ours (dry_run) or the anchor; its figures, or None."""
+def one_run(platform: str, traj, side: str, log_dir: str, i: int, probe: StallProbe):
+    """One streamed run of `traj`, ours (dry_run) or the anchor: its figures (or None), and
+    the stall probe's largest oversleep (s) during the run."""
     arm, rec = _arm(platform, os.path.join(log_dir, f"{platform}_{side}_{i}.mcap"))
+    probe.reset()
+    why = None
     try:
         with arm:
             if side == "ours":
                 rep = dry_run(arm, traj)
                 m, ok = rep.n_ticks, rep.ok and rep.completed
                 if not ok:
-                    print(f"  {platform} {side}: run {i} ended after {m} of {len(traj.q)} ticks: "
-                          f"{rep.stop.cause if rep.stop is not None else 'not completed'}")
+                    why = (f"ended after {m} of {len(traj.q)} ticks: "
+                           f"{rep.stop.cause if rep.stop is not None else 'not completed'}")
             else:
                 m, ok = waitperiod_run(arm, rec, traj), True
     except HardwareError as exc:
-        print(f"  {platform} {side}: run {i} failed: {type(exc).__name__}: {exc}")
-        return None
-    if m < 3:
-        return None
-    return dict(figures(rec, m, arm.period), completed=bool(ok), ticks=m)
+        m, ok, why = 0, False, f"failed: {type(exc).__name__}: {exc}"
+    stall = probe.worst()
+    if why is not None:
+        print(f"  {platform} {side}: run {i} {why} (the stall probe saw the machine stall up to "
+              f"{stall * 1e3:.1f} ms during the run)")
+    return (dict(figures(rec, m, arm.period), completed=bool(ok), ticks=m) if m >= 3 else None), stall
 
 
 def tick_cost(platform: str, traj, log_dir: str, n_max: int = 3000) -> float:
@@ -325,19 +335,23 @@ def main() -> None:
           f"{os.cpu_count()} cores")
     runs, seconds = (1, 0.5) if a.quick else (a.runs, a.seconds)
     out, verdicts = {}, []
-    with tempfile.TemporaryDirectory() as d:
+    with tempfile.TemporaryDirectory() as d, StallProbe(realtime=rt) as probe:
         for platform in PLATFORMS:
             traj, src, rate = trajectory(platform, seconds)
             res = {"ours": [], "waitperiod": []}
+            stalls = {"ours": [], "waitperiod": []}
             for i in range(runs):
                 for side in (("ours", "waitperiod") if i % 2 == 0 else ("waitperiod", "ours")):
-                    res[side].append(one_run(platform, traj, side, d, i))
+                    fig_i, stall = one_run(platform, traj, side, d, i, probe)
+                    res[side].append(fig_i)
+                    stalls[side].append(stall)
             fig = {"nominal_rate": rate, "trajectory": src, "ticks": len(traj.q)}
             for side, rs in res.items():
                 good = [r for r in rs if r is not None]
                 fig[side] = ({k: float(np.median([r[k] for r in good])) for k in good[0] if k not in
                               ("completed", "ticks")} if good else None)
                 fig[f"{side}_completed"] = len(good) == len(rs) and all(r["completed"] for r in good)
+                fig[f"{side}_machine_stall_max"] = float(np.max(stalls[side]))
             pairs = [(o, w) for o, w in zip(res["ours"], res["waitperiod"]) if o is not None and w is not None]
             fig["jitter_p99_paired"] = paired([o["jitter_p99"] for o, _ in pairs], [w["jitter_p99"] for _, w in pairs])
             fig["tick_work_cpu"] = tick_cost(platform, traj, d)
@@ -366,7 +380,11 @@ def main() -> None:
             verdicts.append(check(f"{platform} ours p99 jitter - waitPeriod anchor's (mean paired)",
                                   dp["diff"] if dp["n"] else None, "<=", 0.0, "s",
                                   note=f"se {dp['se']:.2g} s, n = {dp['n']}" if dp["n"] else ""))
-            verdicts.append(check(f"{platform} every run of ours completed", fig["ours_completed"], "is", True))
+            print(f"{'':9s} largest machine stall the probe saw during a run: ours "
+                  f"{fig['ours_machine_stall_max'] * 1e3:.2f} ms, anchor {fig['waitperiod_machine_stall_max'] * 1e3:.2f} ms")
+            verdicts.append(check(f"{platform} every run of ours completed", fig["ours_completed"], "is", True,
+                                  note=f"largest machine stall seen by the probe process during a run of ours "
+                                       f"{fig['ours_machine_stall_max'] * 1e3:.1f} ms"))
     worst = max(PLATFORMS, key=lambda p: (out[p]["ours"] or {"jitter_p99": np.inf})["jitter_p99"])
     wo, ww = out[worst]["ours"], out[worst]["waitperiod"]
     finish({"benchmark": "servo_loop", "ours": wo and wo["jitter_p99"], "anchor": ww and ww["jitter_p99"],

@@ -18,7 +18,9 @@ the same (phantom, seed) cases (mean and standard error).
   +5.8 +- 5.4 s, 10 mm +4.5 +- 5.9 s, so it keeps 3 mm; and a prototype of planning the
   next segment while the current one runs, from the map before the current segment's
   data with the cells it covers set to 0, +5.0 +- 4.1 s on the simulated clock, more
-  than the 2-4 % wait it would save, so it was not kept)
+  than the 2-4 % wait it would save, so it was not kept; AAS exploration 1 +7.4 +- 6.2 s,
+  3 primitives a plan +1.3 +- 4.9 s, 8 primitives +22.7 +- 8.8 s, so the preset keeps
+  exploration 0.5 and 5 primitives)
   under a time budget with a robot's time model (benchmarks/time_to_find.py). Printed:
   the median robot time to recall 0.9 (a run that never gets there counts as the
   budget), the mean recall at 30 and 60 s, and the paired difference of the time to 0.9.
@@ -59,6 +61,11 @@ CANDIDATES: dict[str, dict[str, dict]] = {
         "w_max_3": {"w_max": 3.0},
         "w_max_5": {"w_max": 5.0},
         "aas_g0": {"acquisition": {"exploration": 0.0}},      # an AAS parameter, not the planner's
+        "aas_g1": {"acquisition": {"exploration": 1.0}},
+        "horizon_3": {"n_primitives": 3},      # 6 s plans, re-planned after 5 s
+        "horizon_8": {"n_primitives": 8},      # 16 s plans
+        "cem_2000": {"n_samples": 2000},       # twice the CE samples per iteration
+        "cem_500": {"n_samples": 500},         # half
     },
     "discrete": {
         "current": {},                         # run_search's default: gamma 0 (search.AAS_EXPLORATION), averaged
