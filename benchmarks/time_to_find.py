@@ -36,6 +36,8 @@ import numpy as np
 CHECKPOINTS = (30.0, 60.0, 120.0, 300.0)
 SPACINGS = (0.004, 0.006, 0.008, 0.012, 0.016)     # m, raster line spacings tried on dev seeds
 METHODS = ("continuous", "discrete", "raster")
+ORACLE = "oracle"       # told the true regions: a tour through them (not a method to beat, a bound to read)
+ORACLE_TOURS = ("centres", "sweeps")                  # chosen per family on dev seeds, as the raster's spacing
 
 
 def time_model(robot_name: str, extent: tuple[float, float]) -> tuple[dict, float]:
@@ -79,6 +81,7 @@ def _search(job: tuple) -> dict:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     import palpation as pp
     from palpation.raster import RasterPlanner
+    from palpation.search import prepare_search
     from palpation.suite import recommended_options, suite_phantom
 
     method, family, seed, tm, budget, spacing = job
@@ -89,16 +92,72 @@ def _search(job: tuple) -> dict:
     elif method == "continuous":
         res = pp.run_search(ph, "aas", "continuous", None, seed, time_budget=budget,
                             planner={"preset": "dense", "v_max": tm["palpation_speed"]}, **opts)
-    else:
+    elif method == "raster":
         planner = {"kind": "raster", "line_spacing": spacing, "v_max": tm["palpation_speed"], "measure_rate": 5.0}
         res = pp.run_search(ph, "unc", "continuous", None, seed, time_budget=budget, planner=planner,
                             start=RasterPlanner(ph.extent, spacing).first_point, **opts)
+    else:                                      # the oracle: a tour through the true regions it is told
+        state, _ = prepare_search(ph, "unc", "continuous", None, seed, time_budget=budget, **opts)
+        reg = state.meta["regions"]
+        tour = oracle_tour(reg.lo[state.truth], reg.hi[state.truth], spacing)
+        planner = {"kind": "waypoints", "waypoints": tour, "v_max": tm["palpation_speed"], "measure_rate": 5.0}
+        res = pp.run_search(ph, "unc", "continuous", None, seed, time_budget=budget, planner=planner,
+                            start=tour[0], **opts)
     hit = np.flatnonzero(res.recall >= 0.9)
     at = [float(res.recall[np.searchsorted(res.t, c, side="right") - 1]) if res.t.size and res.t[0] <= c else 0.0
           for c in CHECKPOINTS if c <= budget]
     return {"method": method, "family": family, "seed": seed, "spacing": spacing,
             "t90": float(res.t[hit[0]]) if hit.size else None, "recall_at": at, "n": int(len(res.values)),
             "t90_waiting": float(res.t_waiting()[hit[0]]) if hit.size else None}
+
+
+def oracle_tour(lo: np.ndarray, hi: np.ndarray, kind: str) -> np.ndarray:
+    """(K, 2) m: waypoints through the boxes [lo, hi] (K, 2) m, in the order of the shortest
+    open path found through their centres (nearest neighbour from every centre, then
+    2-opt). kind "centres": through each centre (a lone box gets a second point 2 mm along
+    u); "sweeps": in each box two lines along u a quarter of its height in from its sides,
+    joined (a U), from the corner nearest the last point."""
+    c = 0.5 * (np.asarray(lo, dtype=float) + np.asarray(hi, dtype=float))
+    d = np.linalg.norm(c[:, None] - c[None], axis=2)
+
+    def length(order: list[int]) -> float:
+        return float(sum(d[a, b] for a, b in zip(order[:-1], order[1:])))
+
+    best = [0]
+    for s0 in range(len(c)):
+        order, left = [s0], set(range(len(c))) - {s0}
+        while left:
+            order.append(min(left, key=lambda j: d[order[-1], j]))
+            left.remove(order[-1])
+        improved = True
+        while improved:                         # 2-opt on the open path: reverse order[i:j + 1]
+            improved = False
+            for i in range(1, len(order) - 1):
+                for j in range(i + 1, len(order)):
+                    a, b = order[i - 1], order[i]
+                    delta = -d[a, b] + d[a, order[j]]
+                    if j + 1 < len(order):
+                        delta += d[b, order[j + 1]] - d[order[j], order[j + 1]]
+                    if delta < -1e-12:
+                        order[i:j + 1] = order[i:j + 1][::-1]
+                        improved = True
+        if s0 == 0 or length(order) < length(best):
+            best = order
+    if kind == "centres":
+        if len(c) == 1:
+            return np.vstack([c, c + [2e-3 if c[0, 0] < 0.04 else -2e-3, 0.0]])
+        return c[best]
+    if kind != "sweeps":
+        raise ValueError(f"oracle tour kind must be 'centres' or 'sweeps', got {kind!r}")
+    pts, last = [], c[best[0]]
+    for k in best:
+        q = 0.25 * (hi[k] - lo[k])
+        corner = {(i, j): np.array([lo[k, 0] + q[0] if i == 0 else hi[k, 0] - q[0],
+                                    lo[k, 1] + q[1] if j == 0 else hi[k, 1] - q[1]]) for i in (0, 1) for j in (0, 1)}
+        i, j = min(corner, key=lambda ij: np.linalg.norm(corner[ij] - last))
+        pts += [corner[i, j], corner[1 - i, j], corner[1 - i, 1 - j], corner[i, 1 - j]]
+        last = pts[-1]
+    return np.array(pts)
 
 
 def _t90(rows: list[dict], budget: float, key: str = "t90") -> np.ndarray:
@@ -118,12 +177,13 @@ def main() -> None:
     ap.add_argument("--budget", type=float, default=300.0, help="s of robot time per search")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--methods", default=",".join(METHODS),
-                    help="a subset of continuous,discrete,raster (the ratios need all three)")
+                    help="a subset of continuous,discrete,raster (the ratios need all three), and "
+                         "oracle: a tour through the true regions' centres, told the truth")
     ap.add_argument("--quick", action="store_true", help="ur5, 2 families, 3 seeds, 120 s")
     args = ap.parse_args()
-    methods = [m for m in METHODS if m in args.methods.split(",")]
-    if not methods or set(args.methods.split(",")) - set(METHODS):
-        ap.error(f"--methods must name some of {','.join(METHODS)}, got {args.methods!r}")
+    methods = [m for m in (*METHODS, ORACLE) if m in args.methods.split(",")]
+    if not methods or set(args.methods.split(",")) - {*METHODS, ORACLE}:
+        ap.error(f"--methods must name some of {','.join((*METHODS, ORACLE))}, got {args.methods!r}")
     robots = ["ur5"] if args.quick else args.robots.split(",")
     families = ["bundled", "tumours"] if args.quick else args.families.split(",")
     n_val, n_dev = (3, 2) if args.quick else (args.seeds, args.dev_seeds)
@@ -149,10 +209,18 @@ def main() -> None:
                     med = {sp: float(np.median(_t90([r for r in tuned if r["spacing"] == sp], budget)))
                            for sp in SPACINGS}
                     best = min(SPACINGS, key=lambda sp: med[sp])
-                jobs = [(m, fam, s, tm, budget, best) for m in methods for s in val]
+                tour = None
+                if ORACLE in methods:
+                    tuned = _mapped(pool, [(ORACLE, fam, s, tm, budget, k) for k in ORACLE_TOURS for s in dev],
+                                    f"{robot} {fam}: oracle tours (dev)")
+                    med = {k: float(np.median(_t90([r for r in tuned if r["spacing"] == k], budget)))
+                           for k in ORACLE_TOURS}
+                    tour = min(ORACLE_TOURS, key=lambda k: med[k])
+                jobs = [(m, fam, s, tm, budget, tour if m == ORACLE else best) for m in methods for s in val]
                 rows = _mapped(pool, jobs, f"{robot} {fam}: searches (validation)")
-                cell = {"raster_spacing_m": best}
-                spacing = f"raster spacing {best * 1e3:.0f} mm on dev" if best else "no raster"
+                cell = {"raster_spacing_m": best, **({"oracle_tour": tour} if tour else {})}
+                spacing = (f"raster spacing {best * 1e3:.0f} mm on dev" if best else "no raster") + \
+                    (f", oracle tour {tour} on dev" if tour else "")
                 print(f"  {fam:16s} ({spacing})  t(recall 0.9) median [q1, q3], "
                       f"never; recall @ {', '.join(f'{c:.0f}' for c in CHECKPOINTS if c <= budget)} s")
                 for m in methods:
@@ -172,7 +240,13 @@ def main() -> None:
                     print(f"    {m:10s} {q2:6.1f} s [{q1:6.1f}, {q3:6.1f}]  never {never}/{len(rs)}   "
                           + "  ".join(f"{x:.3f}" for x in rec) + f"   waiting for compute {waiting:6.1f} s"
                           + (f"   {len(errors)} raised: {errors[0]}" if errors else ""))
-                if len(methods) < len(METHODS):
+                if ORACLE in cell and "raster" in cell:
+                    o, r = cell[ORACLE]["t90_median_s"], cell["raster"]["t90_median_s"]
+                    cell["oracle_over_raster"] = round(o / r, 3)
+                    print(f"    oracle / raster {o / r:.2f}: a search that must find the regions itself reaches "
+                          f"0.5 x raster only if the oracle tour, told where they are, does ({o:.1f} against "
+                          f"{0.5 * r:.1f} s)")
+                if not set(METHODS) <= set(methods):
                     out["robots"][robot][fam] = cell
                     continue
                 c, d, r = (cell[m]["t90_median_s"] for m in METHODS)
@@ -184,7 +258,7 @@ def main() -> None:
                       f"{'pass' if cell['pass'] else 'MISSED'}")
                 out["robots"][robot][fam] = cell
     out.update({"target": "continuous t90 <= 0.5 x discrete and <= 0.5 x raster, every robot and family",
-                "methods": methods, "pass": bool(ok) if len(methods) == len(METHODS) else None,
+                "methods": methods, "pass": bool(ok) if set(METHODS) <= set(methods) else None,
                 "seconds": round(time.perf_counter() - t0, 1)})
     print(json.dumps(out))
 

@@ -44,8 +44,10 @@ from .hyper import OnlineHyper
 from .metrics import precision, recall
 from .options import SearchOptions
 from .phantom import Phantom
+from .obstacles import Domain, FreeSpace
 from .raster import RasterPlanner
 from .trajectory import PlannedPath, TrajectoryPlanner
+from .waypoints import WaypointPlanner
 
 __all__ = ["SearchState", "run_loop", "make_planner", "MAX_UNREACHABLE"]
 
@@ -137,14 +139,19 @@ class SearchState:
         return used
 
 
-def make_planner(state: SearchState) -> TrajectoryPlanner | RasterPlanner:
+def make_planner(state: SearchState) -> TrajectoryPlanner | RasterPlanner | WaypointPlanner:
     """The planner of a search state (its phantom's extent and its options): the CE
-    TrajectoryPlanner, or the RasterPlanner baseline (planner kind "raster")."""
+    TrajectoryPlanner, the RasterPlanner baseline (planner kind "raster") or the
+    WaypointPlanner (kind "waypoints")."""
     o = state.options
     p = o.planner
     if p.kind == "raster":
         return RasterPlanner(state.phantom.extent, p.line_spacing, speed=p.v_max, measure_rate=p.measure_rate,
                              margin=p.domain_margin, dense_rate=p.dense_rate)
+    if p.kind == "waypoints":
+        free = FreeSpace(Domain(*state.phantom.extent), o.obstacles, o.tip_radius, resolution=None)
+        return WaypointPlanner(state.phantom.extent, p.waypoints, speed=p.v_max, measure_rate=p.measure_rate,
+                               dense_rate=p.dense_rate, free=free)
     return TrajectoryPlanner(
         state.phantom.extent, model=p.unicycle(), cem=p.cem_options(), obstacles=o.obstacles,
         tip_radius=o.tip_radius, domain_margin=p.domain_margin, prior=o.prior, decay=p.decay,
@@ -219,8 +226,9 @@ def _nearest(pts: np.ndarray, x: np.ndarray) -> int:
     return int(np.argmin(np.sum((pts - x) ** 2, axis=1)))
 
 
-def _free_start(state: SearchState, planner: TrajectoryPlanner | RasterPlanner, start: np.ndarray) -> np.ndarray:
-    if isinstance(planner, RasterPlanner):        # a raster begins at its first corner
+def _free_start(state: SearchState, planner: TrajectoryPlanner | RasterPlanner | WaypointPlanner,
+                start: np.ndarray) -> np.ndarray:
+    if isinstance(planner, (RasterPlanner, WaypointPlanner)):    # begins at its first corner or waypoint
         return start if state.options.start is not None else planner.first_point
     if state.options.start is not None:
         if float(planner.free.clearance(start)) < 0:

@@ -113,9 +113,10 @@ class PlannerOptions:
     `n_samples` x `n_iterations` with `n_components` Gaussians, initial spread `init_sd`
     (CEMOptions.init_sd; or a whole `cem`).
     measure_rate: measurements per second along a plan (Hz). kind: "cem" (the CE
-    planner over Dubins primitives) or "raster" (the lawnmower baseline,
+    planner over Dubins primitives), "raster" (the lawnmower baseline,
     palpation.raster: lines `line_spacing` m apart, `domain_margin` in from the edges,
-    traversed at v_max). replan_every: execute
+    traversed at v_max) or "waypoints" (palpation.waypoints: straight legs through
+    `waypoints`, (K, 2) chart points in m, at v_max, then back). replan_every: execute
     only the first k measurements of each plan, then re-plan (receding horizon); None
     executes whole plans (the paper's Algorithm 2). score ("time": the paper's time
     integral; "coverage": each map cell within coverage_radius m of the path once), decay,
@@ -125,6 +126,7 @@ class PlannerOptions:
 
     kind: str = "cem"
     line_spacing: float = 0.008
+    waypoints: Any = None
     v_min: float = 1e-4
     v_max: float = 5e-3
     w_max: float = 0.3
@@ -149,8 +151,19 @@ class PlannerOptions:
     cem: Optional[CEMOptions] = None
 
     def __post_init__(self) -> None:
-        if self.kind not in ("cem", "raster"):
-            raise ConfigError(f"planner option 'kind' must be 'cem' or 'raster', got {self.kind!r}")
+        if self.kind not in ("cem", "raster", "waypoints"):
+            raise ConfigError(f"planner option 'kind' must be 'cem', 'raster' or 'waypoints', got {self.kind!r}")
+        if self.waypoints is not None:              # hashable and JSON-ready, as every other field
+            try:
+                w = tuple(tuple(float(c) for c in p) for p in np.asarray(self.waypoints, dtype=float))
+            except (TypeError, ValueError):
+                raise ConfigError(f"planner option 'waypoints' must be a (K, 2) array of chart points (m), got "
+                                  f"{self.waypoints!r}") from None
+            object.__setattr__(self, "waypoints", w)
+        if (self.kind == "waypoints") != (self.waypoints is not None):
+            raise ConfigError("planner option 'waypoints' (a (K, 2) array of chart points, m) goes with kind "
+                              f"'waypoints' and only with it; got kind {self.kind!r} and waypoints "
+                              f"{'none' if self.waypoints is None else 'given'}")
         if self.score not in ("time", "coverage"):
             raise ConfigError(f"planner option 'score' must be 'time' or 'coverage', got {self.score!r}")
         _number("planner.coverage_radius", self.coverage_radius, 0.0, lo_open=True, unit="m")

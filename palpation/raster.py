@@ -20,6 +20,7 @@ import numpy as np
 
 from .errors import ConfigError
 from .trajectory import PlannedPath
+from .waypoints import polyline_plan
 
 __all__ = ["RasterPlanner", "raster_lines"]
 
@@ -89,21 +90,4 @@ class RasterPlanner:
         self._next += 1
         p0 = np.asarray(start_pose[:2], dtype=float)
         knots = np.vstack([p0, a, b]) if np.linalg.norm(a - p0) > 1e-9 else np.vstack([p0, b])
-        seg = np.linalg.norm(np.diff(knots, axis=0), axis=1)
-        cum = np.concatenate([[0.0], np.cumsum(seg)])
-        T = cum[-1] / self.speed
-
-        def at(t: np.ndarray) -> np.ndarray:
-            s = np.clip(t * self.speed, 0.0, cum[-1])
-            return np.column_stack([np.interp(s, cum, knots[:, j]) for j in range(2)])
-
-        times = np.arange(1, int(np.floor(T * self.measure_rate + 1e-9)) + 1) / self.measure_rate
-        if times.size == 0 or times[-1] < T - 1e-9:
-            times = np.append(times, T)
-        dense_t = np.union1d(np.arange(0.0, T, 1.0 / self.dense_rate), np.append(times, 0.0))
-        heading = float(np.arctan2(*(b - a)[::-1]))
-        samples = at(times)
-        return PlannedPath(z=np.zeros(0), start=np.array([*p0, start_pose[2]], dtype=float), times=times,
-                           samples=samples, headings=np.full(len(times), heading), dense=at(dense_t),
-                           dense_times=dense_t, end_pose=np.array([*samples[-1], heading]), cost=0.0,
-                           n_feasible=0)
+        return polyline_plan(start_pose, knots, self.speed, self.measure_rate, self.dense_rate)
