@@ -19,7 +19,13 @@ which the simulated clock leaves out and a robot pays unless planning overlaps m
                                       [--budget 300] [--workers 2] [--methods discrete] [--quick]
 
 --methods runs a subset (e.g. one method's column again after its defaults changed); the
-ratios and the verdict ("pass": null) need all three.
+ratios and the verdict ("pass": null) need all three. `--methods ...,oracle` adds a
+reference that is told the true regions: a tour through them (their centres, or a U of
+two lines in each box, chosen per family on the development seeds as the raster's
+spacing is) at the palpation speed, measured like the raster. Its time to recall 0.9 is
+what knowing the answer buys; where it is not under half the raster's, a search that
+must find the regions itself is not likely to be either (the tour is a heuristic, not a
+proven bound: 2-opt over the centres, and the GP can find a box without entering it).
 
 Ends with one JSON line.
 """
