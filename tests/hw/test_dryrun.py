@@ -10,7 +10,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from hw_interfaces import CommandError, StaleDataStop, VelocityLimitStop, connect, dry_run
+from hw_interfaces import CommandError, StaleDataStop, VelocityLimitStop, WatchdogStop, connect, dry_run
 
 from hwkit import quintic_trajectory
 
@@ -70,13 +70,14 @@ def test_inputs_resampling_and_approach():
 
 def test_wall_clock_dry_run_reports_finite_figures():
     """On the wall clock a stall of the machine (>= 5 periods, seen at load 3 on 2 cores)
-    is a StaleDataStop, the safety layer doing its job: such a run is repeated (up to 3)."""
+    is a StaleDataStop, or a WatchdogStop when it hits the streaming thread (20 ms seen at
+    load 4), the safety layer doing its job: such a run is repeated (up to 3)."""
     for _ in range(3):
         with connect("ur5", realtime=True) as arm:
             r = arm.robot
             traj = quintic_trajectory(r.q_home, r.q_home + 0.005, r, arm.period, 0.3)
             rep = dry_run(arm, traj)
-        if not isinstance(rep.stop, StaleDataStop):
+        if not isinstance(rep.stop, (StaleDataStop, WatchdogStop)):
             break
     assert rep.completed, rep.stop
     d = rep.as_dict()
