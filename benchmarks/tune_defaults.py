@@ -19,8 +19,12 @@ the same (phantom, seed) cases (mean and standard error).
   next segment while the current one runs, from the map before the current segment's
   data with the cells it covers set to 0, +5.0 +- 4.1 s on the simulated clock, more
   than the 2-4 % wait it would save, so it was not kept; AAS exploration 1 +7.4 +- 6.2 s,
-  3 primitives a plan +1.3 +- 4.9 s, 8 primitives +22.7 +- 8.8 s, so the preset keeps
-  exploration 0.5 and 5 primitives)
+  3 primitives a plan +1.3 +- 4.9 s, 8 primitives +22.7 +- 8.8 s, 2000 CE samples +6.5 +-
+  4.4 s, 500 +1.7 +- 4.5 s, so the preset keeps exploration 0.5, 5 primitives and 1000
+  samples; a stalled AAS map given as its normalised log gains instead of exp(log gain -
+  max), so that a plan far from the best spot still sees a slope, was identical to the
+  preset on all 49 development cases it ran on (the 25 and gp30 / edge x 12 seeds) and was
+  not kept)
   under a time budget with a robot's time model (benchmarks/time_to_find.py). Printed:
   the median robot time to recall 0.9 (a run that never gets there counts as the
   budget), the mean recall at 30 and 60 s, and the paired difference of the time to 0.9.
