@@ -24,7 +24,8 @@ the same (phantom, seed) cases (mean and standard error).
   samples; a stalled AAS map given as its normalised log gains instead of exp(log gain -
   max), so that a plan far from the best spot still sees a slope, was identical to the
   preset on all 49 development cases it ran on (the 25 and gp30 / edge x 12 seeds) and was
-  not kept)
+  not kept; the normalised AAS map raised to the power 0.5 or 2 before planning, +2.8 +- 4.7
+  and +2.5 +- 5.2 s, not kept either)
   under a time budget with a robot's time model (benchmarks/time_to_find.py). Printed:
   the median robot time to recall 0.9 (a run that never gets there counts as the
   budget), the mean recall at 30 and 60 s, and the paired difference of the time to 0.9.
