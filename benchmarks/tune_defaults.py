@@ -13,8 +13,8 @@ the same (phantom, seed) cases (mean and standard error).
   -11.5 +- 5.4 s against the old setting; 2026-12-24, 25 cases, 120 s, against the preset:
   w_max 3 rad/s t90 paired +9.8 +- 5.9 s, w_max 5 +16.3 +- 7.3 s; again with plans chained
   in contact, whose re-plan costs the UR5 0.12 s instead of 0.71 s, 3 seeds a family:
-  re-planned every 15 measurements +7.1 +- 4.1 s, every 10 +9.1 +- 7.2 s, so the preset
-  keeps 25; 2026-12-24 again, 25 cases, 120 s: coverage radius 5 mm +11.7 +- 5.7 s, 7 mm
+  re-planned every 15 measurements +7.1 +- 4.1 s, every 10 +9.1 +- 7.2 s, and (2026-12-24
+  again) every 35 +8.1 +- 5.2 s, so the preset keeps 25; 2026-12-24 again, 25 cases, 120 s: coverage radius 5 mm +11.7 +- 5.7 s, 7 mm
   +5.8 +- 5.4 s, 10 mm +4.5 +- 5.9 s, so it keeps 3 mm; and a prototype of planning the
   next segment while the current one runs, from the map before the current segment's
   data with the cells it covers set to 0, +5.0 +- 4.1 s on the simulated clock, more
@@ -60,6 +60,7 @@ CANDIDATES: dict[str, dict[str, dict]] = {
         "dense": {},                           # the preset now: coverage, replan_every 25
         "replan_15": {"replan_every": 15},
         "replan_10": {"replan_every": 10},
+        "replan_35": {"replan_every": 35},
         "coverage_r5": {"coverage_radius": 5e-3},
         "coverage_r7": {"coverage_radius": 7e-3},
         "coverage_r10": {"coverage_radius": 10e-3},
