@@ -120,19 +120,16 @@ def _search(job: tuple) -> dict:
 def oracle_tour(lo: np.ndarray, hi: np.ndarray, kind: str) -> np.ndarray:
     """(K, 2) m: waypoints through the boxes [lo, hi] (K, 2) m, in the order of the shortest
     open path found through their centres (nearest neighbour from every centre, then
-    2-opt). kind "centres": through each centre (a lone box gets a second point 2 mm along
-    u); "sweeps": in each box two lines along u a quarter of its height in from its sides,
+    2-opt). kind "centres": through each centre (a lone box gets a second point 2 mm, at
+    most a quarter of its width, along u); "sweeps": in each box two lines along u a quarter of its height in from its sides,
     joined (a U), from the corner nearest the last point."""
-    c = 0.5 * (np.asarray(lo, dtype=float) + np.asarray(hi, dtype=float))
+    lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+    c = 0.5 * (lo + hi)
     d = np.linalg.norm(c[:, None] - c[None], axis=2)
 
-    def length(order: list[int]) -> float:
-        return float(sum(d[a, b] for a, b in zip(order[:-1], order[1:])))
-
-    best = [0]
-    for s0 in range(len(c)):
+    def two_opt(s0: int) -> list[int]:
         order, left = [s0], set(range(len(c))) - {s0}
-        while left:
+        while left:                             # nearest neighbour from s0
             order.append(min(left, key=lambda j: d[order[-1], j]))
             left.remove(order[-1])
         improved = True
@@ -147,11 +144,12 @@ def oracle_tour(lo: np.ndarray, hi: np.ndarray, kind: str) -> np.ndarray:
                     if delta < -1e-12:
                         order[i:j + 1] = order[i:j + 1][::-1]
                         improved = True
-        if s0 == 0 or length(order) < length(best):
-            best = order
+        return order
+
+    best = min((two_opt(s0) for s0 in range(len(c))), key=lambda o: float(d[o[:-1], o[1:]].sum()))
     if kind == "centres":
         if len(c) == 1:
-            return np.vstack([c, c + [2e-3 if c[0, 0] < 0.04 else -2e-3, 0.0]])
+            return np.vstack([c, c + [min(2e-3, 0.25 * (hi[0, 0] - lo[0, 0])), 0.0]])
         return c[best]
     if kind != "sweeps":
         raise ValueError(f"oracle tour kind must be 'centres' or 'sweeps', got {kind!r}")

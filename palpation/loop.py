@@ -42,9 +42,9 @@ from .errors import ConfigError, InfeasiblePlanError
 from .executor import Executor, Measurements
 from .hyper import OnlineHyper
 from .metrics import precision, recall
+from .obstacles import Domain, FreeSpace
 from .options import SearchOptions
 from .phantom import Phantom
-from .obstacles import Domain, FreeSpace
 from .raster import RasterPlanner
 from .trajectory import PlannedPath, TrajectoryPlanner
 from .waypoints import WaypointPlanner

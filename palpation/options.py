@@ -118,7 +118,8 @@ class PlannerOptions:
     traversed at v_max) or "waypoints" (palpation.waypoints: straight legs through
     `waypoints`, (K, 2) chart points in m, at v_max, then back). replan_every: execute
     only the first k measurements of each plan, then re-plan (receding horizon); None
-    executes whole plans (the paper's Algorithm 2). score ("time": the paper's time
+    executes whole plans (the paper's Algorithm 2); the CE planner only (raster and
+    waypoint legs would be cut short and their rest skipped). score ("time": the paper's time
     integral; "coverage": each map cell within coverage_radius m of the path once), decay,
     eta, score_rate, dense_rate, terminal_margin, clearance_resolution, domain_margin: as
     TrajectoryPlanner.
@@ -164,6 +165,10 @@ class PlannerOptions:
             raise ConfigError("planner option 'waypoints' (a (K, 2) array of chart points, m) goes with kind "
                               f"'waypoints' and only with it; got kind {self.kind!r} and waypoints "
                               f"{'none' if self.waypoints is None else 'given'}")
+        if self.kind != "cem" and self.replan_every is not None:
+            raise ConfigError(f"planner option 'replan_every' re-plans the CE planner on the map; kind "
+                              f"{self.kind!r} follows fixed lines (cut short, it would skip the rest of one): "
+                              "leave replan_every unset")
         if self.score not in ("time", "coverage"):
             raise ConfigError(f"planner option 'score' must be 'time' or 'coverage', got {self.score!r}")
         _number("planner.coverage_radius", self.coverage_radius, 0.0, lo_open=True, unit="m")

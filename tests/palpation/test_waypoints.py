@@ -64,6 +64,11 @@ def test_refused_waypoints_say_what_is_wrong():
         pp.PlannerOptions(kind="cem", waypoints=WPS)
     with pytest.raises(ConfigError, match="goes with kind 'waypoints'"):
         pp.PlannerOptions(kind="waypoints")
+    for kind, extra in (("waypoints", {"waypoints": WPS}), ("raster", {})):
+        with pytest.raises(ConfigError, match="leave replan_every unset"):
+            pp.PlannerOptions(kind=kind, replan_every=25, **extra)
+    with pytest.raises(ConfigError, match="leave replan_every unset"):     # the dense preset re-plans
+        pp.PlannerOptions.coerce({"preset": "dense", "kind": "waypoints", "waypoints": WPS})
 
 
 def test_a_leg_that_grazes_a_region_is_refused_at_the_footprint():
