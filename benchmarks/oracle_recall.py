@@ -12,6 +12,13 @@ whose 2 mm oracle stays under 0.9 is one where recall 0.9 needs a near-complete 
 of the chart, whatever the path. Optionally the same with a wider length-scale in the
 belief (`--lengthscales`, mm; the truth keeps the hint).
 
+Also per family: the share of true regions that are marginal, their truth mean (the box's
+mean, to about 0.001) under MARGIN x tau, and the seeds whose recall 0.9 cannot be had
+without one of them (with fewer than 10 true regions recall 0.9 needs every one). A
+marginal box is found only when the belief is sure its mean is over tau by under 5 %,
+which takes samples over most of the box (the noise-free 3 mm grid does it, a path with
+a few samples in the box seldom does).
+
     .venv/bin/python benchmarks/oracle_recall.py [--seeds 20] [--families artery,tumours]
 """
 import os
@@ -33,15 +40,21 @@ from palpation.suite import FAMILIES, TAU, THETA, VAL_SEEDS, recommended_options
 
 NOISE_SD = SearchOptions.noise_sd   # the search's default
 SPACINGS = (1, 2, 3, 4)   # grid steps in map nodes (1 mm on the synthetic families)
+MARGIN = 1.05             # a true region whose truth mean is under MARGIN x tau is marginal
 
 
-def oracle(family: str, seed: int, lengthscales_mm: tuple[float, ...]) -> dict:
-    """{(spacing mm, belief length-scale label): (recall, n true regions)} for one phantom."""
+def oracle(family: str, seed: int, lengthscales_mm: tuple[float, ...]) -> tuple[dict, tuple[int, int, bool]]:
+    """({(spacing mm, belief length-scale label): (recall, n true regions)}, (true regions,
+    marginal ones, whether recall 0.9 needs a marginal one)) for one phantom."""
     ph = FAMILIES[family].generate(seed)
     o = recommended_options(family, ph)
     regions = Regions.tile(ph.grid.extent, o["regions"])
     truth = true_regions(ph.values, ph.grid, regions, TAU, THETA, "gp",
                          SEKernel(ph.lengthscale_hint), NOISE_SD)
+    mu_true, _ = gp_region_posterior(ph.values, ph.grid, regions, SEKernel(ph.lengthscale_hint), NOISE_SD)
+    n_true = int(truth.sum())
+    n_marginal = int((truth & (mu_true < MARGIN * TAU)).sum())
+    needs = n_true - n_marginal < np.ceil(0.9 * n_true - 1e-9)
     V = ph.values.reshape(ph.grid.shape)
     cell_mm = 1e3 * float(ph.grid.x[1] - ph.grid.x[0])
     out = {}
@@ -53,7 +66,7 @@ def oracle(family: str, seed: int, lengthscales_mm: tuple[float, ...]) -> dict:
             found = ndtr((mu - TAU) / np.sqrt(beta2)) > THETA
             n = int(truth.sum())
             out[(round(step * cell_mm, 1), label)] = ((found & truth).sum() / n if n else 1.0, n)
-    return out
+    return out, (n_true, n_marginal, bool(needs))
 
 
 def main() -> None:
@@ -68,10 +81,17 @@ def main() -> None:
           f"{VAL_SEEDS[0]}-{VAL_SEEDS[a.seeds - 1]}; mean ± se over seeds")
     for fam in a.families.split(","):
         rows: dict = {}
+        marginal = []
         for seed in VAL_SEEDS[:a.seeds]:
-            for k, (r, _) in oracle(fam, seed, extra).items():
+            out, m = oracle(fam, seed, extra)
+            marginal.append(m)
+            for k, (r, _) in out.items():
                 rows.setdefault(k, []).append(r)
-        print(f"  {fam}:")
+        n_true, n_marg, needs = (np.array(c) for c in zip(*marginal))
+        print(f"  {fam}: {n_marg.sum()} of {n_true.sum()} true regions marginal (truth mean < {MARGIN:g} tau); "
+              f"recall 0.9 needs one on {needs.sum()} of {len(needs)} seeds")
+        report.setdefault(fam, {})["marginal_share"] = round(float(n_marg.sum() / max(n_true.sum(), 1)), 3)
+        report[fam]["seeds_needing_marginal"] = int(needs.sum())
         for (spacing, label), r in rows.items():
             r = np.asarray(r)
             m, se = r.mean(), r.std(ddof=1) / np.sqrt(len(r)) if len(r) > 1 else 0.0

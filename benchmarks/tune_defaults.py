@@ -25,13 +25,20 @@ the same (phantom, seed) cases (mean and standard error).
   max), so that a plan far from the best spot still sees a slope, was identical to the
   preset on all 49 development cases it ran on (the 25 and gp30 / edge x 12 seeds) and was
   not kept; the normalised AAS map raised to the power 0.5 or 2 before planning, +2.8 +- 4.7
-  and +2.5 +- 5.2 s, not kept either)
+  and +2.5 +- 5.2 s, not kept either; the AAS map blended with each open region's
+  P(f_g > tau) over its box, weight 0.25 / 0.5 / 1, +6.9 +- 4.5, +9.5 +- 5.8, +6.5 +- 5.8 s,
+  not kept, its hook removed; the belief's signal sd 0.5 (a search option, "search" in a
+  candidate), 49 cases: -6.9 +- 3.0 s, but the raster at 12 mm gains as much under the
+  same belief (raster_12_sd_05 against raster_12, -8.1 +- 2.8 s), so it is a lever on every
+  method, not the search, and the default stays 1)
   under a time budget with a robot's time model (benchmarks/time_to_find.py). Printed:
   the median robot time to recall 0.9 (a run that never gets there counts as the
-  budget), the mean recall at 30 and 60 s, and the paired difference of the time to 0.9.
+  budget), the mean recall at 30 and 60 s, the paired difference of the time to 0.9 and
+  the mean final precision.
 - ``--mode discrete``: AAS parameters (exploration, predictive), discrete probing under
-  a measurement budget. Printed: mean recall at 30 and 60 probes per family and the
-  paired difference at 30 and 60 probes.
+  a measurement budget. In either mode a candidate's "search" entry changes search
+  options (run_search keywords such as signal_sd) instead. Printed: mean recall at 30
+  and 60 probes per family and the paired difference at 30 and 60 probes.
 
     python benchmarks/tune_defaults.py --mode continuous [--robot ur5] [--seeds 4] [--budget 120]
     python benchmarks/tune_defaults.py --mode discrete [--seeds 10]
@@ -72,6 +79,16 @@ CANDIDATES: dict[str, dict[str, dict]] = {
         "horizon_8": {"n_primitives": 8},      # 16 s plans
         "cem_2000": {"n_samples": 2000},       # twice the CE samples per iteration
         "cem_500": {"n_samples": 500},         # half
+        "signal_sd_03": {"search": {"signal_sd": 0.3}},     # a search option, not the planner's
+        "signal_sd_05": {"search": {"signal_sd": 0.5}},
+        "signal_sd_07": {"search": {"signal_sd": 0.7}},
+        "signal_sd_15": {"search": {"signal_sd": 1.5}},
+        "signal_sd_2": {"search": {"signal_sd": 2.0}},
+        "signal_sd_3": {"search": {"signal_sd": 3.0}},
+        # the raster at 12 mm under the same belief options: what a belief option does to the anchor
+        "raster_12": {"kind": "raster", "line_spacing": 0.012, "replan_every": None},
+        "raster_12_sd_05": {"kind": "raster", "line_spacing": 0.012, "replan_every": None,
+                            "search": {"signal_sd": 0.5}},
     },
     "discrete": {
         "current": {},                         # run_search's default: gamma 0 (search.AAS_EXPLORATION), averaged
@@ -105,7 +122,7 @@ def _search(job: tuple) -> dict:
     mode, name, family, seed, tm, budget = job
     change = dict(CANDIDATES[mode][name])
     ph = suite_phantom(family, seed)
-    opts = recommended_options(family, ph)
+    opts = recommended_options(family, ph) | change.pop("search", {})
     if mode == "discrete":
         res = pp.run_search(ph, "aas", "discrete", int(budget), seed, acquisition=change, **opts)
         at = [float(res.recall[c - 1]) for c in CHECKPOINTS[mode]]
@@ -120,7 +137,7 @@ def _search(job: tuple) -> dict:
     at = [float(res.recall[np.searchsorted(res.t, c, side="right") - 1]) if res.t.size and res.t[0] <= c else 0.0
           for c in CHECKPOINTS[mode]]
     return {"name": name, "family": family, "seed": seed, "at": at,
-            "t90": float(res.t[hit[0]]) if hit.size else budget}
+            "t90": float(res.t[hit[0]]) if hit.size else budget, "precision": float(res.precision[-1])}
 
 
 def _se(d: np.ndarray) -> float:
@@ -181,7 +198,10 @@ def main() -> None:
             d = t90 - np.array([ref[key(r)]["t90"] for r in rs])
             cell |= {"t90_median_s": round(float(np.median(t90)), 1), "t90_mean_s": round(float(t90.mean()), 1),
                      "paired_t90_diff_s": round(float(d.mean()), 1), "paired_t90_se_s": round(_se(d), 1)}
-            line += f"; t90 median {np.median(t90):.1f} s, paired {d.mean():+.1f}+-{_se(d):.1f} s"
+            prec = np.array([r.get("precision", 0.0) for r in rs])
+            cell["precision_final"] = round(float(prec.mean()), 3)
+            line += (f"; t90 median {np.median(t90):.1f} s, paired {d.mean():+.1f}+-{_se(d):.1f} s; "
+                     f"final precision {prec.mean():.2f}")
             cell["family_t90_median_s"] = {f: round(float(np.median(t90[[r["family"] == f for r in rs]])), 1)
                                            for f in families}
         errors = [r for r in rs if "error" in r]
