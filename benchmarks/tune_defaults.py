@@ -30,7 +30,12 @@ the same (phantom, seed) cases (mean and standard error).
   not kept, its hook removed; the belief's signal sd 0.5 (a search option, "search" in a
   candidate), 49 cases: -6.9 +- 3.0 s, but the raster at 12 mm gains as much under the
   same belief (raster_12_sd_05 against raster_12, -8.1 +- 2.8 s), so it is a lever on every
-  method, not the search, and the default stays 1)
+  method, not the search, and the default stays 1; AAS told that the belief's region
+  means carry an error of sd m it does not hold (the look-ahead's spread of a region's new
+  mean, nu, times sqrt(1 + m^2 / beta^2), so that a region the belief is sure is just under
+  tau is worth measuring again), m 0.05 / 0.1: +1.3 +- 4.0 / +7.2 +- 5.0 s, and in
+  discrete mode, 65 cases, -0.017 +- 0.014 / +0.015 +- 0.021 at 30 / 60 probes for m 0.05;
+  not kept, its hook removed)
   under a time budget with a robot's time model (benchmarks/time_to_find.py). Printed:
   the median robot time to recall 0.9 (a run that never gets there counts as the
   budget), the mean recall at 30 and 60 s, the paired difference of the time to 0.9 and
