@@ -36,7 +36,8 @@ the same (phantom, seed) cases (mean and standard error).
   tau is worth measuring again), m 0.05 / 0.1: +1.3 +- 4.0 / +7.2 +- 5.0 s, and in
   discrete mode, 65 cases, -0.017 +- 0.014 / +0.015 +- 0.021 at 30 / 60 probes for m 0.05;
   not kept, its hook removed; AAS with the reporting GP's own ("fixed") predictive instead
-  of the averaged one, +11.3 +- 4.4 s, so continuous keeps the averaged predictive too)
+  of the averaged one, +11.3 +- 4.4 s, so continuous keeps the averaged predictive too;
+  AAS exploration 0.25 / 0.75, +8.5 +- 8.2 / +5.6 +- 5.2 s, so it keeps 0.5)
   under a time budget with a robot's time model (benchmarks/time_to_find.py). Printed:
   the median robot time to recall 0.9 (a run that never gets there counts as the
   budget), the mean recall at 30 and 60 s, the paired difference of the time to 0.9 and
@@ -81,6 +82,8 @@ CANDIDATES: dict[str, dict[str, dict]] = {
         "w_max_5": {"w_max": 5.0},
         "aas_g0": {"acquisition": {"exploration": 0.0}},      # an AAS parameter, not the planner's
         "aas_g1": {"acquisition": {"exploration": 1.0}},
+        "aas_g025": {"acquisition": {"exploration": 0.25}},
+        "aas_g075": {"acquisition": {"exploration": 0.75}},
         "aas_fixed": {"acquisition": {"predictive": "fixed"}},   # the reporting GP's own predictive
         "horizon_3": {"n_primitives": 3},      # 6 s plans, re-planned after 5 s
         "horizon_8": {"n_primitives": 8},      # 16 s plans
