@@ -37,7 +37,9 @@ the same (phantom, seed) cases (mean and standard error).
   discrete mode, 65 cases, -0.017 +- 0.014 / +0.015 +- 0.021 at 30 / 60 probes for m 0.05;
   not kept, its hook removed; AAS with the reporting GP's own ("fixed") predictive instead
   of the averaged one, +11.3 +- 4.4 s, so continuous keeps the averaged predictive too;
-  AAS exploration 0.25 / 0.75, +8.5 +- 8.2 / +5.6 +- 5.2 s, so it keeps 0.5)
+  AAS exploration 0.25 / 0.75, +8.5 +- 8.2 / +5.6 +- 5.2 s, so it keeps 0.5; 10
+  measurements a second, re-planned after 50 (5 s as the preset), +1.2 +- 6.2 s, so it
+  keeps 5)
   under a time budget with a robot's time model (benchmarks/time_to_find.py). Printed:
   the median robot time to recall 0.9 (a run that never gets there counts as the
   budget), the mean recall at 30 and 60 s, the paired difference of the time to 0.9 and
@@ -89,6 +91,7 @@ CANDIDATES: dict[str, dict[str, dict]] = {
         "horizon_8": {"n_primitives": 8},      # 16 s plans
         "cem_2000": {"n_samples": 2000},       # twice the CE samples per iteration
         "cem_500": {"n_samples": 500},         # half
+        "rate_10": {"measure_rate": 10.0, "replan_every": 50},   # twice the measurements, re-planned after 5 s as the preset
         "signal_sd_03": {"search": {"signal_sd": 0.3}},     # a search option, not the planner's
         "signal_sd_05": {"search": {"signal_sd": 0.5}},
         "signal_sd_07": {"search": {"signal_sd": 0.7}},
