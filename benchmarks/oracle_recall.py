@@ -64,8 +64,7 @@ def oracle(family: str, seed: int, lengthscales_mm: tuple[float, ...]) -> tuple[
                                                             for l in lengthscales_mm]:
             mu, beta2 = gp_region_posterior(V[::step, ::step], g, regions, SEKernel(ls), NOISE_SD)
             found = ndtr((mu - TAU) / np.sqrt(beta2)) > THETA
-            n = int(truth.sum())
-            out[(round(step * cell_mm, 1), label)] = ((found & truth).sum() / n if n else 1.0, n)
+            out[(round(step * cell_mm, 1), label)] = ((found & truth).sum() / n_true if n_true else 1.0, n_true)
     return out, (n_true, n_marginal, bool(needs))
 
 

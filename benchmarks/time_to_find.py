@@ -121,8 +121,9 @@ def oracle_tour(lo: np.ndarray, hi: np.ndarray, kind: str) -> np.ndarray:
     """(K, 2) m: waypoints through the boxes [lo, hi] (K, 2) m, in the order of the shortest
     open path found through their centres (nearest neighbour from every centre, then
     2-opt). kind "centres": through each centre (a lone box gets a second point 2 mm, at
-    most a quarter of its width, along u); "sweeps": in each box two lines along u a quarter of its height in from its sides,
-    joined (a U), from the corner nearest the last point."""
+    most a quarter of its width, along u); "sweeps": in each box two lines along u a
+    quarter of its height in from its sides, joined (a U), from the corner nearest the
+    last point."""
     lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
     c = 0.5 * (lo + hi)
     d = np.linalg.norm(c[:, None] - c[None], axis=2)
