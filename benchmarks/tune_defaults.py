@@ -39,7 +39,10 @@ the same (phantom, seed) cases (mean and standard error).
   of the averaged one, +11.3 +- 4.4 s, so continuous keeps the averaged predictive too;
   AAS exploration 0.25 / 0.75, +8.5 +- 8.2 / +5.6 +- 5.2 s, so it keeps 0.5; 10
   measurements a second, re-planned after 50 (5 s as the preset), +1.2 +- 6.2 s, so it
-  keeps 5)
+  keeps 5; the CE's 100 best plans re-ranked by AAS's exact joint look-ahead of their
+  measurements, over the whole plan / the 25 executed, +14.0 +- 6.5 / +6.4 +- 5.8 s, and
+  with each sample's variance tempered as the map's +11.6 +- 4.7 / +12.9 +- 7.1 s, not
+  kept, its hook removed)
   under a time budget with a robot's time model (benchmarks/time_to_find.py). Printed:
   the median robot time to recall 0.9 (a run that never gets there counts as the
   budget), the mean recall at 30 and 60 s, the paired difference of the time to 0.9 and
