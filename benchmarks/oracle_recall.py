@@ -33,12 +33,12 @@ from scipy.special import ndtr  # noqa: E402
 
 from palpation.grid import Grid  # noqa: E402
 from palpation.kernel import SEKernel  # noqa: E402
-from palpation.metrics import gp_region_posterior, true_regions  # noqa: E402
+from palpation.metrics import TRUTH_NOISE_SD, TRUTH_SIGNAL_SD, gp_region_posterior, true_regions  # noqa: E402
 from palpation.options import SearchOptions  # noqa: E402
 from palpation.regions import Regions  # noqa: E402
 from palpation.suite import FAMILIES, TAU, THETA, VAL_SEEDS, recommended_options  # noqa: E402
 
-NOISE_SD = SearchOptions.noise_sd   # the search's default
+NOISE_SD = SearchOptions.noise_sd   # the belief's default (the truth keeps its own, metrics.TRUTH_*)
 SPACINGS = (1, 2, 3, 4)   # grid steps in map nodes (1 mm on the synthetic families)
 MARGIN = 1.05             # a true region whose truth mean is under MARGIN x tau is marginal
 
@@ -49,9 +49,9 @@ def oracle(family: str, seed: int, lengthscales_mm: tuple[float, ...]) -> tuple[
     ph = FAMILIES[family].generate(seed)
     o = recommended_options(family, ph)
     regions = Regions.tile(ph.grid.extent, o["regions"])
-    truth = true_regions(ph.values, ph.grid, regions, TAU, THETA, "gp",
-                         SEKernel(ph.lengthscale_hint), NOISE_SD)
-    mu_true, _ = gp_region_posterior(ph.values, ph.grid, regions, SEKernel(ph.lengthscale_hint), NOISE_SD)
+    truth_kernel = SEKernel(ph.lengthscale_hint, TRUTH_SIGNAL_SD)
+    truth = true_regions(ph.values, ph.grid, regions, TAU, THETA, "gp", truth_kernel, TRUTH_NOISE_SD)
+    mu_true, _ = gp_region_posterior(ph.values, ph.grid, regions, truth_kernel, TRUTH_NOISE_SD)
     n_true = int(truth.sum())
     n_marginal = int((truth & (mu_true < MARGIN * TAU)).sum())
     needs = n_true - n_marginal < np.ceil(0.9 * n_true - 1e-9)

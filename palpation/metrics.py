@@ -3,7 +3,9 @@
 Ground-truth regions (rule):
 - "gp" (default, as the paper): a region is a true tumour region when the GP with the
   phantom's own length-scale (`run_search` uses its lengthscale_hint, whatever the
-  belief's) conditioned on every grid cell of the phantom gives P(f_g > tau) > theta.
+  belief's), signal sd TRUTH_SIGNAL_SD and noise sd TRUTH_NOISE_SD (the paper's inference
+  GP; `run_search` keeps them whatever signal and noise sd the belief is given)
+  conditioned on every grid cell of the phantom gives P(f_g > tau) > theta.
 - "mean": the phantom's own average over the region exceeds tau.
 
 Recall = found true regions / true regions (1 when there is none to find);
@@ -20,6 +22,8 @@ from .kernel import SEKernel
 from .regions import Regions
 
 RULES = ("gp", "mean")
+#: signal sd and noise sd of the "gp" rule's GP (the paper's inference GP)
+TRUTH_SIGNAL_SD, TRUTH_NOISE_SD = 1.0, 0.01
 
 
 def _axis_region_factor(nodes: np.ndarray, lo: np.ndarray, hi: np.ndarray, l: float) -> np.ndarray:

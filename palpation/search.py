@@ -22,7 +22,7 @@ from .grid import Grid
 from .hyper import HyperPrior, OnlineHyper
 from .kernel import SEKernel
 from .loop import SearchState, check_budgets, run_loop
-from .metrics import f1_score, true_regions
+from .metrics import TRUTH_NOISE_SD, TRUTH_SIGNAL_SD, f1_score, true_regions
 from .options import SearchOptions
 from .phantom import Phantom
 from .regions import Regions
@@ -168,12 +168,12 @@ def prepare_search(phantom: Phantom, algorithm: str = "aas", mode: str = "discre
     if hyper is not None and not type(acq).follows_refits():
         raise ConfigError(f"algorithm {algorithm!r} keeps incremental state without a rebuild(), so it cannot "
                           "follow lengthscale='auto'; give a numeric lengthscale (m) or implement rebuild()")
-    # the ground truth is the phantom's own (its length-scale hint), whatever length-scale the belief
-    # assumes or learns: a search is not scored against a truth its own kernel chose. The paper's
-    # protocols give the belief the phantom's length-scale, so there this is the paper's rule.
-    truth_kernel = SEKernel(phantom.lengthscale_hint, o.signal_sd)
+    # the ground truth is the phantom's own (its length-scale hint, the paper's signal and noise sd),
+    # whatever the belief assumes or learns: a search is not scored against a truth its own kernel
+    # chose. The paper's protocols give the belief these values, so there this is the paper's rule.
+    truth_kernel = SEKernel(phantom.lengthscale_hint, TRUTH_SIGNAL_SD)
     truth = true_regions(phantom.values, phantom.grid, regions, o.tau, o.theta,
-                         o.ground_truth, truth_kernel, o.noise_sd)
+                         o.ground_truth, truth_kernel, TRUTH_NOISE_SD)
     pos_sd = (0.0 if mode == "discrete" else 0.0005) if o.position_sd is None else o.position_sd
     state = SearchState(phantom, belief, acq, truth, rng, o, pos_sd, mode, budget, time_budget, hyper=hyper)
     start = (rng.uniform(0, 1, 2) * np.asarray(extent)) if o.start is None else o.start

@@ -425,6 +425,22 @@ def test_the_ground_truth_is_the_phantoms_whatever_length_scale_the_belief_assum
     np.testing.assert_array_equal(own.truth, expect)
 
 
+def test_the_ground_truth_keeps_the_papers_signal_and_noise_sd_whatever_the_beliefs():
+    """A belief given signal sd 0.5 and noise sd 0.1 is scored against the truth of the
+    paper's GP (signal sd 1, noise sd 0.01): on the bundled map the belief's own GP would
+    make 35 true regions, the paper's 34."""
+    from palpation.kernel import SEKernel
+    from palpation.metrics import true_regions
+    from palpation.regions import Regions
+    ph = Phantom.load("2tumors")
+    r = Regions.tile(ph.extent, (10, 10))
+    expect = true_regions(ph.values, ph.grid, r, 1.0, 0.8, "gp", SEKernel(ph.lengthscale_hint, 1.0), 0.01)
+    own = true_regions(ph.values, ph.grid, r, 1.0, 0.8, "gp", SEKernel(ph.lengthscale_hint, 0.5), 0.1)
+    assert (expect.sum(), own.sum()) == (34, 35)                     # the case tells them apart
+    res = run_search(ph, "unc", budget=1, seed=0, signal_sd=0.5, noise_sd=0.1)
+    np.testing.assert_array_equal(res.truth, expect)
+
+
 def test_waits_record_the_compute_between_actions_and_t_waiting_adds_them():
     """A callback that sleeps 20 ms per measurement is compute between actions: every wait
     of a discrete search covers it, and t_waiting delays each measurement by the waits of
