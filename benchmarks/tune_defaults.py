@@ -42,14 +42,18 @@ the same (phantom, seed) cases (mean and standard error).
   keeps 5; the CE's 100 best plans re-ranked by AAS's exact joint look-ahead of their
   measurements, over the whole plan / the 25 executed, +14.0 +- 6.5 / +6.4 +- 5.8 s, and
   with each sample's variance tempered as the map's +11.6 +- 4.7 / +12.9 +- 7.1 s, not
-  kept, its hook removed)
+  kept, its hook removed; UNC's and LSE's maps instead of AAS's (a candidate's
+  "algorithm" entry), +15.5 +- 7.1 / +13.9 +- 4.9 s; a constant mean of prior sd 0.5 / 1
+  in the belief's kernel, +3.0 +- 4.1 / -6.4 +- 5.7 s, final precision 0.54 / 0.51 against
+  0.55, not kept)
   under a time budget with a robot's time model (benchmarks/time_to_find.py). Printed:
   the median robot time to recall 0.9 (a run that never gets there counts as the
   budget), the mean recall at 30 and 60 s, the paired difference of the time to 0.9 and
   the mean final precision.
 - ``--mode discrete``: AAS parameters (exploration, predictive), discrete probing under
   a measurement budget. In either mode a candidate's "search" entry changes search
-  options (run_search keywords such as signal_sd) instead. Printed: mean recall at 30
+  options (run_search keywords such as signal_sd) instead, and an "algorithm" entry the
+  acquisition (default "aas"). Printed: mean recall at 30
   and 60 probes per family and the paired difference at 30 and 60 probes.
 
     python benchmarks/tune_defaults.py --mode continuous [--robot ur5] [--seeds 4] [--budget 120]
@@ -95,6 +99,8 @@ CANDIDATES: dict[str, dict[str, dict]] = {
         "cem_2000": {"n_samples": 2000},       # twice the CE samples per iteration
         "cem_500": {"n_samples": 500},         # half
         "rate_10": {"measure_rate": 10.0, "replan_every": 50},   # twice the measurements, re-planned after 5 s as the preset
+        "unc": {"algorithm": "unc"},           # another acquisition's map (the planner's preset unchanged)
+        "lse": {"algorithm": "lse"},
         "signal_sd_03": {"search": {"signal_sd": 0.3}},     # a search option, not the planner's
         "signal_sd_05": {"search": {"signal_sd": 0.5}},
         "signal_sd_07": {"search": {"signal_sd": 0.7}},
@@ -139,14 +145,15 @@ def _search(job: tuple) -> dict:
     change = dict(CANDIDATES[mode][name])
     ph = suite_phantom(family, seed)
     opts = recommended_options(family, ph) | change.pop("search", {})
+    algorithm = change.pop("algorithm", "aas")
     if mode == "discrete":
-        res = pp.run_search(ph, "aas", "discrete", int(budget), seed, acquisition=change, **opts)
+        res = pp.run_search(ph, algorithm, "discrete", int(budget), seed, acquisition=change, **opts)
         at = [float(res.recall[c - 1]) for c in CHECKPOINTS[mode]]
         return {"name": name, "family": family, "seed": seed, "at": at, "t90": None}
     acq = change.pop("acquisition", None)
     if "v_min" in change:                      # given as a fraction of the palpation speed
         change["v_min"] = change["v_min"] * tm["palpation_speed"]
-    res = pp.run_search(ph, "aas", "continuous", None, seed, time_budget=budget, time_model=tm,
+    res = pp.run_search(ph, algorithm, "continuous", None, seed, time_budget=budget, time_model=tm,
                         planner={"preset": "dense", "v_max": tm["palpation_speed"], **change}, acquisition=acq,
                         **opts)
     hit = np.flatnonzero(res.recall >= 0.9)
