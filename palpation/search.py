@@ -23,6 +23,7 @@ from .hyper import HyperPrior, OnlineHyper
 from .kernel import SEKernel
 from .loop import SearchState, check_budgets, run_loop
 from .metrics import TRUTH_NOISE_SD, TRUTH_SIGNAL_SD, f1_score, true_regions
+from .metrics import precision as precision_of, recall as recall_of
 from .options import SearchOptions
 from .phantom import Phantom
 from .regions import Regions
@@ -93,7 +94,8 @@ class SearchResult:
     estimate: np.ndarray           # posterior mean on the candidate grid (ny, nx)
     variance: np.ndarray           # posterior variance on the candidate grid (ny, nx)
     grid: Grid
-    found: np.ndarray              # (G,) regions found at the end
+    found: np.ndarray              # (G,) regions found during the search (once found, kept: the paper's)
+    final_found: np.ndarray        # (G,) regions the final belief holds found (P(f_g > tau) > theta at the end)
     truth: np.ndarray              # (G,) ground-truth regions
     regions: Regions
     f1: float
@@ -104,6 +106,18 @@ class SearchResult:
     path: Optional[np.ndarray] = None  # continuous: (m, 2) executed path (m)
     extra: dict = field(default_factory=dict)  # events: failed actions; plan_lengths: m per executed plan;
     #                                            waits: (measurements before, wall s) per action
+
+    @property
+    def final_recall(self) -> float:
+        """Recall of the regions the final belief holds found (`final_found`): what the
+        map says at the end, where `recall[-1]` counts every region it ever held found."""
+        return recall_of(self.final_found, self.truth)
+
+    @property
+    def final_precision(self) -> float:
+        """Precision of `final_found` (a region held found for a while and then not, often
+        a box beside a true one, is a false alarm of `precision` but not of this)."""
+        return precision_of(self.final_found, self.truth)
 
     def t_waiting(self) -> np.ndarray:
         """(n,) s: the robot time of each measurement had the robot waited, before each
@@ -213,7 +227,7 @@ def search_result(state: SearchState, robot_time: float, path: Optional[np.ndarr
         recall=np.array(state.recall), precision=np.array(state.precision),
         points=np.array(state.points).reshape(-1, 2), values=np.array(state.values), t=np.array(state.t),
         estimate=est, variance=belief.post.var.reshape(grid.shape), grid=grid,
-        found=found, truth=state.truth, regions=regions, f1=f1_score(est, truth_map, o.tau),
+        found=found, final_found=belief.region_post.found(o.tau, o.theta), truth=state.truth, regions=regions, f1=f1_score(est, truth_map, o.tau),
         algorithm=m["algorithm"], mode=state.mode, settings=settings, robot_time=float(robot_time),
         path=path, extra={"events": list(state.events), "plan_lengths": [float(p.length) for p in state.plans],
                           "waits": list(state.waits), **_hyper_extra(state.hyper)})

@@ -102,6 +102,13 @@ def plot_search(res: SearchResult, phantom: Phantom, path: Path, restricted: np.
     fig.savefig(path, dpi=110, bbox_inches="tight")
 
 
+def final_figures(res: SearchResult) -> dict:
+    """The summary's figures of the final map: the regions the belief holds found at the
+    end (`SearchResult.final_found`), their recall and precision."""
+    return {"final_flagged_regions": int(res.final_found.sum()), "final_recall": res.final_recall,
+            "final_precision": res.final_precision}
+
+
 def write_run(res: SearchResult, phantom: Phantom, out: Path, extra: dict | None = None,
               restricted: np.ndarray | None = None, title: str | None = None) -> dict:
     """settings.json, recall.csv, stiffness_map.png, summary.json in `out`; returns the summary.
@@ -118,7 +125,7 @@ def write_run(res: SearchResult, phantom: Phantom, out: Path, extra: dict | None
                "recall": float(res.recall[-1]) if len(res.recall) else 0.0,
                "precision": float(res.precision[-1]) if len(res.precision) else 0.0, "f1": res.f1,
                "true_regions": int(res.truth.sum()), "flagged_regions": int(res.found.sum()),
-               "path_length_m": path_len} | (extra or {})
+               **final_figures(res), "path_length_m": path_len} | (extra or {})
     (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2))
     return summary
 

@@ -86,7 +86,7 @@ from ..search import SearchResult, prepare_search, search_result
 from .executor import ExecutorSettings, RobotExecutor, SessionError, press_speed
 from .placement import ScaledTissue, build_scene
 from .reachability import reach_mask
-from .report import new_run_dir, write_session
+from .report import final_figures, new_run_dir, write_session
 from .settings import Settings
 
 __all__ = ["SessionError", "SessionInterrupted", "SessionResult", "ScaledTissue", "run_session", "load_phantom",
@@ -122,15 +122,19 @@ class SessionResult:
     files: dict = field(default_factory=dict)
 
     def describe(self) -> str:
-        """Two lines a person reads: what was found, at what cost, and whether it was safe."""
+        """Three lines a person reads: what was found, what the final map holds, at what cost,
+        and whether it was safe."""
         s = self.summary
         hits = round(s["recall"] * s["true_regions"])
+        held = round(s["final_recall"] * s["true_regions"])
         t9 = s.get("time_to_recall_0.9_s")
         return (f"{s['robot']}: recall {s['recall']:.2f}, precision {s['precision']:.2f} ({hits} of "
                 f"{s['true_regions']} true regions found, {s['flagged_regions'] - hits} false alarm(s)) after "
                 f"{s['measurements']} measurements, path {s['path_length_m'] * 1e3:.0f} mm on the organ, "
                 f"{s['robot_time_s']:.0f} s robot time ({s['wall_time_s']:.0f} s here); recall first reached "
                 + (f"0.9 at {t9:.1f} s\n" if t9 is not None else "0.9: never\n") +
+                f"the final map holds {held} of them and {s['final_flagged_regions'] - held} false alarm(s) "
+                f"(recall {s['final_recall']:.2f}, precision {s['final_precision']:.2f})\n" +
                 f"max force {s['max_force_N']:.2f} N (cap {s['force_cap_N']:.0f} N), depth "
                 f"{s['depth_m'] * 1e3:.2f} mm, safety events: {s['n_safety_events']}, joint-limit "
                 f"violations: {s['joint_limit_violations']}, collision violations: {s['collision_violations']}"
@@ -284,7 +288,7 @@ def _result(settings: Settings, state: SearchState, ex: RobotExecutor, ph: Phant
         "robot": robot.name, "backend": settings.backend, "algorithm": settings.algorithm,
         "mode": settings.mode, "phantom": ph.name, "measurements": int(state.n),
         "recall": last(res.recall), "precision": last(res.precision), "f1": float(res.f1),
-        "true_regions": int(res.truth.sum()), "flagged_regions": int(res.found.sum()),
+        "true_regions": int(res.truth.sum()), "flagged_regions": int(res.found.sum()), **final_figures(res),
         "path_length_m": float(np.sum(on_organ)) if settings.mode == "continuous" else 0.0,
         "chart_scale": scale, "depth_m": depth, "duration_s": float(sim_time),
         "robot_time_s": float(robot_time), "time_budget_s": settings.time_budget,

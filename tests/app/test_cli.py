@@ -109,6 +109,10 @@ def test_demo_short(tmp_path, capsys):
     for name in ("settings.json", "log.mcap", "stiffness_map.png", "recall.csv", "summary.json",
                  "scene.html", "report.html"):
         assert (run_dir / name).is_file()
+    s = json.loads((run_dir / "summary.json").read_text())
+    held = round(s["final_recall"] * s["true_regions"])       # the final map's claim, within the search's
+    assert s["final_flagged_regions"] <= s["flagged_regions"] and s["final_recall"] <= s["recall"]
+    assert f"the final map holds {held} of them and {s['final_flagged_regions'] - held} false alarm(s)" in out
 
 
 def test_settings_from_toml_and_flags(tmp_path):

@@ -441,6 +441,28 @@ def test_the_ground_truth_keeps_the_papers_signal_and_noise_sd_whatever_the_beli
     np.testing.assert_array_equal(res.truth, expect)
 
 
+def test_final_found_is_the_final_beliefs_claim_refit_from_the_data_in_batch():
+    """`final_found` is what a GP conditioned on the search's measurements in one solve
+    (the kernel with each measurement's position sd, brute force) says at the end; the
+    regions once held found and then not stay in `found` only (the case has one)."""
+    from scipy.special import ndtr
+
+    from palpation.kernel import SEKernel
+    ph = Phantom.load("2tumors")
+    r = run_search(ph, "aas", "continuous", seed=0, time_budget=20, time_model={"palpation_speed": 0.015})
+    k = SEKernel(ph.lengthscale_hint, 1.0)
+    s = np.full(len(r.values), r.settings["position_sd"])
+    K = k(r.points, r.points, s, s)
+    K[np.diag_indices_from(K)] = 1.0 + 0.01 ** 2
+    omega = k.region_cov(r.regions.lo, r.regions.hi, r.points, s)                  # (G, n)
+    mu = omega @ np.linalg.solve(K, r.values)
+    beta2 = k.region_var(r.regions.lo, r.regions.hi) - np.einsum("gi,gi->g", omega, np.linalg.solve(K, omega.T).T)
+    np.testing.assert_array_equal(r.final_found, ndtr((mu - 1.0) / np.sqrt(beta2)) > 0.8)
+    assert not (r.final_found & ~r.found).any() and (r.found & ~r.final_found).sum() == 1
+    assert r.final_recall == recall(r.final_found, r.truth) and r.final_precision == precision(r.final_found, r.truth)
+    assert r.final_precision > r.precision[-1]
+
+
 def test_waits_record_the_compute_between_actions_and_t_waiting_adds_them():
     """A callback that sleeps 20 ms per measurement is compute between actions: every wait
     of a discrete search covers it, and t_waiting delays each measurement by the waits of
