@@ -56,7 +56,9 @@ def write_recall_csv(res: SearchResult, path: Path) -> None:
 
 def plot_search(res: SearchResult, phantom: Phantom, path: Path, restricted: np.ndarray | None = None,
                 title: str | None = None) -> None:
-    """Estimate with probes / path beside the ground truth, and the recall curve.
+    """Estimate with probes / path beside the ground truth, with the regions the final
+    map holds and those claimed on the way, and the recall curve (collected set) with
+    the final map's recall and precision at its end.
 
     restricted: optional (ny, nx) bool cells over the chart (e.g. what the robot cannot
     reach), shaded grey on both maps. title: optional figure title."""
@@ -69,7 +71,7 @@ def plot_search(res: SearchResult, phantom: Phantom, path: Path, restricted: np.
     if res.path is not None and len(res.path):
         ax[0].plot(res.path[:, 0] * mm, res.path[:, 1] * mm, "-", color="w", lw=1.2, label="path")
     ax[0].plot(res.points[:, 0] * mm, res.points[:, 1] * mm, "o", ms=3.5, mfc="r", mec="k", label="measurements")
-    ax[0].set_title(f"estimate ({res.algorithm}, {res.mode}, {len(res.values)} measurements)")
+    ax[0].set_title(f"estimate ({res.algorithm}, {res.mode},\n{len(res.values)} measurements)")
     if restricted is not None and np.any(restricted):
         shade = np.where(np.asarray(restricted, bool), 1.0, np.nan)
         for a in ax[:2]:
@@ -79,10 +81,11 @@ def plot_search(res: SearchResult, phantom: Phantom, path: Path, restricted: np.
         fig.suptitle(title)
     ax[1].imshow(phantom.values, origin="lower", extent=ext, vmin=0, vmax=vmax, cmap="viridis")
     ax[1].set_title(f"ground truth ({phantom.name})")
-    for g in np.flatnonzero(res.truth | res.found):
+    for g in np.flatnonzero(res.truth | res.found | res.final_found):
         lo, hi = res.regions.lo[g] * mm, res.regions.hi[g] * mm
-        style = {"ec": "w" if res.found[g] and res.truth[g] else ("r" if res.found[g] else "orange"),
-                 "ls": "-" if res.found[g] else "--"}
+        claimed = res.found[g] or res.final_found[g]
+        style = {"ec": ("w" if res.truth[g] else "r") if claimed else "orange",
+                 "ls": "-" if res.final_found[g] else (":" if claimed else "--")}
         for a in ax[:2]:
             a.add_patch(Rectangle(lo, *(hi - lo), fill=False, lw=0.8, **style))
     for a in ax[:2]:
@@ -93,10 +96,14 @@ def plot_search(res: SearchResult, phantom: Phantom, path: Path, restricted: np.
     n = res.t if timed else np.arange(1, len(res.recall) + 1)
     ax[2].plot(n, res.recall, "-", lw=2, label="recall")
     ax[2].plot(n, res.precision, "--", lw=1.5, label="precision")
+    if len(n):
+        ax[2].plot([n[-1]], [res.final_recall], "s", color="C0", label="final map recall")
+        ax[2].plot([n[-1]], [res.final_precision], "D", color="C1", label="final map precision")
     ax[2].set_ylim(0, 1.05)
     ax[2].set_xlabel("robot time (s)" if timed else "measurements")
     ax[2].set_title("recall over robot time" if timed else "recall per measurement")
-    fig.text(0.01, -0.02, "regions: solid white = found (true), solid red = false alarm, dashed orange = true but missed", fontsize=9)
+    fig.text(0.01, -0.02, "regions: white = true, red = false alarm; solid = the final map holds it, dotted = "
+             "claimed during the search and let go; dashed orange = true, never claimed", fontsize=9)
     ax[2].legend(loc="lower right")
     ax[2].grid(alpha=0.3)
     fig.savefig(path, dpi=110, bbox_inches="tight")
