@@ -10,7 +10,12 @@ recall and precision of both sets and their paired differences (mean +- standard
 No default is chosen here.
 
     python benchmarks/final_map.py [--robot ur5] [--seeds 20] [--budget 120] [--workers 2]
-        [--families tumours,gp8,...] [--quick]
+        [--families tumours,gp8,...] [--reopen] [--quick]
+
+--reopen also runs AAS with reopen=True (a region the belief lets go is sought again) on
+the same cases and prints its paired differences from the default: the final map's recall
+and precision, and the collected set's recall at 30 s and time to recall 0.9 (a run that
+never gets there counts as the budget).
 
 Ends with one JSON line.
 """
@@ -32,17 +37,35 @@ def _run(job: tuple) -> dict:
     import palpation as pp
     from palpation.suite import recommended_options, suite_phantom
 
-    family, seed, tm, budget = job
+    family, seed, tm, budget, reopen = job
     ph = suite_phantom(family, seed)
     res = pp.run_search(ph, "aas", "continuous", None, seed, time_budget=budget, time_model=tm,
                         planner={"preset": "dense", "v_max": tm["palpation_speed"]},
-                        **recommended_options(family, ph))
-    return {"family": family, "seed": seed, "collected": [float(res.recall[-1]), float(res.precision[-1])],
-            "final": [res.final_recall, res.final_precision]}
+                        acquisition={"reopen": True} if reopen else None, **recommended_options(family, ph))
+    hit = np.flatnonzero(res.recall >= 0.9)
+    k30 = np.searchsorted(res.t, 30.0, side="right")
+    return {"family": family, "seed": seed, "reopen": reopen,
+            "collected": [float(res.recall[-1]), float(res.precision[-1])],
+            "final": [res.final_recall, res.final_precision], "t90": float(res.t[hit[0]]) if hit.size else budget,
+            "recall30": float(res.recall[k30 - 1]) if k30 else 0.0}
 
 
 def _mean_se(d: np.ndarray) -> tuple[float, float]:
     return float(d.mean()), float(d.std(ddof=1) / np.sqrt(len(d))) if len(d) > 1 else float("nan")
+
+
+def _print_reopen(rows: list, variants: list, families: list, out: dict) -> None:
+    """Paired reopen - default per family: final recall, final precision, recall @ 30 s, t90."""
+    print("  reopen - default, paired:  final recall | final precision | recall @ 30 s | t90 (s)")
+    out["reopen_minus_default"] = {}
+    for f in families + ["all"]:
+        a = [r for r in rows if f in ("all", r["family"])]
+        b = [r for r in variants if f in ("all", r["family"])]
+        figures = lambda r: [r["final"][0], r["final"][1], r["recall30"], r["t90"]]   # noqa: E731
+        diff = np.array([figures(y) for y in b]) - np.array([figures(x) for x in a])
+        d = {k: _mean_se(diff[:, j]) for j, k in enumerate(("final_recall", "final_precision", "recall30", "t90"))}
+        out["reopen_minus_default"][f] = {k: [round(v, 3) for v in mse] for k, mse in d.items()}
+        print(f"  {f:16s} " + " | ".join(f"{m:+.3f} +- {e:.3f}" for m, e in d.values()))
 
 
 def main() -> None:
@@ -55,20 +78,24 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--budget", type=float, default=120.0, help="s of robot time")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--reopen", action="store_true", help="AAS seeks again a region the belief lets go")
     ap.add_argument("--quick", action="store_true", help="2 seeds, 30 s")
     args = ap.parse_args()
     if args.quick:
         args.seeds, args.budget = 2, 30.0
     tm, _ = time_model(args.robot, (0.08, 0.08))
     families = args.families.split(",")
-    jobs = [(f, s, tm, args.budget) for f in families for s in VAL_SEEDS[:args.seeds]]
+    jobs = [(f, s, tm, args.budget, r) for r in ((False, True) if args.reopen else (False,))
+            for f in families for s in VAL_SEEDS[:args.seeds]]
     t0 = time.perf_counter()
     with ProcessPoolExecutor(args.workers) as pool:
         rows = list(pool.map(_run, jobs))
+    variants = [r for r in rows if r["reopen"]]
+    rows = [r for r in rows if not r["reopen"]]
     out = {"benchmark": "final_map", "split": "val", "robot": args.robot, "budget_s": args.budget,
-           "seeds": args.seeds, "families": {}}
-    print(f"continuous AAS, {args.robot} time model, {args.budget:g} s, validation seeds "
-          f"{VAL_SEEDS[0]}-{VAL_SEEDS[args.seeds - 1]} (the bundled map: seeded starts)")
+           "reopen": args.reopen, "seeds": args.seeds, "families": {}}
+    print(f"continuous AAS, {args.robot} time model, {args.budget:g} s, "
+          f"validation seeds {VAL_SEEDS[0]}-{VAL_SEEDS[args.seeds - 1]} (the bundled map: seeded starts)")
     print(f"  {'family':16s} collected recall / precision | final map recall / precision | "
           "final - collected, recall / precision")
     for f in families + ["all"]:
@@ -81,6 +108,8 @@ def main() -> None:
         print(f"  {f:16s} {c[:, 0].mean():.3f} / {c[:, 1].mean():.3f}              | "
               f"{fi[:, 0].mean():.3f} / {fi[:, 1].mean():.3f}              | "
               f"{dr[0]:+.3f} +- {dr[1]:.3f} / {dp[0]:+.3f} +- {dp[1]:.3f}")
+    if variants:
+        _print_reopen(rows, variants, families, out)
     out["seconds"] = round(time.perf_counter() - t0, 1)
     print(json.dumps(out))
 

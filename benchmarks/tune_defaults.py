@@ -6,46 +6,6 @@ here), and is compared with the first candidate of its mode (or --reference) by 
 the same (phantom, seed) cases (mean and standard error).
 
 - ``--mode continuous``: planner option changes on the "dense" preset, continuous AAS
-  (measured 2026-12-16, 16 cases, 90 s: the preset's old setting "time_whole" 0.60 /
-  0.89 recall at 30 / 60 s, t90 median 45.1 s; coverage with whole plans 0.66 / 0.84,
-  32.4 s; coverage with v_min 0.2 x the palpation speed 0.61 / 0.87, 55.6 s; coverage
-  re-planned every 25 measurements, the preset now, 0.74 / 0.96, 33.1 s, t90 paired
-  -11.5 +- 5.4 s against the old setting; 2026-12-24, 25 cases, 120 s, against the preset:
-  w_max 3 rad/s t90 paired +9.8 +- 5.9 s, w_max 5 +16.3 +- 7.3 s; again with plans chained
-  in contact, whose re-plan costs the UR5 0.12 s instead of 0.71 s, 3 seeds a family:
-  re-planned every 15 measurements +7.1 +- 4.1 s, every 10 +9.1 +- 7.2 s, and (2026-12-24
-  again) every 35 +8.1 +- 5.2 s, so the preset keeps 25; 2026-12-24 again, 25 cases, 120 s: coverage radius 5 mm +11.7 +- 5.7 s, 7 mm
-  +5.8 +- 5.4 s, 10 mm +4.5 +- 5.9 s, so it keeps 3 mm; and a prototype of planning the
-  next segment while the current one runs, from the map before the current segment's
-  data with the cells it covers set to 0, +5.0 +- 4.1 s on the simulated clock, more
-  than the 2-4 % wait it would save, so it was not kept; AAS exploration 1 +7.4 +- 6.2 s,
-  3 primitives a plan +1.3 +- 4.9 s, 8 primitives +22.7 +- 8.8 s, 2000 CE samples +6.5 +-
-  4.4 s, 500 +1.7 +- 4.5 s, so the preset keeps exploration 0.5, 5 primitives and 1000
-  samples; a stalled AAS map given as its normalised log gains instead of exp(log gain -
-  max), so that a plan far from the best spot still sees a slope, was identical to the
-  preset on all 49 development cases it ran on (the 25 and gp30 / edge x 12 seeds) and was
-  not kept; the normalised AAS map raised to the power 0.5 or 2 before planning, +2.8 +- 4.7
-  and +2.5 +- 5.2 s, not kept either; the AAS map blended with each open region's
-  P(f_g > tau) over its box, weight 0.25 / 0.5 / 1, +6.9 +- 4.5, +9.5 +- 5.8, +6.5 +- 5.8 s,
-  not kept, its hook removed; the belief's signal sd 0.5 (a search option, "search" in a
-  candidate), 49 cases: -6.9 +- 3.0 s, but the raster at 12 mm gains as much under the
-  same belief (raster_12_sd_05 against raster_12, -8.1 +- 2.8 s), so it is a lever on every
-  method, not the search, and the default stays 1; AAS told that the belief's region
-  means carry an error of sd m it does not hold (the look-ahead's spread of a region's new
-  mean, nu, times sqrt(1 + m^2 / beta^2), so that a region the belief is sure is just under
-  tau is worth measuring again), m 0.05 / 0.1: +1.3 +- 4.0 / +7.2 +- 5.0 s, and in
-  discrete mode, 65 cases, -0.017 +- 0.014 / +0.015 +- 0.021 at 30 / 60 probes for m 0.05;
-  not kept, its hook removed; AAS with the reporting GP's own ("fixed") predictive instead
-  of the averaged one, +11.3 +- 4.4 s, so continuous keeps the averaged predictive too;
-  AAS exploration 0.25 / 0.75, +8.5 +- 8.2 / +5.6 +- 5.2 s, so it keeps 0.5; 10
-  measurements a second, re-planned after 50 (5 s as the preset), +1.2 +- 6.2 s, so it
-  keeps 5; the CE's 100 best plans re-ranked by AAS's exact joint look-ahead of their
-  measurements, over the whole plan / the 25 executed, +14.0 +- 6.5 / +6.4 +- 5.8 s, and
-  with each sample's variance tempered as the map's +11.6 +- 4.7 / +12.9 +- 7.1 s, not
-  kept, its hook removed; UNC's and LSE's maps instead of AAS's (a candidate's
-  "algorithm" entry), +15.5 +- 7.1 / +13.9 +- 4.9 s; a constant mean of prior sd 0.5 / 1
-  in the belief's kernel, +3.0 +- 4.1 / -6.4 +- 5.7 s, final precision 0.54 / 0.51 against
-  0.55, not kept)
   under a time budget with a robot's time model (benchmarks/time_to_find.py). Printed:
   the median robot time to recall 0.9 (a run that never gets there counts as the
   budget), the mean recall at 30 and 60 s, the paired difference of the time to 0.9 and
@@ -55,6 +15,12 @@ the same (phantom, seed) cases (mean and standard error).
   options (run_search keywords such as signal_sd) instead, and an "algorithm" entry the
   acquisition (default "aas"). Printed: mean recall at 30
   and 60 probes per family and the paired difference at 30 and 60 probes.
+- In both modes also the final map's recall and precision (`SearchResult.final_found`,
+  the regions the belief holds at the end) and the paired difference of its recall.
+
+Every candidate below has been run; what each gave, and why the defaults are what they
+are, is in docs/phantoms.md ("Defaults chosen on the development split") and, for the
+coverage radius and planning ahead, docs/benchmarks.md.
 
     python benchmarks/tune_defaults.py --mode continuous [--robot ur5] [--seeds 4] [--budget 120]
     python benchmarks/tune_defaults.py --mode discrete [--seeds 10]
@@ -94,6 +60,7 @@ CANDIDATES: dict[str, dict[str, dict]] = {
         "aas_g025": {"acquisition": {"exploration": 0.25}},
         "aas_g075": {"acquisition": {"exploration": 0.75}},
         "aas_fixed": {"acquisition": {"predictive": "fixed"}},   # the reporting GP's own predictive
+        "aas_reopen": {"acquisition": {"reopen": True}},   # a region the belief loses is sought again
         "horizon_3": {"n_primitives": 3},      # 6 s plans, re-planned after 5 s
         "horizon_8": {"n_primitives": 8},      # 16 s plans
         "cem_2000": {"n_samples": 2000},       # twice the CE samples per iteration
@@ -120,6 +87,7 @@ CANDIDATES: dict[str, dict[str, dict]] = {
         "averaged_g025": {"exploration": 0.25, "predictive": "averaged"},
         "fixed_g025": {"exploration": 0.25, "predictive": "fixed"},
         "averaged_g1": {"exploration": 1.0, "predictive": "averaged"},
+        "reopen": {"reopen": True},            # the default, a region the belief loses sought again
     },
 }
 FAMILIES = ("bundled", "tumours", "gp8", "gp15", "gp30", "artery", "artery_tumours", "marginal_artery", "edge")
@@ -133,7 +101,8 @@ def _run(job: tuple) -> dict:
     except Exception as e:                     # noqa: BLE001 - reported, counted as a miss
         mode, name, family, seed, tm, budget = job
         return {"name": name, "family": family, "seed": seed, "at": [0.0, 0.0],
-                "t90": budget if mode == "continuous" else None, "error": f"{type(e).__name__}: {e}"}
+                "t90": budget if mode == "continuous" else None, "final": [0.0, 0.0],
+                "error": f"{type(e).__name__}: {e}"}
 
 
 def _search(job: tuple) -> dict:
@@ -149,7 +118,8 @@ def _search(job: tuple) -> dict:
     if mode == "discrete":
         res = pp.run_search(ph, algorithm, "discrete", int(budget), seed, acquisition=change, **opts)
         at = [float(res.recall[c - 1]) for c in CHECKPOINTS[mode]]
-        return {"name": name, "family": family, "seed": seed, "at": at, "t90": None}
+        return {"name": name, "family": family, "seed": seed, "at": at, "t90": None,
+                "final": [res.final_recall, res.final_precision]}
     acq = change.pop("acquisition", None)
     if "v_min" in change:                      # given as a fraction of the palpation speed
         change["v_min"] = change["v_min"] * tm["palpation_speed"]
@@ -160,7 +130,8 @@ def _search(job: tuple) -> dict:
     at = [float(res.recall[np.searchsorted(res.t, c, side="right") - 1]) if res.t.size and res.t[0] <= c else 0.0
           for c in CHECKPOINTS[mode]]
     return {"name": name, "family": family, "seed": seed, "at": at,
-            "t90": float(res.t[hit[0]]) if hit.size else budget, "precision": float(res.precision[-1])}
+            "t90": float(res.t[hit[0]]) if hit.size else budget, "precision": float(res.precision[-1]),
+            "final": [res.final_recall, res.final_precision]}
 
 
 def _se(d: np.ndarray) -> float:
@@ -227,6 +198,12 @@ def main() -> None:
                      f"final precision {prec.mean():.2f}")
             cell["family_t90_median_s"] = {f: round(float(np.median(t90[[r["family"] == f for r in rs]])), 1)
                                            for f in families}
+        fin = np.array([r["final"] for r in rs])
+        d_fin = fin[:, 0] - np.array([ref[key(r)]["final"][0] for r in rs])
+        cell |= {"final_map": fin.mean(0).round(3).tolist(), "paired_final_recall_diff": round(float(d_fin.mean()), 3),
+                 "paired_final_recall_se": round(_se(d_fin), 3)}
+        line += (f"; final map recall / precision {fin[:, 0].mean():.2f} / {fin[:, 1].mean():.2f}, "
+                 f"recall paired {d_fin.mean():+.3f}+-{_se(d_fin):.3f}")
         errors = [r for r in rs if "error" in r]
         if errors:
             cell["errors"] = [f"{r['family']}/{r['seed']}: {r['error']}" for r in errors]

@@ -22,6 +22,12 @@ predictive and the stall ranking below, gamma 0 also does as well on the paper's
 0.482 / 0.807 / 0.945 / 0.998 at 10 / 20 / 30 / 60 probes against 0.488 / 0.803 / 0.933 /
 0.994, seeds 0-99) and 0.5 for continuous palpation, whose map gamma 0 made worse.
 
+`reopen` says which regions are open. False (default, the paper's and Ma et al.'s): a
+region found once is collected and leaves the open set for good, even if later data
+let it go. True: the open set is what the belief does not hold found now, so a region
+let go is sought again; for a search whose deliverable is the final map
+(`SearchResult.final_found`; docs/continuous.md has the figures).
+
 `predictive` says what y* is likely to be. "fixed": the reporting GP's own predictive
 N(m*, V). "averaged" (default): SE GPs averaged over a grid of length-scales and signal
 sds by marginal likelihood (`palpation.predictive.AveragedPredictive`), variance
@@ -77,7 +83,7 @@ class ActiveAreaSearch(Acquisition):
     name = "aas"
 
     def __init__(self, belief: Belief, tau: float = 1.0, theta: float = 0.8, sign: float = 1.0,
-                 exploration: float = 0.5, predictive: str = "averaged") -> None:
+                 exploration: float = 0.5, predictive: str = "averaged", reopen: bool = False) -> None:
         super().__init__(belief)
         if belief.gp.n:
             raise ConfigError("create the AAS acquisition before the first observation (rebuild() then "
@@ -97,6 +103,7 @@ class ActiveAreaSearch(Acquisition):
         r = belief.regions
         self.C = belief.kernel.region_cov(r.lo, r.hi, belief.grid.points)   # (G, N), no data yet
         self.reported = np.zeros(len(r), dtype=bool)
+        self.reopen = bool(reopen)
 
     def _averaged(self) -> AveragedPredictive:
         """The averaged predictive anchored at the belief's hyper-parameters, conditioned
@@ -125,8 +132,9 @@ class ActiveAreaSearch(Acquisition):
         self.reported |= self.belief.region_post.found(self.tau, self.theta, self.sign)
 
     def found(self) -> np.ndarray:
-        """(G,) regions found so far (once found, a region's reward is collected)."""
-        return self.reported
+        """(G,) regions out of the open set: found so far (once found, a region's reward is
+        collected), or with `reopen` those the belief holds found now."""
+        return self.belief.region_post.found(self.tau, self.theta, self.sign) if self.reopen else self.reported
 
     def _inputs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None,
                                np.ndarray | None]:

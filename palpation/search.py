@@ -227,7 +227,8 @@ def search_result(state: SearchState, robot_time: float, path: Optional[np.ndarr
         recall=np.array(state.recall), precision=np.array(state.precision),
         points=np.array(state.points).reshape(-1, 2), values=np.array(state.values), t=np.array(state.t),
         estimate=est, variance=belief.post.var.reshape(grid.shape), grid=grid,
-        found=found, final_found=belief.region_post.found(o.tau, o.theta), truth=state.truth, regions=regions, f1=f1_score(est, truth_map, o.tau),
+        found=found, final_found=belief.region_post.found(o.tau, o.theta), truth=state.truth, regions=regions,
+        f1=f1_score(est, truth_map, o.tau),
         algorithm=m["algorithm"], mode=state.mode, settings=settings, robot_time=float(robot_time),
         path=path, extra={"events": list(state.events), "plan_lengths": [float(p.length) for p in state.plans],
                           "waits": list(state.waits), **_hyper_extra(state.hyper)})

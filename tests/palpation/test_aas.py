@@ -250,6 +250,34 @@ def test_reported_regions_stay_closed():
     assert aas.region_gain().shape[0] == (~aas.found()).sum()
 
 
+def test_reopen_seeks_a_region_the_belief_let_go_and_only_it():
+    """reopen=True: the open set is what the belief does not hold found now, so a region
+    found and then contradicted is scored again; the other regions' gains are unchanged and
+    the total gain grows by exactly that region's row."""
+    grid = Grid.over(EXTENT, (11, 11))
+    regions = Regions.tile(EXTENT, (2, 2))
+    b = Belief(grid, regions, 0.02, 1.0, 0.05)
+    sticky = ActiveAreaSearch(b, tau=1.0, theta=0.8, exploration=0.0, predictive="fixed")
+    reopen = ActiveAreaSearch(b, tau=1.0, theta=0.8, exploration=0.0, predictive="fixed", reopen=True)
+    steps = [([0.025, 0.025], 2.0)] + [([0.075, 0.075], 3.0)] * 5          # regions 0 and 3 high
+    steps += [([0.01, 0.01], 0.5)]                                           # then 0 in doubt
+    for i, (x, y) in enumerate(steps):
+        obs = b.observe(x, y)
+        sticky.observe(obs)
+        reopen.observe(obs)
+        if i == 5:
+            assert list(np.flatnonzero(b.region_post.found(1.0, 0.8))) == [0, 3]
+    now = b.region_post.found(1.0, 0.8)
+    assert not now[0] and now[3]                                            # 0 let go, 3 held
+    np.testing.assert_array_equal(sticky.found(), [True, False, False, True])
+    np.testing.assert_array_equal(reopen.found(), now)
+    P_sticky, P_reopen = sticky.region_gain(), reopen.region_gain()
+    assert P_reopen.shape[0] == P_sticky.shape[0] + 1 == 3                  # regions 0, 1, 2
+    np.testing.assert_allclose(P_reopen[1:], P_sticky, rtol=1e-6, atol=1e-12)
+    assert P_reopen[0].max() > 0.1                                         # one probe may re-find it
+    np.testing.assert_allclose(reopen.scores() - sticky.scores(), P_reopen[0], rtol=1e-5, atol=1e-9)
+
+
 def test_select_is_argmax_and_gain_is_a_probability():
     aas, *_ = build(3, False, 1.0, 1.0)
     P = aas.region_gain()
