@@ -103,6 +103,8 @@ class ActiveAreaSearch(Acquisition):
         r = belief.regions
         self.C = belief.kernel.region_cov(r.lo, r.hi, belief.grid.points)   # (G, N), no data yet
         self.reported = np.zeros(len(r), dtype=bool)
+        if not isinstance(reopen, (bool, np.bool_)):
+            raise ConfigError(f"reopen must be true or false, got {reopen!r}")
         self.reopen = bool(reopen)
 
     def _averaged(self) -> AveragedPredictive:

@@ -123,8 +123,8 @@ def _add_setting_flags(r: argparse.ArgumentParser, defaults: dict) -> None:
     """The flags `run` and `dryrun` share (settings of the same names)."""
     dflt = lambda k, v: defaults.get(k, v)  # noqa: E731
     r.add_argument("--config", metavar="FILE.toml",
-                   help="settings file (keys as the flags, plus [search], [planner], [backend]); a run "
-                        "directory's settings.toml repeats that run")
+                   help="settings file (keys as the flags, plus [search], [planner], [acquisition], "
+                        "[backend]); a run directory's settings.toml repeats that run")
     r.add_argument("--robot", help=f"{', '.join(ROBOTS)} (default ur5)")
     r.add_argument("--algorithm", help="aas, lse, unc, ei or random (default aas)")
     r.add_argument("--mode", help=f"continuous or discrete (default {dflt('mode', 'continuous')})")

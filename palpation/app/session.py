@@ -200,7 +200,7 @@ def run_session(settings: Settings | None = None, phantom: Phantom | None = None
     mask = reach_mask(reach, scale)
 
     opts = {**SESSION_SEARCH, **settings.search, "depth": depth, "tip_radius": robot.tip_radius * scale,
-            "planner": settings.planner_table()}
+            "planner": settings.planner_table(), "acquisition": settings.acquisition or None}
     if callback is not None or progress:
         opts["callback"] = _callbacks(callback, _progress(settings.budget, settings.time_budget)
                                       if progress else None)

@@ -1,11 +1,12 @@
 """Settings of one palpation session (`palpate run`): from flags, a TOML file, or both.
 
 A TOML file holds the same names as the `palpate run` flags (underscores, SI units),
-plus three optional tables, ``[search]`` (options of :func:`palpation.run_search`, e.g.
+plus four optional tables, ``[search]`` (options of :func:`palpation.run_search`, e.g.
 ``tau``, ``lengthscale``, ``regions``), ``[planner]`` (the continuous planner:
 ``v_min``, ``v_max`` m/s, ``w_max`` rad/s, ``n_primitives``, ``primitive_duration`` s,
-``measure_rate`` Hz, ``n_samples``, ``n_iterations``, ``n_components``) and
-``[backend]`` (``name``, ``address``, the silence the safety layer tolerates on the
+``measure_rate`` Hz, ``n_samples``, ``n_iterations``, ``n_components``),
+``[acquisition]`` (the algorithm's own options, e.g. AAS's ``exploration``,
+``predictive``, ``reopen``) and ``[backend]`` (``name``, ``address``, the silence the safety layer tolerates on the
 wire, ``stale_periods`` and ``watchdog_periods`` in control periods, and the backend's
 own options: ``palpate run --help`` lists them per backend)::
 
@@ -21,6 +22,9 @@ own options: ``palpate run --help`` lists them per backend)::
 
     [planner]
     v_max = 0.008
+
+    [acquisition]
+    reopen = true                # AAS goes back for a region its belief lets go
 
     [backend]
     name = "ros"                 # sim (default), ros, rtde, udp: the registered backends
@@ -40,6 +44,7 @@ raises ConfigError naming the key. Flags given on the command line override the 
 from __future__ import annotations
 
 import difflib
+import inspect
 import sys
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
@@ -50,9 +55,12 @@ import tomli_w
 from hw_interfaces.errors import SetupError
 from hw_interfaces.registry import BACKENDS, backend_info, backends_for, check_fits, factory_options
 
-from ..algorithms import ALGORITHMS
+from ..algorithms import ALGORITHMS, make_acquisition
+from ..belief import Belief
 from ..errors import ConfigError
+from ..grid import Grid
 from ..options import PLANNER_PRESETS, PlannerOptions, SearchOptions
+from ..regions import Regions
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -121,7 +129,9 @@ class Settings:
     force_target: the guard's target as a fraction of the force cap (a probe stops
     there; continuous palpation eases off above it). k_max: N/m, the stiffest tissue
     the guarded press speed is sized for (the force stays under the cap up to it).
-    search, planner: the [search] and [planner] tables.
+    search, planner: the [search] and [planner] tables. acquisition: the [acquisition]
+    table, options of the algorithm (AAS: exploration, predictive, reopen; checked by
+    building it on a 2 x 2 grid).
     """
 
     robot: str = "ur5"
@@ -152,6 +162,7 @@ class Settings:
     k_max: float = 20000.0
     search: dict = field(default_factory=dict)
     planner: dict = field(default_factory=dict)
+    acquisition: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.validate()
@@ -204,7 +215,28 @@ class Settings:
         except ConfigError as e:
             raise ConfigError(f"settings table [planner]: {e}") from None
         SearchOptions.from_kwargs(dict(self.search))     # ranges, before anything runs
+        self._validate_acquisition()
         return self
+
+    def _validate_acquisition(self) -> None:
+        """[acquisition]: a table of the algorithm's own options (not tau, theta or seed,
+        which come from [search] and `seed`), each value checked by the algorithm itself."""
+        if not isinstance(self.acquisition, dict):
+            raise ConfigError(f"settings key 'acquisition' must be a table of the algorithm's options, "
+                              f"got {self.acquisition!r}")
+        if not self.acquisition:
+            return
+        own = tuple(k for k in inspect.signature(ALGORITHMS[self.algorithm].__init__).parameters
+                    if k not in ("self", "belief", "tau", "theta", "seed"))
+        if not own:
+            raise ConfigError(f"settings table [acquisition]: algorithm {self.algorithm!r} takes no options of "
+                              f"its own, got {', '.join(map(str, self.acquisition))}; remove the table")
+        _unknown(self.acquisition, own, "acquisition.")
+        tiny = Belief(Grid.over((1.0, 1.0), (2, 2)), Regions.tile((1.0, 1.0), (1, 1)), 0.5)
+        try:
+            make_acquisition(self.algorithm, tiny, **self.acquisition)
+        except ConfigError as e:
+            raise ConfigError(f"settings table [acquisition] for {self.algorithm!r}: {e}") from None
 
     def _validate_budgets(self) -> None:
         self.max_budget = _int("max_budget", self.max_budget, lo=1)
@@ -302,7 +334,7 @@ class Settings:
             if k not in names:
                 raise ConfigError(f"unknown setting {k!r}; valid settings: {', '.join(names)}")
             if v is not None:
-                if k in ("search", "planner", "backend_options"):
+                if k in ("search", "planner", "acquisition", "backend_options"):
                     merged[k] = {**merged.get(k, {}), **v}
                 else:
                     merged[k] = v
@@ -331,7 +363,7 @@ class Settings:
         backend = {"name": self.backend, "address": self.address, "stale_periods": self.stale_periods,
                    "watchdog_periods": self.watchdog_periods, **self.backend_options}
         d["backend"] = {k: v for k, v in backend.items() if v is not None}
-        tables = {k: d.pop(k) for k in ("search", "planner", "backend") if k in d}
+        tables = {k: d.pop(k) for k in ("search", "planner", "acquisition", "backend") if k in d}
         head = "# palpate settings: palpate run --config THIS_FILE repeats the run (flags override)\n"
         return head + tomli_w.dumps({**d, **tables})
 

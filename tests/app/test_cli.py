@@ -134,6 +134,11 @@ def test_settings_from_toml_and_flags(tmp_path):
     ({"reach_grid": [1, 5]}, "'reach_grid'"),
     ({"search": {"lengthscal": 0.01}}, "search.lengthscale"),
     ({"organ_offset": [0, 0]}, "'organ_offset'"),
+    ({"acquisition": {"reopn": True}}, "did you mean 'acquisition.reopen'"),
+    ({"acquisition": {"exploration": 2.0}}, "exploration must be in"),
+    ({"acquisition": {"reopen": "no"}}, "reopen must be true or false"),
+    ({"acquisition": {"tau": 0.5}}, "acquisition.tau"),
+    ({"algorithm": "unc", "acquisition": {"reopen": True}}, "takes no options"),
 ])
 def test_settings_errors_name_the_key(data, needle):
     from palpation.errors import ConfigError
@@ -240,7 +245,8 @@ def test_settings_toml_round_trip():
     cases = [Settings(),
              Settings(robot="irep", budget=None, time_budget=20.0, backend="udp", address="10.0.0.2:5000",
                       stale_periods=100, backend_options={"connect_timeout": 1.5}, search={"tau": 0.4},
-                      planner={"v_max": 0.01}, depth=0.001, organ_offset=(0.0, 0.001, -0.002)),
+                      planner={"v_max": 0.01}, acquisition={"reopen": True, "exploration": 0.25}, depth=0.001,
+                      organ_offset=(0.0, 0.001, -0.002)),
              Settings(robot="dvrk_psm", backend="ros", address="http://10.0.0.5:11311",
                       backend_options={"arm_name": "PSM2"}, out="/tmp/a \"quoted\" dir", phantom="my map.csv")]
     for st in cases:

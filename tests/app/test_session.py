@@ -34,6 +34,14 @@ def test_short_continuous_loop_per_robot(robot, budget):
     assert res.search.path is not None and len(res.search.path) > 10
 
 
+def test_the_acquisition_table_reaches_the_search():
+    """[acquisition] options are the algorithm's: the session's AAS is built with them."""
+    res = run_session(robot="ur5", mode="continuous", budget=3, seed=0, reach_grid=(3, 3),
+                      acquisition={"reopen": True, "exploration": 0.25})
+    assert res.search.settings["acquisition"] == {"reopen": True, "exploration": 0.25}
+    assert res.settings.acquisition == {"reopen": True, "exploration": 0.25}
+
+
 def test_discrete_loop_probes_are_presses():
     res = run_session(robot="ur5", mode="discrete", budget=4, seed=2)
     _check_loop(res, 4)
