@@ -68,6 +68,8 @@ CANDIDATES: dict[str, dict[str, dict]] = {
         "rate_10": {"measure_rate": 10.0, "replan_every": 50},   # twice the measurements, re-planned after 5 s as the preset
         "unc": {"algorithm": "unc"},           # another acquisition's map (the planner's preset unchanged)
         "lse": {"algorithm": "lse"},
+        "noise_sd_003": {"search": {"noise_sd": 0.03}},     # the belief's noise sd (default 0.01, the paper's)
+        "noise_sd_005": {"search": {"noise_sd": 0.05}},
         "signal_sd_03": {"search": {"signal_sd": 0.3}},     # a search option, not the planner's
         "signal_sd_05": {"search": {"signal_sd": 0.5}},
         "signal_sd_07": {"search": {"signal_sd": 0.7}},
