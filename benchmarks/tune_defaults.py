@@ -53,6 +53,8 @@ CANDIDATES: dict[str, dict[str, dict]] = {
         "coverage_r5": {"coverage_radius": 5e-3},
         "coverage_r7": {"coverage_radius": 7e-3},
         "coverage_r10": {"coverage_radius": 10e-3},
+        "w_max_075": {"w_max": 0.75},          # wider turns: a 20 mm radius at the UR5's 15 mm/s (1.0: 15 mm)
+        "w_max_1": {"w_max": 1.0},
         "w_max_3": {"w_max": 3.0},
         "w_max_5": {"w_max": 5.0},
         "aas_g0": {"acquisition": {"exploration": 0.0}},      # an AAS parameter, not the planner's
