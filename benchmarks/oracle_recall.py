@@ -50,7 +50,7 @@ def oracle(family: str, seed: int, lengthscales_mm: tuple[float, ...]) -> tuple[
     o = recommended_options(family, ph)
     regions = Regions.tile(ph.grid.extent, o["regions"])
     truth_kernel = SEKernel(ph.lengthscale_hint, TRUTH_SIGNAL_SD)
-    truth = true_regions(ph.values, ph.grid, regions, TAU, THETA, "gp", truth_kernel, TRUTH_NOISE_SD)
+    truth = true_regions(ph.values, ph.grid, regions, TAU, THETA, "gp", truth_kernel)
     mu_true, _ = gp_region_posterior(ph.values, ph.grid, regions, truth_kernel, TRUTH_NOISE_SD)
     n_true = int(truth.sum())
     n_marginal = int((truth & (mu_true < MARGIN * TAU)).sum())

@@ -14,8 +14,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
-from palpation.kernel import SEKernel
-from palpation.metrics import TRUTH_NOISE_SD, TRUTH_SIGNAL_SD, true_regions
+from palpation.metrics import true_regions
 from palpation.regions import Regions
 from palpation.suite import DEV_SEEDS, FAMILIES, recommended_options, suite_phantom
 
@@ -34,7 +33,7 @@ def main(out: Path = OUT) -> Path:
         o = recommended_options(name, ph)
         regions = Regions.tile(ph.extent, o["regions"])
         truth = true_regions(ph.values, ph.grid, regions, o["tau"], o["theta"], "gp",
-                             SEKernel(ph.lengthscale_hint, TRUTH_SIGNAL_SD), TRUTH_NOISE_SD)
+                             lengthscale=ph.lengthscale_hint)
         mm = 1000.0
         ext = (0, ph.extent[0] * mm, 0, ph.extent[1] * mm)
         im = ax.imshow(ph.values, origin="lower", extent=ext, cmap="viridis", vmin=0, vmax=5)

@@ -58,14 +58,17 @@ def gp_region_posterior(values: np.ndarray, grid: Grid, regions: Regions, kernel
 
 def true_regions(values: np.ndarray, grid: Grid, regions: Regions, tau: float = 1.0,
                  theta: float = 0.8, rule: str = "gp", kernel: SEKernel | None = None,
-                 noise_sd: float = 0.01) -> np.ndarray:
-    """Boolean (G,): the ground-truth tumour regions under `rule` ("gp" or "mean")."""
+                 noise_sd: float = TRUTH_NOISE_SD, lengthscale: float | None = None) -> np.ndarray:
+    """Boolean (G,): the ground-truth tumour regions under `rule` ("gp" or "mean"). The
+    "gp" rule's GP: `kernel`, or the truth's SE kernel of `lengthscale` (m) and signal sd
+    TRUTH_SIGNAL_SD; noise sd `noise_sd`."""
     if rule == "mean":
         return regions.mean_of(values, grid.x, grid.y) > tau
     if rule != "gp":
         raise ConfigError(f"unknown ground-truth rule {rule!r}; choose one of {RULES}")
-    if kernel is None:
-        raise ConfigError("the 'gp' ground-truth rule needs the inference kernel")
+    if kernel is None and lengthscale is None:
+        raise ConfigError("the 'gp' ground-truth rule needs a kernel or a length-scale")
+    kernel = SEKernel(lengthscale, TRUTH_SIGNAL_SD) if kernel is None else kernel
     mu, beta2 = gp_region_posterior(values, grid, regions, kernel, noise_sd)
     return ndtr((mu - tau) / np.sqrt(beta2)) > theta
 

@@ -272,7 +272,8 @@ class SearchOptions:
     (None = the phantom's grid). force_noise_sd: N (0 = the paper's noise-free probe).
     depth: m, indentation of a press. position_sd: m (None = 0 discrete, 0.5 mm
     continuous). ground_truth: "gp" (the paper's rule, on the phantom's own length-scale
-    hint and the paper's signal and noise sd, whatever the belief's) or "mean". start: (u, v) m (None = uniform at random).
+    hint and the paper's signal and noise sd, whatever the belief's) or "mean". start:
+    (u, v) m (None = uniform at random).
     obstacles, prior, tip_radius (m): restricted regions, prior map and tool footprint of
     the continuous planner; obstacles also exclude discrete candidates. planner: PlannerOptions or a dict. acquisition: extra parameters of the
     acquisition (e.g. exploration, predictive, beta, xi). time_model: TimeModel (or a

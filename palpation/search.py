@@ -20,9 +20,8 @@ from .errors import ConfigError
 from .executor import Executor, PhantomExecutor
 from .grid import Grid
 from .hyper import HyperPrior, OnlineHyper
-from .kernel import SEKernel
 from .loop import SearchState, check_budgets, run_loop
-from .metrics import TRUTH_NOISE_SD, TRUTH_SIGNAL_SD, f1_score, true_regions
+from .metrics import f1_score, true_regions
 from .metrics import precision as precision_of, recall as recall_of
 from .options import SearchOptions
 from .phantom import Phantom
@@ -185,9 +184,8 @@ def prepare_search(phantom: Phantom, algorithm: str = "aas", mode: str = "discre
     # the ground truth is the phantom's own (its length-scale hint, the paper's signal and noise sd),
     # whatever the belief assumes or learns: a search is not scored against a truth its own kernel
     # chose. The paper's protocols give the belief these values, so there this is the paper's rule.
-    truth_kernel = SEKernel(phantom.lengthscale_hint, TRUTH_SIGNAL_SD)
-    truth = true_regions(phantom.values, phantom.grid, regions, o.tau, o.theta,
-                         o.ground_truth, truth_kernel, TRUTH_NOISE_SD)
+    truth = true_regions(phantom.values, phantom.grid, regions, o.tau, o.theta, o.ground_truth,
+                         lengthscale=phantom.lengthscale_hint)
     pos_sd = (0.0 if mode == "discrete" else 0.0005) if o.position_sd is None else o.position_sd
     state = SearchState(phantom, belief, acq, truth, rng, o, pos_sd, mode, budget, time_budget, hyper=hyper)
     start = (rng.uniform(0, 1, 2) * np.asarray(extent)) if o.start is None else o.start

@@ -72,8 +72,7 @@ from scipy.spatial import cKDTree
 
 from .errors import ConfigError, PhantomError
 from .grid import Grid
-from .kernel import SEKernel
-from .metrics import TRUTH_NOISE_SD, TRUTH_SIGNAL_SD, true_regions
+from .metrics import true_regions
 from .phantom import STIFFNESS_SCALE, Phantom
 from .regions import Regions
 
@@ -88,7 +87,7 @@ SPLITS = {"dev": DEV_SEEDS, "val": VAL_SEEDS}
 
 EXTENT = (0.08, 0.08)          # m, the chart of every synthetic family
 SHAPE = (81, 81)               # (nx, ny): 1 mm cells
-TAU, THETA = 1.0, 0.8   # the ground-truth rule of the suite (with metrics.TRUTH_SIGNAL_SD, TRUTH_NOISE_SD)
+TAU, THETA = 1.0, 0.8   # the ground-truth rule of the suite (its GP: metrics.true_regions' truth kernel)
 FWHM = 2.0 * np.sqrt(2.0 * np.log(2.0))                  # 2.355: FWHM of a unit-sd Gaussian
 MAX_ATTEMPTS = 200
 
@@ -320,7 +319,7 @@ def _rng(family: str, seed: int) -> np.random.Generator:
 
 def _nondegenerate(values: np.ndarray, grid: Grid, lengthscale: float, regions: tuple) -> bool:
     truth = true_regions(values, grid, Regions.tile(grid.extent, regions), TAU, THETA, "gp",
-                         SEKernel(lengthscale, TRUTH_SIGNAL_SD), TRUTH_NOISE_SD)
+                         lengthscale=lengthscale)
     return bool(truth.any() and not truth.all())
 
 

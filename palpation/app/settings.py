@@ -6,8 +6,8 @@ plus four optional tables, ``[search]`` (options of :func:`palpation.run_search`
 ``v_min``, ``v_max`` m/s, ``w_max`` rad/s, ``n_primitives``, ``primitive_duration`` s,
 ``measure_rate`` Hz, ``n_samples``, ``n_iterations``, ``n_components``),
 ``[acquisition]`` (the algorithm's own options, e.g. AAS's ``exploration``,
-``predictive``, ``reopen``) and ``[backend]`` (``name``, ``address``, the silence the safety layer tolerates on the
-wire, ``stale_periods`` and ``watchdog_periods`` in control periods, and the backend's
+``predictive``, ``reopen``) and ``[backend]`` (``name``, ``address``, the silence the
+safety layer tolerates on the wire, ``stale_periods`` and ``watchdog_periods`` in control periods, and the backend's
 own options: ``palpate run --help`` lists them per backend)::
 
     robot = "dvrk_psm"
