@@ -29,6 +29,8 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
+from _verdict import mean_se
+
 FAMILIES = ("bundled", "tumours", "gp8", "gp15", "gp30", "artery", "artery_tumours", "marginal_artery", "edge")
 
 
@@ -42,16 +44,13 @@ def _run(job: tuple) -> dict:
     res = pp.run_search(ph, "aas", "continuous", None, seed, time_budget=budget, time_model=tm,
                         planner={"preset": "dense", "v_max": tm["palpation_speed"]},
                         acquisition={"reopen": True} if reopen else None, **recommended_options(family, ph))
-    hit = np.flatnonzero(res.recall >= 0.9)
-    k30 = np.searchsorted(res.t, 30.0, side="right")
+    from time_to_find import recall_at, time_to_recall
+
+    t90 = time_to_recall(res)
     return {"family": family, "seed": seed, "reopen": reopen,
             "collected": [float(res.recall[-1]), float(res.precision[-1])],
-            "final": [res.final_recall, res.final_precision], "t90": float(res.t[hit[0]]) if hit.size else budget,
-            "recall30": float(res.recall[k30 - 1]) if k30 else 0.0}
-
-
-def _mean_se(d: np.ndarray) -> tuple[float, float]:
-    return float(d.mean()), float(d.std(ddof=1) / np.sqrt(len(d))) if len(d) > 1 else float("nan")
+            "final": [res.final_recall, res.final_precision], "t90": budget if t90 is None else t90,
+            "recall30": recall_at(res, 30.0)}
 
 
 def _print_reopen(rows: list, variants: list, families: list, out: dict) -> None:
@@ -63,7 +62,7 @@ def _print_reopen(rows: list, variants: list, families: list, out: dict) -> None
         b = [r for r in variants if f in ("all", r["family"])]
         figures = lambda r: [r["final"][0], r["final"][1], r["recall30"], r["t90"]]   # noqa: E731
         diff = np.array([figures(y) for y in b]) - np.array([figures(x) for x in a])
-        d = {k: _mean_se(diff[:, j]) for j, k in enumerate(("final_recall", "final_precision", "recall30", "t90"))}
+        d = {k: mean_se(diff[:, j]) for j, k in enumerate(("final_recall", "final_precision", "recall30", "t90"))}
         out["reopen_minus_default"][f] = {k: [round(v, 3) for v in mse] for k, mse in d.items()}
         print(f"  {f:16s} " + " | ".join(f"{m:+.3f} +- {e:.3f}" for m, e in d.values()))
 
@@ -101,7 +100,7 @@ def main() -> None:
     for f in families + ["all"]:
         rs = [r for r in rows if f in ("all", r["family"])]
         c, fi = np.array([r["collected"] for r in rs]), np.array([r["final"] for r in rs])
-        dr, dp = _mean_se(fi[:, 0] - c[:, 0]), _mean_se(fi[:, 1] - c[:, 1])
+        dr, dp = mean_se(fi[:, 0] - c[:, 0]), mean_se(fi[:, 1] - c[:, 1])
         out["families"][f] = {"runs": len(rs), "collected": c.mean(0).round(3).tolist(),
                               "final": fi.mean(0).round(3).tolist(), "recall_diff": [round(x, 3) for x in dr],
                               "precision_diff": [round(x, 3) for x in dp]}

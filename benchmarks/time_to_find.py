@@ -46,6 +46,20 @@ ORACLE = "oracle"       # told the true regions: a tour through them (not a meth
 ORACLE_TOURS = ("centres", "sweeps")                  # chosen per family on dev seeds, as the raster's spacing
 
 
+def recall_at(res, t: float) -> float:
+    """The collected recall of SearchResult `res` at robot time `t` s (0 before its first
+    measurement)."""
+    k = int(np.searchsorted(res.t, t, side="right"))
+    return float(res.recall[k - 1]) if k else 0.0
+
+
+def time_to_recall(res, level: float = 0.9) -> float | None:
+    """The robot time (s) at which the collected recall of `res` first reached `level`,
+    or None."""
+    hit = np.flatnonzero(res.recall >= level)
+    return float(res.t[hit[0]]) if hit.size else None
+
+
 def time_model(robot_name: str, extent: tuple[float, float]) -> tuple[dict, float]:
     """({TimeModel fields} in the phantom chart, scale) of a robot: the model of
     robot_time_model on the scene chart, speeds times the chart scale."""
@@ -110,10 +124,9 @@ def _search(job: tuple) -> dict:
         res = pp.run_search(ph, "unc", "continuous", None, seed, time_budget=budget, planner=planner,
                             start=tour[0], **opts)
     hit = np.flatnonzero(res.recall >= 0.9)
-    at = [float(res.recall[np.searchsorted(res.t, c, side="right") - 1]) if res.t.size and res.t[0] <= c else 0.0
-          for c in CHECKPOINTS if c <= budget]
+    at = [recall_at(res, c) for c in CHECKPOINTS if c <= budget]
     return {"method": method, "family": family, "seed": seed, "spacing": spacing,
-            "t90": float(res.t[hit[0]]) if hit.size else None, "recall_at": at, "n": int(len(res.values)),
+            "t90": time_to_recall(res), "recall_at": at, "n": int(len(res.values)),
             "t90_waiting": float(res.t_waiting()[hit[0]]) if hit.size else None}
 
 

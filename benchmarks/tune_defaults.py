@@ -53,7 +53,7 @@ CANDIDATES: dict[str, dict[str, dict]] = {
         "coverage_r5": {"coverage_radius": 5e-3},
         "coverage_r7": {"coverage_radius": 7e-3},
         "coverage_r10": {"coverage_radius": 10e-3},
-        "w_max_075": {"w_max": 0.75},          # wider turns: a 20 mm radius at the UR5's 15 mm/s (1.0: 15 mm)
+        "w_max_075": {"w_max": 0.75},          # wider turns: 20 mm radius at the UR5's 15 mm/s (1: 15 mm)
         "w_max_1": {"w_max": 1.0},
         "w_max_3": {"w_max": 3.0},
         "w_max_5": {"w_max": 5.0},
@@ -67,7 +67,7 @@ CANDIDATES: dict[str, dict[str, dict]] = {
         "horizon_8": {"n_primitives": 8},      # 16 s plans
         "cem_2000": {"n_samples": 2000},       # twice the CE samples per iteration
         "cem_500": {"n_samples": 500},         # half
-        "rate_10": {"measure_rate": 10.0, "replan_every": 50},   # twice the measurements, re-planned after 5 s as the preset
+        "rate_10": {"measure_rate": 10.0, "replan_every": 50},   # twice the measurements, re-planned after 5 s
         "unc": {"algorithm": "unc"},           # another acquisition's map (the planner's preset unchanged)
         "lse": {"algorithm": "lse"},
         "noise_sd_003": {"search": {"noise_sd": 0.03}},     # the belief's noise sd (default 0.01, the paper's)
@@ -91,7 +91,7 @@ CANDIDATES: dict[str, dict[str, dict]] = {
         "averaged_g025": {"exploration": 0.25, "predictive": "averaged"},
         "fixed_g025": {"exploration": 0.25, "predictive": "fixed"},
         "averaged_g1": {"exploration": 1.0, "predictive": "averaged"},
-        "reopen": {"reopen": True},            # the default, a region the belief loses sought again
+        "reopen": {"reopen": True},            # the default, and a region the belief lets go sought again
     },
 }
 FAMILIES = ("bundled", "tumours", "gp8", "gp15", "gp30", "artery", "artery_tumours", "marginal_artery", "edge")
@@ -130,11 +130,11 @@ def _search(job: tuple) -> dict:
     res = pp.run_search(ph, algorithm, "continuous", None, seed, time_budget=budget, time_model=tm,
                         planner={"preset": "dense", "v_max": tm["palpation_speed"], **change}, acquisition=acq,
                         **opts)
-    hit = np.flatnonzero(res.recall >= 0.9)
-    at = [float(res.recall[np.searchsorted(res.t, c, side="right") - 1]) if res.t.size and res.t[0] <= c else 0.0
-          for c in CHECKPOINTS[mode]]
-    return {"name": name, "family": family, "seed": seed, "at": at,
-            "t90": float(res.t[hit[0]]) if hit.size else budget, "precision": float(res.precision[-1]),
+    from time_to_find import recall_at, time_to_recall
+
+    t90 = time_to_recall(res)
+    return {"name": name, "family": family, "seed": seed, "at": [recall_at(res, c) for c in CHECKPOINTS[mode]],
+            "t90": budget if t90 is None else t90, "precision": float(res.precision[-1]),
             "final": [res.final_recall, res.final_precision]}
 
 
