@@ -40,7 +40,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 CHECKPOINTS = (30.0, 60.0, 120.0, 300.0)
-SPACINGS = (0.004, 0.006, 0.008, 0.012, 0.016)     # m, raster line spacings tried on dev seeds
+SPACINGS = (0.004, 0.006, 0.008, 0.012, 0.016, 0.020, 0.024)   # m, raster line spacings tried on dev seeds
 METHODS = ("continuous", "discrete", "raster")
 ORACLE = "oracle"       # told the true regions: a tour through them (not a method to beat, a bound to read)
 ORACLE_TOURS = ("centres", "sweeps")                  # chosen per family on dev seeds, as the raster's spacing
@@ -191,7 +191,7 @@ def main() -> None:
     ap.add_argument("--robots", default="ur5,dvrk_psm,irep")
     ap.add_argument("--families", default=",".join(FAMILIES))
     ap.add_argument("--seeds", type=int, default=20, help="validation seeds per family (>= 20 for the claim)")
-    ap.add_argument("--dev-seeds", type=int, default=5, help="development seeds per spacing for the raster")
+    ap.add_argument("--dev-seeds", type=int, default=6, help="development seeds per spacing for the raster")
     ap.add_argument("--budget", type=float, default=300.0, help="s of robot time per search")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--methods", default=",".join(METHODS),
