@@ -20,7 +20,6 @@ Ends with one JSON line.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import time
@@ -28,7 +27,8 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-FAMILIES = ("bundled", "tumours", "gp8", "gp15", "gp30", "artery", "artery_tumours", "marginal_artery", "edge")
+from _study import parse_study, study_parser
+
 LEVEL = 0.9
 
 
@@ -96,16 +96,8 @@ def main() -> None:
     from palpation.suite import VAL_SEEDS
     from time_to_find import time_model
 
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--robot", default="ur5", help="time model")
-    ap.add_argument("--families", default=",".join(FAMILIES))
-    ap.add_argument("--seeds", type=int, default=20)
-    ap.add_argument("--budget", type=float, default=120.0, help="s of robot time")
-    ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--quick", action="store_true", help="2 seeds, 30 s")
-    args = ap.parse_args()
-    if args.quick:
-        args.seeds, args.budget = 2, 30.0
+    ap = study_parser(__doc__)
+    args = parse_study(ap)
     tm, _ = time_model(args.robot, (0.08, 0.08))
     families = args.families.split(",")
     jobs = [(f, s, tm, args.budget) for f in families for s in VAL_SEEDS[:args.seeds]]

@@ -38,6 +38,8 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
+from _study import FAMILIES
+
 #: candidates per mode; the first of each is the reference of the paired differences
 CANDIDATES: dict[str, dict[str, dict]] = {
     "continuous": {
@@ -94,7 +96,6 @@ CANDIDATES: dict[str, dict[str, dict]] = {
         "reopen": {"reopen": True},            # the default, and a region the belief lets go sought again
     },
 }
-FAMILIES = ("bundled", "tumours", "gp8", "gp15", "gp30", "artery", "artery_tumours", "marginal_artery", "edge")
 CHECKPOINTS = {"continuous": (30.0, 60.0), "discrete": (30, 60)}
 
 
