@@ -14,7 +14,10 @@ t_reach90 and t90 over runs (a run that never gets there counts as the budget). 
 diagnostic: no default is chosen here, and there is no anchor.
 
     python benchmarks/claim_lag.py [--robot ur5] [--seeds 20] [--budget 120] [--workers 2]
-        [--families tumours,edge,...] [--quick]
+        [--families tumours,edge,...] [--raster 6] [--quick]
+
+--raster MM runs the raster baseline at that line spacing instead (time_to_find's raster,
+measured the same way), for the same figures.
 
 Ends with one JSON line.
 """
@@ -57,7 +60,7 @@ def _run(job: tuple) -> dict:
     import palpation as pp
     from palpation.suite import recommended_options, suite_phantom
 
-    family, seed, tm, budget = job
+    family, seed, tm, budget, raster = job
     ph = suite_phantom(family, seed)
     claimed_at: dict[int, float] = {}
 
@@ -65,9 +68,15 @@ def _run(job: tuple) -> dict:
         for g in np.flatnonzero(state.claimed):
             claimed_at.setdefault(int(g), state.t[-1])
 
-    res = pp.run_search(ph, "aas", "continuous", None, seed, time_budget=budget, time_model=tm,
-                        planner={"preset": "dense", "v_max": tm["palpation_speed"]}, callback=note_claims,
-                        **recommended_options(family, ph))
+    if raster:                                 # the raster as time_to_find runs it, at `raster` m spacing
+        from palpation.raster import RasterPlanner
+        how = {"algorithm": "unc", "start": RasterPlanner(ph.extent, raster).first_point,
+               "planner": {"kind": "raster", "line_spacing": raster, "v_max": tm["palpation_speed"],
+                           "measure_rate": 5.0}}
+    else:
+        how = {"algorithm": "aas", "planner": {"preset": "dense", "v_max": tm["palpation_speed"]}}
+    res = pp.run_search(ph, mode="continuous", seed=seed, time_budget=budget, time_model=tm, callback=note_claims,
+                        **how, **recommended_options(family, ph))
     true = np.flatnonzero(res.truth)
     entry, claim = region_times(res.points, res.t, res.regions.lo[true], res.regions.hi[true],
                                 {i: claimed_at[g] for i, g in enumerate(true) if g in claimed_at})
@@ -97,17 +106,20 @@ def main() -> None:
     from time_to_find import time_model
 
     ap = study_parser(__doc__)
+    ap.add_argument("--raster", type=float, default=None, help="mm: the raster at this line spacing instead")
     args = parse_study(ap)
+    raster = None if args.raster is None else args.raster * 1e-3
     tm, _ = time_model(args.robot, (0.08, 0.08))
     families = args.families.split(",")
-    jobs = [(f, s, tm, args.budget) for f in families for s in VAL_SEEDS[:args.seeds]]
+    jobs = [(f, s, tm, args.budget, raster) for f in families for s in VAL_SEEDS[:args.seeds]]
     t0 = time.perf_counter()
     from tqdm import tqdm
     with ProcessPoolExecutor(args.workers) as pool:
         rows = list(tqdm(pool.map(_run, jobs), total=len(jobs), desc="searches", unit="search", leave=False))
     out = {"benchmark": "claim_lag", "split": "val", "robot": args.robot, "budget_s": args.budget,
-           "seeds": args.seeds, "families": {}}
-    print(f"continuous AAS, {args.robot} time model, {args.budget:g} s, "
+           "seeds": args.seeds, "raster_spacing_m": raster, "families": {}}
+    what = "continuous AAS" if raster is None else f"raster at {raster * 1e3:g} mm"
+    print(f"{what}, {args.robot} time model, {args.budget:g} s, "
           f"validation seeds {VAL_SEEDS[0]}-{VAL_SEEDS[args.seeds - 1]}")
     print(f"  {'family':16s} regions | claimed before entry | never reached | lag claim - entry median / p90 (s) "
           f"| t_reach90 / t90 median (s)")
