@@ -52,6 +52,7 @@ CANDIDATES: dict[str, dict[str, dict]] = {
         "replan_15": {"replan_every": 15},
         "replan_10": {"replan_every": 10},
         "replan_35": {"replan_every": 35},
+        "coverage_r2": {"coverage_radius": 2e-3},
         "coverage_r5": {"coverage_radius": 5e-3},
         "coverage_r7": {"coverage_radius": 7e-3},
         "coverage_r10": {"coverage_radius": 10e-3},
