@@ -1,17 +1,16 @@
-"""What the suite's validation studies share (final_map, claim_lag; tune_defaults's
-families): the families in the order they are printed, and their command line."""
+"""The command line the suite's validation studies share (final_map, claim_lag)."""
 from __future__ import annotations
 
 import argparse
 
-#: the suite's families (palpation.suite.FAMILIES) in the order the studies print them
-FAMILIES = ("bundled", "tumours", "gp8", "gp15", "gp30", "artery", "artery_tumours", "marginal_artery", "edge")
-
 
 def study_parser(doc: str) -> argparse.ArgumentParser:
     """The options of a continuous study on the validation seeds: --robot (time model),
-    --families, --seeds, --budget (s of robot time), --workers, --quick (2 seeds, 30 s).
-    `doc`: the script's docstring (its first line is the description)."""
+    --families (default: every family of palpation.suite), --seeds, --budget (s of robot
+    time), --workers, --quick (2 seeds, 30 s). `doc`: the script's docstring (its first
+    line is the description)."""
+    from palpation.suite import FAMILIES
+
     ap = argparse.ArgumentParser(description=doc.split("\n")[0])
     ap.add_argument("--robot", default="ur5", help="time model")
     ap.add_argument("--families", default=",".join(FAMILIES))

@@ -32,7 +32,6 @@ from _study import parse_study, study_parser
 from _verdict import mean_se
 
 
-
 def _run(job: tuple) -> dict:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     import palpation as pp

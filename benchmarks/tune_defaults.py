@@ -38,8 +38,6 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-from _study import FAMILIES
-
 #: candidates per mode; the first of each is the reference of the paired differences
 CANDIDATES: dict[str, dict[str, dict]] = {
     "continuous": {
@@ -145,7 +143,7 @@ def _se(d: np.ndarray) -> float:
 
 
 def main() -> None:
-    from palpation.suite import DEV_SEEDS
+    from palpation.suite import DEV_SEEDS, FAMILIES
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--mode", choices=list(CANDIDATES), default="continuous")
