@@ -33,7 +33,7 @@ from scipy.special import ndtr  # noqa: E402
 
 from palpation.grid import Grid  # noqa: E402
 from palpation.kernel import SEKernel  # noqa: E402
-from palpation.metrics import TRUTH_NOISE_SD, TRUTH_SIGNAL_SD, gp_region_posterior, true_regions  # noqa: E402
+from palpation.metrics import TRUTH_NOISE_SD, gp_region_posterior, true_regions, truth_kernel  # noqa: E402
 from palpation.options import SearchOptions  # noqa: E402
 from palpation.regions import Regions  # noqa: E402
 from palpation.suite import FAMILIES, TAU, THETA, VAL_SEEDS, recommended_options  # noqa: E402
@@ -49,9 +49,8 @@ def oracle(family: str, seed: int, lengthscales_mm: tuple[float, ...]) -> tuple[
     ph = FAMILIES[family].generate(seed)
     o = recommended_options(family, ph)
     regions = Regions.tile(ph.grid.extent, o["regions"])
-    truth_kernel = SEKernel(ph.lengthscale_hint, TRUTH_SIGNAL_SD)
-    truth = true_regions(ph.values, ph.grid, regions, TAU, THETA, "gp", truth_kernel)
-    mu_true, _ = gp_region_posterior(ph.values, ph.grid, regions, truth_kernel, TRUTH_NOISE_SD)
+    truth = true_regions(ph.values, ph.grid, regions, TAU, THETA, "gp", lengthscale=ph.lengthscale_hint)
+    mu_true, _ = gp_region_posterior(ph.values, ph.grid, regions, truth_kernel(ph.lengthscale_hint), TRUTH_NOISE_SD)
     n_true = int(truth.sum())
     n_marginal = int((truth & (mu_true < MARGIN * TAU)).sum())
     needs = n_true - n_marginal < np.ceil(0.9 * n_true - 1e-9)

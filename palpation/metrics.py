@@ -56,19 +56,23 @@ def gp_region_posterior(values: np.ndarray, grid: Grid, regions: Regions, kernel
     return mu, beta2
 
 
+def truth_kernel(lengthscale: float) -> SEKernel:
+    """The ground truth's SE kernel: length-scale `lengthscale` (m), signal sd TRUTH_SIGNAL_SD."""
+    return SEKernel(lengthscale, TRUTH_SIGNAL_SD)
+
+
 def true_regions(values: np.ndarray, grid: Grid, regions: Regions, tau: float = 1.0,
                  theta: float = 0.8, rule: str = "gp", kernel: SEKernel | None = None,
                  noise_sd: float = TRUTH_NOISE_SD, lengthscale: float | None = None) -> np.ndarray:
     """Boolean (G,): the ground-truth tumour regions under `rule` ("gp" or "mean"). The
-    "gp" rule's GP: `kernel`, or the truth's SE kernel of `lengthscale` (m) and signal sd
-    TRUTH_SIGNAL_SD; noise sd `noise_sd`."""
+    "gp" rule's GP: `kernel`, or `truth_kernel(lengthscale)` (m); noise sd `noise_sd`."""
     if rule == "mean":
         return regions.mean_of(values, grid.x, grid.y) > tau
     if rule != "gp":
         raise ConfigError(f"unknown ground-truth rule {rule!r}; choose one of {RULES}")
     if kernel is None and lengthscale is None:
         raise ConfigError("the 'gp' ground-truth rule needs a kernel or a length-scale")
-    kernel = SEKernel(lengthscale, TRUTH_SIGNAL_SD) if kernel is None else kernel
+    kernel = truth_kernel(lengthscale) if kernel is None else kernel
     mu, beta2 = gp_region_posterior(values, grid, regions, kernel, noise_sd)
     return ndtr((mu - tau) / np.sqrt(beta2)) > theta
 
