@@ -157,7 +157,7 @@ def make_planner(state: SearchState) -> TrajectoryPlanner | RasterPlanner | Wayp
         tip_radius=o.tip_radius, domain_margin=p.domain_margin, prior=o.prior, decay=p.decay,
         eta=p.eta, score_rate=p.score_rate, measure_rate=p.measure_rate, dense_rate=p.dense_rate,
         terminal_margin=p.terminal_margin, clearance_resolution=p.clearance_resolution,
-        score=p.score, coverage_radius=p.coverage_radius)
+        score=p.score, coverage_radius=p.coverage_radius, rate_offset=p.rate_offset)
 
 
 def run_loop(state: SearchState, executor: Executor, start: np.ndarray,

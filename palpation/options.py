@@ -18,6 +18,7 @@ from .dubins import UnicycleModel
 from .errors import ConfigError
 from .metrics import RULES
 from .prior import as_decay
+from .trajectory import SCORES
 
 __all__ = ["SearchOptions", "PlannerOptions", "TimeModel"]
 
@@ -120,9 +121,10 @@ class PlannerOptions:
     only the first k measurements of each plan, then re-plan (receding horizon); None
     executes whole plans (the paper's Algorithm 2); the CE planner only (raster and
     waypoint legs would be cut short and their rest skipped). score ("time": the paper's time
-    integral; "coverage": each map cell within coverage_radius m of the path once), decay,
-    eta, score_rate, dense_rate, terminal_margin, clearance_resolution, domain_margin: as
-    TrajectoryPlanner.
+    integral; "coverage": each map cell within coverage_radius m of the path once;
+    "coverage_rate": that coverage per second of robot time at v_max, rate_offset s charged
+    to every plan), decay, eta, score_rate, dense_rate, terminal_margin,
+    clearance_resolution, domain_margin: as TrajectoryPlanner.
     """
 
     kind: str = "cem"
@@ -148,6 +150,7 @@ class PlannerOptions:
     domain_margin: float = 0.0
     score: str = "time"
     coverage_radius: float = 3e-3
+    rate_offset: float = 5.0
     model: Optional[UnicycleModel] = None
     cem: Optional[CEMOptions] = None
 
@@ -169,9 +172,11 @@ class PlannerOptions:
             raise ConfigError(f"planner option 'replan_every' re-plans the CE planner on the map; kind "
                               f"{self.kind!r} follows fixed lines (cut short, it would skip the rest of one): "
                               "leave replan_every unset")
-        if self.score not in ("time", "coverage"):
-            raise ConfigError(f"planner option 'score' must be 'time' or 'coverage', got {self.score!r}")
+        if self.score not in SCORES:
+            raise ConfigError(f"planner option 'score' must be one of {', '.join(map(repr, SCORES))}, "
+                              f"got {self.score!r}")
         _number("planner.coverage_radius", self.coverage_radius, 0.0, lo_open=True, unit="m")
+        _number("planner.rate_offset", self.rate_offset, 0.0, lo_open=True, unit="s")
         _number("planner.line_spacing", self.line_spacing, 0.0, lo_open=True, unit="m")
         _number("planner.v_min", self.v_min, 0.0, unit="m/s")
         _number("planner.v_max", self.v_max, 0.0, lo_open=True, unit="m/s")
@@ -207,11 +212,13 @@ class PlannerOptions:
         defaults, with the CE's initial spread init_sd 5, see CEMOptions.init_sd); "dense"
         palpates at robot speeds (v in [1, 12] mm/s, turns up to 1.5 rad/s, 5 x 2 s
         primitives), measures 5 times a second (every 2.4 mm at 12 mm/s), scores a plan
-        by the map it covers (score "coverage"), re-plans after the first half of each
-        plan (replan_every 25) and keeps init_sd 1.5: chosen on development seeds by
-        benchmarks/tune_defaults.py (UR5 time model, 16 cases: recall at 30 / 60 s
-        0.60 / 0.89 with the time score and whole plans, 0.74 / 0.96 now; time to recall
-        0.9 11.5 +- 5.4 s shorter, paired)."""
+        by the map it covers per second of robot time (score "coverage_rate", 5 s charged
+        to every plan), re-plans after the first half of each plan (replan_every 25) and
+        keeps init_sd 1.5: chosen on development seeds by benchmarks/tune_defaults.py (UR5
+        time model, 16 cases: recall at 30 / 60 s 0.60 / 0.89 with the time score and whole
+        plans, 0.74 / 0.96 with coverage; time to recall 0.9 11.5 +- 5.4 s shorter, paired;
+        coverage per robot second against per plan, 161 cases: recall at 30 / 60 s +0.068 +-
+        0.023 / +0.038 +- 0.015, time to 0.9 -3.5 +- 2.2 s, docs/phantoms.md)."""
         if name not in PLANNER_PRESETS:
             raise ConfigError(f"unknown planner preset {name!r}; choose one of {sorted(PLANNER_PRESETS)}")
         return cls.coerce({**PLANNER_PRESETS[name], **changes})
@@ -257,7 +264,7 @@ class PlannerOptions:
 PLANNER_PRESETS: dict[str, dict] = {
     "paper": {},
     "dense": {"v_min": 1e-3, "v_max": 0.012, "w_max": 1.5, "primitive_duration": 2.0, "measure_rate": 5.0,
-              "score": "coverage", "replan_every": 25, "init_sd": 1.5},
+              "score": "coverage_rate", "rate_offset": 5.0, "replan_every": 25, "init_sd": 1.5},
 }
 
 

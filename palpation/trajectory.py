@@ -24,6 +24,11 @@ Coverage (``score="coverage"``, :mod:`palpation.coverage`): instead of the time
 integral, the map's cells within ``coverage_radius`` of the path's scoring samples,
 each counted once (a dense-sensing path gains nothing by crossing its own trace or
 lingering); a prior enters as alpha(t_elapsed + T/2) x prior in the same cells.
+``score="coverage_rate"``: the same per second of robot time, for a robot that runs the
+path at its palpation speed (v_max), so that a slow tight turn costs its arc length, not
+its plan seconds: S x (T + t0) / (L / v_max + t0), L the plan's arc length (m), T its
+duration (s) and t0 = ``rate_offset`` s charged to every plan (with t0 -> 0 a plan that
+barely moves over the brightest spot wins); equal to S for a plan at v_max throughout.
 
 Receding horizon: the planner remembers its last plan and warm-starts the next CE
 search from it (scored in the first iteration, centring one mixture component).
@@ -42,7 +47,10 @@ from .errors import ConfigError, InfeasiblePlanError
 from .obstacles import Domain, FreeSpace, Region
 from .prior import Decay, Prior, as_decay
 
-__all__ = ["PlannedPath", "TrajectoryPlanner", "MapSampler"]
+__all__ = ["PlannedPath", "TrajectoryPlanner", "MapSampler", "SCORES"]
+
+#: what a plan is scored by (TrajectoryPlanner score=)
+SCORES = ("time", "coverage", "coverage_rate")
 
 # Score samples (plans x samples) per chunk of a cost evaluation: beyond ~64k the roll-out's
 # and the look-up's temporaries (several MB each) are fresh pages from the allocator on every
@@ -177,8 +185,10 @@ class TrajectoryPlanner:
             exists (recursive feasibility).
         clearance_resolution: node spacing (m) of the precomputed obstacle-clearance
             field (a safe lower bound, see FreeSpace); None for exact distances per sample.
-        score: "time" (the paper's time integral) or "coverage" (each cell once, see above).
-        coverage_radius: m, the radius a scoring sample covers with ``score="coverage"``.
+        score: "time" (the paper's time integral), "coverage" (each cell once) or
+            "coverage_rate" (coverage per second of robot time at v_max, see above).
+        coverage_radius: m, the radius a scoring sample covers with a coverage score.
+        rate_offset: t0 (s) of ``score="coverage_rate"``, the robot time charged to every plan.
         seed: seed of the planner's own Generator, used when ``plan`` gets no rng.
 
     Raises:
@@ -204,6 +214,7 @@ class TrajectoryPlanner:
         clearance_resolution: Optional[float] = 5e-4,
         score: str = "time",
         coverage_radius: float = 3e-3,
+        rate_offset: float = 5.0,
         seed: Optional[int] = None,
     ) -> None:
         ext = tuple(float(e) for e in np.asarray(extent, dtype=float).reshape(-1))
@@ -217,11 +228,13 @@ class TrajectoryPlanner:
         if not (np.isfinite(eta) and eta > 0):
             raise ConfigError(f"eta must be a positive number, got {eta!r}")
         self.eta = float(eta)
-        if score not in ("time", "coverage"):
-            raise ConfigError(f"score must be 'time' or 'coverage', got {score!r}")
+        if score not in SCORES:
+            raise ConfigError(f"score must be one of {', '.join(map(repr, SCORES))}, got {score!r}")
         if not (np.isfinite(coverage_radius) and coverage_radius > 0):
             raise ConfigError(f"coverage_radius must be a positive number of metres, got {coverage_radius!r}")
-        self.score, self.coverage_radius = score, float(coverage_radius)
+        if not (np.isfinite(rate_offset) and rate_offset > 0):
+            raise ConfigError(f"rate_offset must be a positive number of seconds, got {rate_offset!r}")
+        self.score, self.coverage_radius, self.rate_offset = score, float(coverage_radius), float(rate_offset)
         self._coverage: Optional[CoverageScore] = None
         if prior is not None and not hasattr(prior, "on_grid"):
             from .prior import PriorMap
@@ -326,6 +339,9 @@ class TrajectoryPlanner:
             if cover is not None:
                 j = -self.eta * self._coverage(cover, np.concatenate(
                     [np.broadcast_to(start[:2], (r.xy.shape[0], 1, 2)), r.xy], axis=1))
+                if self.score == "coverage_rate":           # per robot second: L / v_max + t0
+                    t0 = self.rate_offset
+                    j = j * (self.model.horizon + t0) / (r.seg_length.sum(axis=1) / self.model.v_bounds[1] + t0)
             elif alpha is None:
                 j = -scale * sampler(r.xy).sum(axis=1)
             else:

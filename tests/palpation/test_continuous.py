@@ -123,7 +123,7 @@ def test_planner_presets_and_the_default_by_budget_kind(phantom):
     assert PlannerOptions.preset("paper") == PlannerOptions()
     dense = PlannerOptions.preset("dense", n_samples=200)
     assert dense.measure_rate == 5.0 and dense.n_samples == 200
-    assert (dense.score, dense.replan_every) == ("coverage", 25)
+    assert (dense.score, dense.rate_offset, dense.replan_every) == ("coverage_rate", 5.0, 25)
     assert (PlannerOptions().score, PlannerOptions().replan_every) == ("time", None)
     assert PlannerOptions.coerce({"preset": "dense", "v_max": 0.01}).v_max == 0.01
     with pytest.raises(ConfigError, match="preset"):

@@ -57,6 +57,28 @@ def test_bad_coverage_settings():
         TrajectoryPlanner(EXT, score="area")
     with pytest.raises(ConfigError, match="coverage_radius"):
         TrajectoryPlanner(EXT, score="coverage", coverage_radius=-1.0)
+    with pytest.raises(ConfigError, match="rate_offset"):
+        TrajectoryPlanner(EXT, score="coverage_rate", rate_offset=0.0)
+
+
+def test_coverage_rate_is_coverage_per_robot_second():
+    """score="coverage_rate" = coverage x (T + t0) / (L / v_max + t0), L from the plan's
+    own speeds (a plan of constant speed v: L = v T): equal to coverage at v_max, and a
+    half-speed plan's coverage scaled by (T + t0) / (T / 2 + t0)."""
+    rng = np.random.default_rng(7)
+    acq = rng.random(SHAPE)
+    start = (0.03, 0.03, 0.4)
+    kw = dict(cem=CEMOptions(n_samples=100, n_iterations=3), tip_radius=0.0)
+    v_max, T, t0 = 5e-3, 5.0, 2.0                       # the default model: 5 x 1 s, v <= 5 mm/s
+    w = rng.uniform(-0.3, 0.3, 5)
+    fast = np.column_stack([np.full(5, v_max), w]).ravel()
+    half = np.column_stack([np.full(5, v_max / 2), w]).ravel()
+    z = np.vstack([fast, half])
+    c = TrajectoryPlanner(EXT, score="coverage", **kw).cost(z, acq, start)
+    r = TrajectoryPlanner(EXT, score="coverage_rate", rate_offset=t0, **kw).cost(z, acq, start)
+    assert r[0] == pytest.approx(c[0], rel=1e-12)
+    assert r[1] == pytest.approx(c[1] * (T + t0) / (T / 2 + t0), rel=1e-9)
+    assert r[1] / r[0] > c[1] / c[0]                     # the slow plan gains against the fast one
 
 
 def test_coverage_planner_prefers_new_ground_the_time_score_does_not():

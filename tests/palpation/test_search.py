@@ -286,7 +286,7 @@ NUMERIC_OPTIONS = ["tau", "theta", "lengthscale", "signal_sd", "noise_sd", "forc
 PLANNER_NUMBERS = ["line_spacing", "v_min", "v_max", "w_max", "n_primitives", "primitive_duration",
                    "measure_rate", "n_samples", "n_iterations", "n_components", "replan_every", "decay", "eta",
                    "score_rate", "dense_rate", "terminal_margin", "clearance_resolution", "domain_margin",
-                   "coverage_radius"]
+                   "coverage_radius", "rate_offset"]
 
 
 @pytest.mark.parametrize("bad", NON_FINITE)
@@ -444,7 +444,7 @@ def test_the_ground_truth_keeps_the_papers_signal_and_noise_sd_whatever_the_beli
 def test_final_found_is_the_final_beliefs_claim_refit_from_the_data_in_batch():
     """`final_found` is what a GP conditioned on the search's measurements in one solve
     (the kernel with each measurement's position sd, brute force) says at the end; the
-    regions once held found and then not stay in `found` only (the case has one)."""
+    regions once held found and then not stay in `found` only (the case has two)."""
     from scipy.special import ndtr
 
     from palpation.kernel import SEKernel
@@ -458,7 +458,7 @@ def test_final_found_is_the_final_beliefs_claim_refit_from_the_data_in_batch():
     mu = omega @ np.linalg.solve(K, r.values)
     beta2 = k.region_var(r.regions.lo, r.regions.hi) - np.einsum("gi,gi->g", omega, np.linalg.solve(K, omega.T).T)
     np.testing.assert_array_equal(r.final_found, ndtr((mu - 1.0) / np.sqrt(beta2)) > 0.8)
-    assert not (r.final_found & ~r.found).any() and (r.found & ~r.final_found).sum() == 1
+    assert not (r.final_found & ~r.found).any() and (r.found & ~r.final_found).sum() == 2
     assert r.final_recall == recall(r.final_found, r.truth) and r.final_precision == precision(r.final_found, r.truth)
     assert r.final_precision > r.precision[-1]
 

@@ -190,7 +190,7 @@ def test_bad_maps_and_settings():
         TrajectoryPlanner((0.1,))
 
 
-@pytest.mark.parametrize("score", ["time", "coverage"])
+@pytest.mark.parametrize("score", ["time", "coverage", "coverage_rate"])
 def test_long_plans_are_scored_by_chunks_as_one_by_one(score):
     """1000 plans of 40 primitives (400 score samples each) are scored in chunks; every
     plan's cost equals scoring it alone, infeasible ones (+inf) included."""
