@@ -46,7 +46,10 @@ CANDIDATES: dict[str, dict[str, dict]] = {
         "coverage_whole": {"score": "coverage", "replan_every": None},
         "time_replan": {"score": "time"},
         "coverage_vmin20": {"v_min": 0.2},
-        "dense": {},                           # the preset now: coverage, replan_every 25
+        "coverage_replan": {"score": "coverage"},   # the preset before 2026-12-25: coverage per plan
+        "dense": {},                           # the preset now: coverage per robot second, replan_every 25
+        "rate_offset_2": {"rate_offset": 2.0},     # the robot time charged to every plan (default 5 s)
+        "rate_offset_10": {"rate_offset": 10.0},
         "replan_15": {"replan_every": 15},
         "replan_10": {"replan_every": 10},
         "replan_35": {"replan_every": 35},
