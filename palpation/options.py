@@ -264,7 +264,7 @@ class PlannerOptions:
 PLANNER_PRESETS: dict[str, dict] = {
     "paper": {},
     "dense": {"v_min": 1e-3, "v_max": 0.012, "w_max": 1.5, "primitive_duration": 2.0, "measure_rate": 5.0,
-              "score": "coverage_rate", "rate_offset": 5.0, "replan_every": 25, "init_sd": 1.5},
+              "score": "coverage_rate", "replan_every": 25, "init_sd": 1.5},
 }
 
 
