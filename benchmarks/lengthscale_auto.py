@@ -31,6 +31,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
+from tqdm import tqdm
 
 CHECKPOINTS = {"discrete": (30, 60), "continuous": (60.0, 120.0)}   # probes; s of robot time
 TARGET = -0.03
@@ -98,11 +99,12 @@ def main() -> None:
     jobs = [(f, s, m, auto) for f in families for s in (seeds[:1] if f == "bundled" else seeds[:n_seeds])
             for m in modes for auto in (False, True)]
     t0 = time.perf_counter()
+    bar = dict(total=len(jobs), desc="searches", unit="search", leave=False)      # on stderr
     if args.workers > 1:
         with ProcessPoolExecutor(args.workers) as pool:
-            rows = list(pool.map(_run, jobs))
+            rows = list(tqdm(pool.map(_run, jobs), **bar))
     else:
-        rows = [_run(j) for j in jobs]
+        rows = [_run(j) for j in tqdm(jobs, **bar)]
     out: dict = {"benchmark": "lengthscale_auto", "split": args.split, "seeds_per_family": n_seeds,
                  "target": f"auto - true >= {TARGET} recall in every cell", "families": {}}
     ok = True

@@ -37,6 +37,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
+from tqdm import tqdm
 
 #: candidates per mode; the first of each is the reference of the paired differences
 CANDIDATES: dict[str, dict[str, dict]] = {
@@ -174,7 +175,8 @@ def main() -> None:
     cases = [(f, s) for f in families for s in (DEV_SEEDS[:1] if f == "bundled" else DEV_SEEDS[:args.seeds])]
     t0 = time.perf_counter()
     with ProcessPoolExecutor(args.workers) as pool:
-        rows = list(pool.map(_run, [(mode, n, f, s, tm, budget) for n in names for f, s in cases]))
+        jobs = [(mode, n, f, s, tm, budget) for n in names for f, s in cases]
+        rows = list(tqdm(pool.map(_run, jobs), total=len(jobs), desc="searches", unit="search", leave=False))
     key = lambda r: (r["family"], r["seed"])                      # noqa: E731
     ref = {key(r): r for r in rows if r["name"] == names[0]}
     out = {"benchmark": "tune_defaults", "mode": mode, "split": "dev", "budget": budget, "cases": len(cases),
