@@ -9,7 +9,9 @@ transfer speed, palpation speed and per-plan overhead come out of the code that 
 that robot, within 10 % of the simulated adapter's clock). Printed per robot and family:
 the robot time to reach recall 0.9 (median and quartiles; a run that never reaches it
 counts as the full budget and is counted), recall at 30, 60, 120 and 300 s, and the
-ratios continuous / discrete and continuous / raster of the median times (target <= 0.5).
+ratios continuous / discrete and continuous / raster of the median times (target <= 0.5);
+paired over the seeds, the geometric mean of the per-seed ratios with its standard
+error and the share of seeds at or under 0.5 (`paired_ratio`).
 Beside each median: the same median had the robot waited for the loop's compute between
 actions (SearchResult.t_waiting: folding in, choosing the next probe, planning the next
 path; wall time on this machine with --workers searches at once, capped at the budget),
@@ -178,6 +180,16 @@ def oracle_tour(lo: np.ndarray, hi: np.ndarray, kind: str) -> np.ndarray:
     return np.array(pts)
 
 
+def paired_ratio(a: np.ndarray, b: np.ndarray) -> dict:
+    """Per-seed ratios a_i / b_i of two methods' times to recall 0.9 (s, the same seeds in
+    the same order): their geometric mean, its standard error as a factor (exp of the SE
+    of the mean log ratio; nan for one seed) and the share of seeds at or under 0.5."""
+    lr = np.log(np.asarray(a, dtype=float) / np.asarray(b, dtype=float))
+    se = float(lr.std(ddof=1) / np.sqrt(lr.size)) if lr.size > 1 else float("nan")
+    return {"geo_mean": round(float(np.exp(lr.mean())), 3), "se_factor": round(float(np.exp(se)), 3),
+            "share_le_half": round(float(np.mean(lr <= np.log(0.5) + 1e-12)), 3)}
+
+
 def _t90(rows: list[dict], budget: float, key: str = "t90") -> np.ndarray:
     """(runs,) s to recall 0.9, a run that never got there at the budget (key "t90_waiting":
     with the robot waiting for the loop's compute, which may then pass the budget)."""
@@ -258,6 +270,13 @@ def main() -> None:
                     print(f"    {m:10s} {q2:6.1f} s [{q1:6.1f}, {q3:6.1f}]  never {never}/{len(rs)}   "
                           + "  ".join(f"{x:.3f}" for x in rec) + f"   waiting for compute {waiting:6.1f} s"
                           + (f"   {len(errors)} raised: {errors[0]}" if errors else ""))
+                by_seed = {m: _t90(sorted((r for r in rows if r["method"] == m), key=lambda r: r["seed"]), budget)
+                           for m in methods}
+                for m in ("discrete", "raster"):
+                    if "continuous" in by_seed and m in by_seed:
+                        pr = cell[f"continuous_over_{m}_per_seed"] = paired_ratio(by_seed["continuous"], by_seed[m])
+                        print(f"    continuous / {m} per seed: geometric mean {pr['geo_mean']:.2f} (SE x/ "
+                              f"{pr['se_factor']:.2f}), {pr['share_le_half']:.0%} of seeds <= 0.5")
                 if ORACLE in cell and "raster" in cell:
                     o, r = cell[ORACLE]["t90_median_s"], cell["raster"]["t90_median_s"]
                     cell["oracle_over_raster"] = round(o / r, 3)
