@@ -270,11 +270,12 @@ def main() -> None:
                     print(f"    {m:10s} {q2:6.1f} s [{q1:6.1f}, {q3:6.1f}]  never {never}/{len(rs)}   "
                           + "  ".join(f"{x:.3f}" for x in rec) + f"   waiting for compute {waiting:6.1f} s"
                           + (f"   {len(errors)} raised: {errors[0]}" if errors else ""))
-                by_seed = {m: _t90(sorted((r for r in rows if r["method"] == m), key=lambda r: r["seed"]), budget)
-                           for m in methods}
+                def by_seed(m: str) -> np.ndarray:
+                    return _t90(sorted((r for r in rows if r["method"] == m), key=lambda r: r["seed"]), budget)
+
                 for m in ("discrete", "raster"):
-                    if "continuous" in by_seed and m in by_seed:
-                        pr = cell[f"continuous_over_{m}_per_seed"] = paired_ratio(by_seed["continuous"], by_seed[m])
+                    if "continuous" in methods and m in methods:
+                        pr = cell[f"continuous_over_{m}_per_seed"] = paired_ratio(by_seed("continuous"), by_seed(m))
                         print(f"    continuous / {m} per seed: geometric mean {pr['geo_mean']:.2f} (SE x/ "
                               f"{pr['se_factor']:.2f}), {pr['share_le_half']:.0%} of seeds <= 0.5")
                 if ORACLE in cell and "raster" in cell:
