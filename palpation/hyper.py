@@ -8,7 +8,8 @@ X in chart coordinates (m). Priors (`HyperPrior.for_search`): l ~ log-normal, me
 1/8 of the chart's shorter side (or the floor if larger), log-sd 1 (a factor e
 either way is one sd), searched in [the regions' shorter side, half the chart's
 shorter side]; sf ~ log-normal, median the configured signal sd, log-sd 1, in
-[1/30, 1] x it; host level sd the configured signal sd. MAP over (log l, log sf): the
+[1/30, cap] x it, the cap 2 in discrete mode and 1 in continuous mode (`SIGNAL_SD_CAP`);
+host level sd the configured signal sd. MAP over (log l, log sf): the
 best of a 16 x 4 grid, polished by L-BFGS-B.
 
 Only l is handed to the belief, which keeps the configured signal sd (with tau it
@@ -18,8 +19,10 @@ to find:
 - the host level and an sf below the configured one: a flat host (most of what a
   search measures before it finds anything) is a host level with a small texture,
   not a long length-scale of a zero-mean GP;
-- sf at most the configured one: a path up the flank of a large inclusion is not a
-  40 mm, sf = 3 ramp, which the belief (sf = 1) would read as a map it already knows;
+- sf at most the configured one in continuous mode: a path up the flank of a large
+  inclusion is not a 40 mm, sf = 3 ramp, which the belief (sf = 1) would read as a map it
+  already knows; discrete probes, far apart, do not trace flanks, and there a cap of 2 x
+  lets a GP draw of about twice the configured amplitude keep its length-scale;
 - the floor at the region side: the search reports regions, and structure finer than
   a region (an artery, an inclusion's rim) cannot decide one; dense continuous data
   fit such structure (l = 2 mm on an 8 mm marginal tumour beside an artery), and a
@@ -40,8 +43,13 @@ bound on the tumour families (tumours, discrete, 60 probes: 0.19 against 0.75); 
 a 2 mm floor, continuous marginal_artery lost 0.41/0.50 (4 mm: 0.41/0.40, 6 mm:
 0.26/0.25, the region side: 0.06/0.05); with sf up to 10 x the configured one,
 continuous edge reached the 40 mm bound by 51 measurements on 7 of 8 seeds and
-stayed there on 3 (recall 0; sf <= 1: +0.32/-0.02 against the true l, 5 seeds). A prior median of 6 mm, a first fit at 8 or a host-level sd of 0.5 changed no
-discrete family by more than its standard error.
+stayed there on 3 (recall 0; sf <= 1: +0.32/-0.02 against the true l, 5 seeds). A prior
+median of 6 mm, a first fit at 8 or a host-level sd of 0.5 changed no discrete family by
+more than its standard error. The signal sd cap by mode
+(2026-12-25, development seeds, 10 a family discrete and 5 continuous): 2 x against 1 x,
+paired, +0.005 +- 0.004 / +0.008 +- 0.005 recall at 30 / 60 probes (gp15 at 60 -0.012 ->
++0.000 against the true l) and -0.018 +- 0.027 / +0.031 +- 0.025 at 60 / 120 s of
+continuous palpation: adopted where it gains beyond its standard error, discrete mode.
 """
 from __future__ import annotations
 
@@ -56,7 +64,9 @@ from .belief import Belief
 from .errors import ConfigError
 from .gp import negative_log_likelihood
 
-__all__ = ["LogNormal", "HyperPrior", "OnlineHyper"]
+__all__ = ["LogNormal", "HyperPrior", "OnlineHyper", "SIGNAL_SD_CAP"]
+
+SIGNAL_SD_CAP = {"discrete": 2.0, "continuous": 1.0}   # the fit's sf bound, x the configured signal sd
 
 _GRID_L = 16                                    # length-scales of the coarse grid (log-spaced)
 _GRID_SF = (1 / 27, 1 / 9, 1 / 3, 1.0)          # signal sds of the grid, x the prior median
@@ -97,15 +107,20 @@ class HyperPrior:
     mean_sd: float
 
     @classmethod
-    def for_search(cls, extent: tuple[float, float], region_side: float, signal_sd: float = 1.0) -> HyperPrior:
+    def for_search(cls, extent: tuple[float, float], region_side: float, signal_sd: float = 1.0,
+                   signal_sd_cap: float = 1.0) -> HyperPrior:
         """The default prior of a search on a chart of `extent` (m) reporting regions whose
         shorter side is `region_side` (m), configured with `signal_sd`: l ~ logN(max(chart
         side / 8, its floor), 1) on [min(region_side, chart side / 2), chart side / 2];
-        sf ~ logN(signal_sd, 1) on [signal_sd / 30, signal_sd]; host level sd signal_sd."""
+        sf ~ logN(signal_sd, 1) on [signal_sd / 30, signal_sd_cap x signal_sd] (cap >= 1,
+        `SIGNAL_SD_CAP` per mode); host level sd signal_sd."""
+        if not (math.isfinite(signal_sd_cap) and signal_sd_cap >= 1.0):
+            raise ConfigError(f"signal_sd_cap must be a number >= 1 (x the configured signal sd), "
+                              f"got {signal_sd_cap!r}")
         side = float(min(extent))
         lo = min(float(region_side), side / 2.0)
         return cls(LogNormal(max(side / 8.0, lo), 1.0, lo, side / 2.0),
-                   LogNormal(signal_sd, 1.0, signal_sd / 30.0, float(signal_sd)), float(signal_sd))
+                   LogNormal(signal_sd, 1.0, signal_sd / 30.0, signal_sd_cap * float(signal_sd)), float(signal_sd))
 
 
 @dataclass

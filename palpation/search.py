@@ -19,7 +19,7 @@ from .belief import Belief
 from .errors import ConfigError
 from .executor import Executor, PhantomExecutor
 from .grid import Grid
-from .hyper import HyperPrior, OnlineHyper
+from .hyper import SIGNAL_SD_CAP, HyperPrior, OnlineHyper
 from .loop import SearchState, check_budgets, run_loop
 from .metrics import f1_score, true_regions
 from .metrics import precision as precision_of, recall as recall_of
@@ -164,7 +164,8 @@ def prepare_search(phantom: Phantom, algorithm: str = "aas", mode: str = "discre
     hyper = None
     if o.auto_lengthscale:
         side = min(extent[0] / o.regions[0], extent[1] / o.regions[1])     # m, a region's shorter side
-        hyper = OnlineHyper(HyperPrior.for_search(extent, side, o.signal_sd), o.noise_sd)
+        hyper = OnlineHyper(HyperPrior.for_search(extent, side, o.signal_sd, SIGNAL_SD_CAP[mode]),
+                            o.noise_sd)
     if hyper is None:
         ls = phantom.lengthscale_hint if o.lengthscale is None else o.lengthscale
         belief = Belief(grid, regions, ls, o.signal_sd, o.noise_sd)

@@ -107,6 +107,28 @@ def test_prior_bounds_and_schedule():
     assert p.lengthscale.lo == p.lengthscale.median == pytest.approx(0.04)
     with pytest.raises(ConfigError, match="growth"):
         OnlineHyper(p, 0.01, growth=1.0)
+    p = HyperPrior.for_search((0.08, 0.08), 0.008, 0.5, signal_sd_cap=2.0)
+    assert (p.signal_sd.lo, p.signal_sd.median, p.signal_sd.hi) == pytest.approx((0.5 / 30, 0.5, 1.0))
+    with pytest.raises(ConfigError, match="signal_sd_cap"):
+        HyperPrior.for_search((0.08, 0.08), 0.008, 1.0, signal_sd_cap=0.5)
+
+
+def test_signal_sd_cap_lets_a_draw_of_twice_the_amplitude_keep_its_length_scale():
+    """A draw of sf 2 at l 12 mm: capped at sf 1 the fit buys the amplitude with a shorter
+    length-scale; capped at 2 it finds sf near 2 and a length-scale nearer the truth."""
+    X, y = gp_draw(80, 0.012, 5)
+    y = 0.3 + 2.0 * (y - 0.3)
+    fits = {cap: OnlineHyper(HyperPrior.for_search(EXTENT, 0.002, 1.0, cap), 0.01).fit(X, y, np.zeros(80))
+            for cap in (1.0, 2.0)}
+    assert fits[1.0][1] == pytest.approx(1.0) and 1.5 < fits[2.0][1] <= 2.0
+    assert abs(math.log(fits[2.0][0] / 0.012)) < abs(math.log(fits[1.0][0] / 0.012))
+
+
+@pytest.mark.parametrize("mode, cap", [("discrete", 2.0), ("continuous", 1.0)])
+def test_search_uses_the_signal_sd_cap_of_its_mode(tumours, mode, cap):
+    ph, opts = tumours
+    state, _ = prepare_search(ph, "aas", mode, 10, 0, **{**opts, "lengthscale": "auto"})
+    assert state.hyper.prior.signal_sd.hi == pytest.approx(cap * state.options.signal_sd)
 
 
 # -- batch builds against incremental ones ----------------------------------------------------
