@@ -27,6 +27,7 @@ import json
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict
 
 import numpy as np
 
@@ -103,13 +104,13 @@ def summary(rows: list[dict]) -> dict:
 
 def main() -> None:
     from palpation.suite import VAL_SEEDS
-    from time_to_find import time_model
+    from palpation.app.timemodel import chart_time_model
 
     ap = study_parser(__doc__)
     ap.add_argument("--raster", type=float, default=None, help="mm: the raster at this line spacing instead")
     args = parse_study(ap)
     raster = None if args.raster is None else args.raster * 1e-3
-    tm, _ = time_model(args.robot, (0.08, 0.08))
+    tm = asdict(chart_time_model(args.robot, (0.08, 0.08))[0])
     families = args.families.split(",")
     jobs = [(f, s, tm, args.budget, raster) for f in families for s in VAL_SEEDS[:args.seeds]]
     t0 = time.perf_counter()

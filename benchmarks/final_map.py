@@ -25,6 +25,7 @@ import json
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict
 
 import numpy as np
 
@@ -42,13 +43,13 @@ def _run(job: tuple) -> dict:
     res = pp.run_search(ph, "aas", "continuous", None, seed, time_budget=budget, time_model=tm,
                         planner={"preset": "dense", "v_max": tm["palpation_speed"]},
                         acquisition={"reopen": True} if reopen else None, **recommended_options(family, ph))
-    from time_to_find import recall_at, time_to_recall
+    from palpation.metrics import recall_at_time, time_to_recall
 
-    t90 = time_to_recall(res)
+    t90 = time_to_recall(res.t, res.recall)
     return {"family": family, "seed": seed, "reopen": reopen,
             "collected": [float(res.recall[-1]), float(res.precision[-1])],
             "final": [res.final_recall, res.final_precision], "t90": budget if t90 is None else t90,
-            "recall30": recall_at(res, 30.0)}
+            "recall30": float(recall_at_time(res.t, res.recall, 30.0))}
 
 
 def _print_reopen(rows: list, variants: list, families: list, out: dict) -> None:
@@ -67,12 +68,12 @@ def _print_reopen(rows: list, variants: list, families: list, out: dict) -> None
 
 def main() -> None:
     from palpation.suite import VAL_SEEDS
-    from time_to_find import time_model
+    from palpation.app.timemodel import chart_time_model
 
     ap = study_parser(__doc__)
     ap.add_argument("--reopen", action="store_true", help="AAS seeks again a region the belief lets go")
     args = parse_study(ap)
-    tm, _ = time_model(args.robot, (0.08, 0.08))
+    tm = asdict(chart_time_model(args.robot, (0.08, 0.08))[0])
     families = args.families.split(",")
     jobs = [(f, s, tm, args.budget, r) for r in ((False, True) if args.reopen else (False,))
             for f in families for s in VAL_SEEDS[:args.seeds]]

@@ -4,9 +4,9 @@ Per robot (ur5, dvrk_psm, irep; the IREP on its own 2 x 2 cm patch, the phantom 
 onto it) and per phantom family of the suite (palpation.suite, VALIDATION seeds; the
 raster's line spacing is chosen per family on the DEVELOPMENT seeds, the best median
 time to recall 0.9), every search runs the one loop on the simulated tissue with the
-robot's own time model (palpation.app.timemodel.robot_time_model: the probe cycle,
-transfer speed, palpation speed and per-plan overhead come out of the code that moves
-that robot, within 10 % of the simulated adapter's clock). Printed per robot and family:
+robot's own time model (palpation.app.timemodel.chart_time_model: the probe cycle,
+transfer speed and overhead, palpation speed and per-plan overhead come out of the code
+that moves that robot, within 10 % of the simulated adapter's clock). Printed per robot and family:
 the robot time to reach recall 0.9 (median and quartiles; a run that never reaches it
 counts as the full budget and is counted), recall at 30, 60, 120 and 300 s, and the
 ratios continuous / discrete and continuous / raster of the median times (target <= 0.5);
@@ -38,6 +38,7 @@ import json
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict
 
 import numpy as np
 
@@ -46,41 +47,6 @@ SPACINGS = (0.004, 0.006, 0.008, 0.012, 0.016, 0.020, 0.024)   # m, raster line 
 METHODS = ("continuous", "discrete", "raster")
 ORACLE = "oracle"       # told the true regions: a tour through them (not a method to beat, a bound to read)
 ORACLE_TOURS = ("centres", "sweeps")                  # chosen per family on dev seeds, as the raster's spacing
-
-
-def recall_at(res, t: float) -> float:
-    """The collected recall of SearchResult `res` at robot time `t` s (0 before its first
-    measurement)."""
-    k = int(np.searchsorted(res.t, t, side="right"))
-    return float(res.recall[k - 1]) if k else 0.0
-
-
-def time_to_recall(res, level: float = 0.9) -> float | None:
-    """The robot time (s) at which the collected recall of `res` first reached `level`,
-    or None."""
-    hit = np.flatnonzero(res.recall >= level)
-    return float(res.t[hit[0]]) if hit.size else None
-
-
-def time_model(robot_name: str, extent: tuple[float, float]) -> tuple[dict, float]:
-    """({TimeModel fields} in the phantom chart, scale) of a robot: the model of
-    robot_time_model on the scene chart, speeds times the chart scale."""
-    from hw_interfaces import connect
-    from palpation import Phantom
-    from palpation.app.session import build_scene, default_depth, executor_settings
-    from palpation.app.settings import Settings
-    from palpation.app.timemodel import robot_time_model
-    from robots import load_robot
-
-    robot = load_robot(robot_name)
-    scene, scale = build_scene(robot, extent)
-    ph = Phantom.load("2tumors")
-    with connect(robot_name, backend="sim", scene=scene, robot=robot) as arm:
-        ex = executor_settings(Settings(robot=robot_name), robot, arm, default_depth(robot, ph), 1e-4)
-    tm = robot_time_model(robot, scene, ex)
-    return {"probe_cycle": tm.probe_cycle, "transfer_speed": tm.transfer_speed * scale,
-            "palpation_speed": tm.palpation_speed * scale, "plan_overhead": tm.plan_overhead,
-            "contact_overhead": tm.contact_overhead}, scale
 
 
 def _mapped(pool: ProcessPoolExecutor, jobs: list[tuple], what: str) -> list[dict]:
@@ -102,6 +68,7 @@ def _run(job: tuple) -> dict:
 def _search(job: tuple) -> dict:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     import palpation as pp
+    from palpation.metrics import recall_at_time, time_to_recall
     from palpation.raster import RasterPlanner
     from palpation.search import prepare_search
     from palpation.suite import recommended_options, suite_phantom
@@ -126,9 +93,9 @@ def _search(job: tuple) -> dict:
         res = pp.run_search(ph, "unc", "continuous", None, seed, time_budget=budget, planner=planner,
                             start=tour[0], **opts)
     hit = np.flatnonzero(res.recall >= 0.9)
-    at = [recall_at(res, c) for c in CHECKPOINTS if c <= budget]
+    at = recall_at_time(res.t, res.recall, [c for c in CHECKPOINTS if c <= budget]).tolist()
     return {"method": method, "family": family, "seed": seed, "spacing": spacing,
-            "t90": time_to_recall(res), "recall_at": at, "n": int(len(res.values)),
+            "t90": time_to_recall(res.t, res.recall), "recall_at": at, "n": int(len(res.values)),
             "t90_waiting": float(res.t_waiting()[hit[0]]) if hit.size else None}
 
 
@@ -197,6 +164,7 @@ def _t90(rows: list[dict], budget: float, key: str = "t90") -> np.ndarray:
 
 
 def main() -> None:
+    from palpation.app.timemodel import chart_time_model
     from palpation.suite import DEV_SEEDS, FAMILIES, VAL_SEEDS
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -223,9 +191,10 @@ def main() -> None:
     ok = True
     with ProcessPoolExecutor(args.workers) as pool:
         for robot in robots:
-            tm, scale = time_model(robot, (0.08, 0.08))
+            model, scale = chart_time_model(robot, (0.08, 0.08))
+            tm = asdict(model)
             print(f"\n{robot}: time model (phantom chart) probe {tm['probe_cycle']:.2f} s, transfer "
-                  f"{tm['transfer_speed'] * 1e3:.1f} mm/s, palpation {tm['palpation_speed'] * 1e3:.1f} mm/s, "
+                  f"{tm['transfer_speed'] * 1e3:.1f} mm/s (+{tm['transfer_overhead']:.2f} s), palpation {tm['palpation_speed'] * 1e3:.1f} mm/s, "
                   f"plan overhead {tm['plan_overhead']:.2f} s (+{tm['contact_overhead']:.2f} s out of "
                   f"contact); chart scale {scale:.2f}")
             out["robots"][robot] = {}

@@ -35,6 +35,7 @@ import json
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict
 
 import numpy as np
 from tqdm import tqdm
@@ -134,10 +135,11 @@ def _search(job: tuple) -> dict:
     res = pp.run_search(ph, algorithm, "continuous", None, seed, time_budget=budget, time_model=tm,
                         planner={"preset": "dense", "v_max": tm["palpation_speed"], **change}, acquisition=acq,
                         **opts)
-    from time_to_find import recall_at, time_to_recall
+    from palpation.metrics import recall_at_time, time_to_recall
 
-    t90 = time_to_recall(res)
-    return {"name": name, "family": family, "seed": seed, "at": [recall_at(res, c) for c in CHECKPOINTS[mode]],
+    t90 = time_to_recall(res.t, res.recall)
+    return {"name": name, "family": family, "seed": seed,
+            "at": recall_at_time(res.t, res.recall, CHECKPOINTS[mode]).tolist(),
             "t90": budget if t90 is None else t90, "precision": float(res.precision[-1]),
             "final": [res.final_recall, res.final_precision]}
 
@@ -169,8 +171,8 @@ def main() -> None:
     budget = args.budget or (120.0 if mode == "continuous" else 60)
     tm = None
     if mode == "continuous":
-        from time_to_find import time_model
-        tm, _ = time_model(args.robot, (0.08, 0.08))
+        from palpation.app.timemodel import chart_time_model
+        tm = asdict(chart_time_model(args.robot, (0.08, 0.08))[0])
     families = args.families.split(",")
     cases = [(f, s) for f in families for s in (DEV_SEEDS[:1] if f == "bundled" else DEV_SEEDS[:args.seeds])]
     t0 = time.perf_counter()

@@ -9,7 +9,9 @@ Ground-truth regions (rule):
 - "mean": the phantom's own average over the region exceeds tau.
 
 Recall = found true regions / true regions (1 when there is none to find);
-precision = found true regions / found regions (1 when nothing is claimed).
+precision = found true regions / found regions (1 when nothing is claimed). Against the
+robot's clock: `recall_at_time` (the recall a search had collected by a time) and
+`time_to_recall` (when it first reached a level).
 """
 from __future__ import annotations
 
@@ -87,6 +89,22 @@ def precision(found: np.ndarray, truth: np.ndarray) -> float:
     """Found true regions over found regions (1.0 when nothing is claimed)."""
     n = int(found.sum())
     return float((found & truth).sum() / n) if n else 1.0
+
+
+def recall_at_time(t: np.ndarray, recall: np.ndarray, at) -> np.ndarray:
+    """Recall collected by robot times `at` (s, any shape): that after the last measurement
+    at or before each time, 0 before the first; `t` (n,) s nondecreasing, the robot time of
+    each measurement, `recall` (n,) the recall after it."""
+    t, r = np.asarray(t, dtype=float), np.asarray(recall, dtype=float)
+    k = np.searchsorted(t, np.asarray(at, dtype=float), side="right")
+    return np.where(k > 0, r[np.maximum(k - 1, 0)] if r.size else 0.0, 0.0)
+
+
+def time_to_recall(t: np.ndarray, recall: np.ndarray, level: float = 0.9) -> float | None:
+    """Robot time (s) of the first measurement after which recall reached `level`, or
+    None when it never did; `t`, `recall` (n,) as in `recall_at_time`."""
+    hit = np.flatnonzero(np.asarray(recall) >= level)
+    return float(np.asarray(t)[hit[0]]) if hit.size else None
 
 
 def f1_score(estimate: np.ndarray, truth: np.ndarray, tau: float = 1.0) -> float:

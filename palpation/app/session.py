@@ -81,6 +81,7 @@ from robots.reachability import probe_reachability
 
 from ..errors import ConfigError, InfeasiblePlanError
 from ..loop import SearchState, run_loop
+from ..metrics import time_to_recall
 from ..phantom import BUNDLED, Phantom
 from ..search import SearchResult, prepare_search, search_result
 from .executor import ExecutorSettings, RobotExecutor, SessionError, press_speed
@@ -292,7 +293,7 @@ def _result(settings: Settings, state: SearchState, ex: RobotExecutor, ph: Phant
         "path_length_m": float(np.sum(on_organ)) if settings.mode == "continuous" else 0.0,
         "chart_scale": scale, "depth_m": depth, "duration_s": float(sim_time),
         "robot_time_s": float(robot_time), "time_budget_s": settings.time_budget,
-        "time_to_recall_0.9_s": time_to_recall(res, 0.9),
+        "time_to_recall_0.9_s": time_to_recall(res.t, res.recall, 0.9),
         "wall_time_s": float(time.perf_counter() - wall0),
         "max_force_N": max_force, "force_cap_N": float(robot.force_cap),
         "safety_events": events, "n_safety_events": len(events),
@@ -434,12 +435,6 @@ def _progress(budget: Optional[int], time_budget: Optional[float]) -> Callable:
         if done >= total:
             bar.close()
     return cb
-
-
-def time_to_recall(res: SearchResult, level: float = 0.9) -> Optional[float]:
-    """Robot time (s) of the first measurement after which recall reached `level`, or None."""
-    hit = np.flatnonzero(np.asarray(res.recall) >= level)
-    return float(res.t[hit[0]]) if hit.size else None
 
 
 def summary_json(result: SessionResult) -> str:

@@ -20,8 +20,14 @@ time_model=...)`) uses to count a robot's time:
   straight line `plan_length` long across the patch's centre) lifted and trimmed as the
   executor does, plus the settling of the move between plans; contact_overhead: what
   the same plan costs more when it starts out of contact (the indentation before it).
+
+`chart_time_model(robot_name, extent)` is that model for a phantom chart of `extent`, the
+robot simulated on its default scene (what `palpate run` builds), with its speeds in chart
+metres (the scene's chart is the phantom's scaled to the robot's patch: the IREP's).
 """
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 
@@ -31,7 +37,7 @@ from robots.transfer import lift_hover
 from ..options import TimeModel
 from .executor import ExecutorSettings, trim_final_rest
 
-__all__ = ["robot_time_model"]
+__all__ = ["robot_time_model", "chart_time_model"]
 
 
 def robot_time_model(robot, scene, settings: ExecutorSettings, transfer: float = 0.02,
@@ -69,3 +75,27 @@ def robot_time_model(robot, scene, settings: ExecutorSettings, transfer: float =
     return TimeModel(probe_cycle=cycle, transfer_speed=speed, transfer_overhead=over,
                      palpation_speed=settings.palpation_speed, plan_overhead=max(overhead, 0.0),
                      contact_overhead=max(took[True] - took[False], 0.0))
+
+
+def chart_time_model(robot_name: str, extent: tuple[float, float],
+                     depth: float | None = None) -> tuple[TimeModel, float]:
+    """(TimeModel in the phantom chart, scale) of `robot_name` ("ur5", "dvrk_psm", "irep")
+    on a phantom of `extent` (m), pressing `depth` m (None: the session's depth on the
+    bundled 2tumors map): robot_time_model on the robot's default scene and executor
+    settings over the simulated backend, its speeds times the chart scale (phantom chart
+    m per scene chart m); the durations are the robot's own."""
+    from hw_interfaces import connect
+    from robots import load_robot
+
+    from ..phantom import Phantom
+    from .session import SESSION_SEARCH, build_scene, default_depth, executor_settings
+    from .settings import Settings
+
+    robot = load_robot(robot_name)
+    scene, scale = build_scene(robot, extent)
+    if depth is None:
+        depth = default_depth(robot, Phantom.load("2tumors"))
+    with connect(robot_name, backend="sim", scene=scene, robot=robot) as arm:
+        ex = executor_settings(Settings(robot=robot_name), robot, arm, depth, SESSION_SEARCH["position_sd"])
+    tm = robot_time_model(robot, scene, ex)
+    return replace(tm, transfer_speed=tm.transfer_speed * scale, palpation_speed=tm.palpation_speed * scale), scale

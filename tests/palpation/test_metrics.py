@@ -9,7 +9,8 @@ from scipy.stats import norm
 from palpation.errors import ConfigError
 from palpation.grid import Grid
 from palpation.kernel import SEKernel
-from palpation.metrics import RULES, f1_score, gp_region_posterior, precision, recall, true_regions
+from palpation.metrics import (RULES, f1_score, gp_region_posterior, precision, recall, recall_at_time,
+                               time_to_recall, true_regions)
 from palpation.regions import Regions
 
 # -- Regions.tile --------------------------------------------------------------------------
@@ -146,3 +147,16 @@ def test_noise_free_ground_truth_is_finite_or_refused():
     except ConfigError:
         return
     assert np.all(np.isfinite(mu)) and np.all(np.isfinite(beta2))
+
+
+def test_recall_against_the_clock_by_brute_force():
+    """recall_at_time against a loop over the measurements; time_to_recall against the
+    first index written out; ties in t and times before the first measurement."""
+    t = np.array([1.0, 2.5, 2.5, 4.0, 7.0])
+    r = np.array([0.0, 0.25, 0.5, 0.5, 1.0])
+    at = np.array([0.0, 0.999, 1.0, 2.5, 3.9, 6.99, 7.0, 100.0])
+    brute = [max([ri for ti, ri in zip(t, r) if ti <= a], default=0.0) for a in at]
+    np.testing.assert_array_equal(recall_at_time(t, r, at), brute)
+    assert recall_at_time(t, r, 2.5) == 0.5 and recall_at_time([], [], [5.0]).tolist() == [0.0]
+    assert time_to_recall(t, r, 0.5) == 2.5 and time_to_recall(t, r, 0.9) == 7.0
+    assert time_to_recall(t, r * 0.8, 0.9) is None
