@@ -12,7 +12,10 @@ A study directory holds::
     runs/<phantom>__<algorithm>__<run>.json   one finished run each (written atomically)
     results.csv            tidy: one row per (phantom, algorithm, run, measurement count)
     summary.csv / .md      mean ± standard error of recall (and precision) at 10/20/30/60
-    recall.png             mean recall ± one standard error vs measurements, per phantom
+                           measurements; with a time budget at 30/60/120/300 s of robot
+                           time, and the time to recall 0.9 (median, quartiles)
+    recall.png             mean recall ± one standard error vs measurements (or robot
+                           time), per phantom
 
 Each run is seeded only by its own seed (the phantom of a "random" study is
 `Phantom.random(seed)`, the start point is drawn from `seed`), and every worker pins
@@ -41,27 +44,32 @@ from tqdm import tqdm
 from ..errors import ConfigError
 from ..search import run_search
 from .parent_watch import die_with_parent
-from .study_spec import PROTOCOLS, PhantomSpec, StudySpec, check_cells, load_spec, protocol_spec
+from ..metrics import recall_at_time, time_to_recall
+from .study_spec import PROTOCOLS, PhantomSpec, StudySpec, check_cells, load_spec, protocol_spec, run_options
 
-__all__ = ["Job", "StudyResult", "run_study", "execute_job", "read_results", "summarise", "register",
-           "path_length_at"]
+__all__ = ["Job", "StudyResult", "run_study", "execute_job", "read_results", "summarise", "summarise_time",
+           "register", "path_length_at"]
 
-COLUMNS = ("study", "algorithm", "mode", "phantom", "run", "seed", "measurement", "recall", "precision")
-SUMMARY_AT = (10, 20, 30, 60)
+COLUMNS = ("study", "algorithm", "mode", "phantom", "run", "seed", "measurement", "recall", "precision", "t_s")
+SUMMARY_AT = (10, 20, 30, 60)             # measurements
+SUMMARY_AT_S = (30.0, 60.0, 120.0, 300.0)  # s of robot time, in a study with a time budget
+FOUND = 0.9                                # the recall whose robot time a timed study reports
 
 
 @dataclass(frozen=True)
 class Job:
-    """One run of a study: `algorithm` on `phantom` with `seed`; `run` is the seed's index."""
+    """One run of a study: `algorithm` on `phantom` with `seed`; `run` is the seed's index;
+    `parameters` the study's options for this phantom (`StudySpec.parameters_for`)."""
 
     study: str
     mode: str
-    budget: int
+    budget: int | None
     phantom: PhantomSpec
     algorithm: str
     run: int
     seed: int
     parameters: dict
+    time_budget: float | None = None
 
     @property
     def filename(self) -> str:
@@ -121,14 +129,16 @@ def path_length_at(path: np.ndarray, points: np.ndarray) -> np.ndarray:
 
 
 def execute_job(job: Job) -> dict:
-    """Run one search; returns the run record (recall, precision per measurement, and the
-    path length along the executed path for continuous runs)."""
+    """Run one search; returns the run record (recall, precision and robot time per
+    measurement, and the path length along the executed path for continuous runs)."""
     t0 = time.perf_counter()
-    res = run_search(job.phantom.make(job.seed), job.algorithm, mode=job.mode, budget=job.budget,
-                     seed=job.seed, **job.parameters)
+    phantom = job.phantom.make(job.seed)
+    res = run_search(phantom, job.algorithm, mode=job.mode, budget=job.budget, seed=job.seed,
+                     time_budget=job.time_budget, **run_options(job.phantom, phantom, job.parameters))
     rec = {"study": job.study, "algorithm": job.algorithm, "mode": job.mode, "phantom": job.phantom.key,
-           "run": job.run, "seed": job.seed, "recall": [float(x) for x in res.recall],
-           "precision": [float(x) for x in res.precision]}
+           "run": job.run, "seed": job.seed, "budget": job.budget, "time_budget": job.time_budget,
+           "recall": [float(x) for x in res.recall], "precision": [float(x) for x in res.precision],
+           "t": [float(x) for x in res.t]}
     if job.mode == "continuous" and res.path is not None:
         rec["path_length_m"] = [float(x) for x in path_length_at(res.path, res.points)]
     rec["seconds"] = time.perf_counter() - t0
@@ -136,7 +146,7 @@ def execute_job(job: Job) -> dict:
 
 
 def _jobs(spec: StudySpec) -> list[Job]:
-    return [Job(spec.name, spec.mode, spec.budget, ph, alg, i, s, spec.parameters)
+    return [Job(spec.name, spec.mode, spec.budget, ph, alg, i, s, spec.parameters_for(ph), spec.time_budget)
             for ph in spec.phantoms for alg in spec.algorithms for i, s in enumerate(spec.seeds)]
 
 
@@ -150,13 +160,17 @@ def _write_atomic(path: Path, text: str) -> None:
 
 
 def _finished(path: Path, job: Job) -> bool:
-    """A run file counts as finished if it parses and belongs to the job."""
+    """A run file counts as finished if it parses and belongs to the job (a run under a
+    time budget: the same budgets; else its measurement count is the budget)."""
     try:
         rec = json.loads(path.read_text())
     except (OSError, ValueError):
         return False
-    return (rec.get("algorithm") == job.algorithm and rec.get("seed") == job.seed
-            and len(rec.get("recall", ())) == job.budget)
+    if rec.get("algorithm") != job.algorithm or rec.get("seed") != job.seed:
+        return False
+    if job.time_budget is not None:
+        return rec.get("time_budget") == job.time_budget and rec.get("budget") == job.budget
+    return len(rec.get("recall", ())) == job.budget
 
 
 class _Lock:
@@ -329,7 +343,7 @@ def run_study(spec: StudySpec, out: str | Path, workers: int | None = None, sche
                          _bar(progress, len(jobs), len(jobs) - len(todo), spec.name))
             rows = list(_rows(spec, runs_dir))
             table = _write_table(rows, out, table_format, spec.mode == "continuous")
-            summary = summarise(rows)
+            summary = summarise(rows) if spec.time_budget is None else summarise_time(rows, spec.time_budget)
             _write_summary(summary, out)
             _figure(rows, out, spec)
     finally:
@@ -368,10 +382,12 @@ def _rows(spec: StudySpec, runs_dir: Path) -> Iterator[dict]:
     """The tidy rows, assembled from the run files in the spec's order."""
     for job in _jobs(spec):
         rec = json.loads((runs_dir / job.filename).read_text())
-        pl = rec.get("path_length_m")
+        pl, t = rec.get("path_length_m"), rec.get("t")       # t: absent in runs written before it
         for m, (r, p) in enumerate(zip(rec["recall"], rec["precision"]), start=1):
             row = {"study": spec.name, "algorithm": job.algorithm, "mode": spec.mode, "phantom": job.phantom.key,
                    "run": job.run, "seed": job.seed, "measurement": m, "recall": r, "precision": p}
+            if t is not None:
+                row["t_s"] = t[m - 1]
             if pl is not None:
                 row["path_length_m"] = pl[m - 1]
             yield row
@@ -399,10 +415,11 @@ def _write_table(rows: list[dict], out: Path, table_format: str, continuous: boo
 
 
 def read_results(path: str | Path) -> list[dict]:
-    """Read a results.csv back (numbers as int / float)."""
-    ints, floats = ("run", "seed", "measurement"), ("recall", "precision", "path_length_m")
+    """Read a results.csv back (numbers as int / float; an empty t_s, a run written before
+    robot time was recorded, is left out)."""
+    ints, floats = ("run", "seed", "measurement"), ("recall", "precision", "t_s", "path_length_m")
     with open(path, newline="") as f:
-        return [{k: int(v) if k in ints else float(v) if k in floats else v for k, v in r.items()}
+        return [{k: int(v) if k in ints else float(v) if k in floats else v for k, v in r.items() if v != ""}
                 for r in csv.DictReader(f)]
 
 
@@ -445,22 +462,67 @@ def summarise(rows: Iterable[dict], at: tuple[int, ...] = SUMMARY_AT) -> list[di
     return out
 
 
+def _timed_runs(rows: Iterable[dict]) -> dict[tuple[str, str], list[dict[str, np.ndarray]]]:
+    """(phantom, algorithm) -> per run (in run order) {"t", "recall", "precision"} arrays."""
+    acc: dict[tuple[str, str], dict[int, dict[str, list]]] = {}
+    for r in rows:
+        d = acc.setdefault((r["phantom"], r["algorithm"]), {}).setdefault(r["run"], {})
+        for k in ("t_s", "recall", "precision"):
+            d.setdefault(k, []).append(r[k])
+    return {g: [{"t": np.array(runs[i]["t_s"]), "recall": np.array(runs[i]["recall"]),
+                 "precision": np.array(runs[i]["precision"])} for i in sorted(runs)]
+            for g, runs in acc.items()}
+
+
+def summarise_time(rows: Iterable[dict], time_budget: float, at: tuple[float, ...] = SUMMARY_AT_S) -> list[dict]:
+    """Per (phantom, algorithm) and robot time (s) in `at` within `time_budget` (and the
+    budget itself): mean and standard error of the recall and precision collected by then
+    (recall 0 and precision 1 before a run's first measurement), and the robot time to
+    recall FOUND (median and quartiles, a run that never got there counted at the
+    budget; `t90_reached` runs did)."""
+    out = []
+    for (ph, alg), runs in _timed_runs(rows).items():
+        ts = sorted({float(c) for c in at if c <= time_budget} | {float(time_budget)})
+        rec = np.array([recall_at_time(r["t"], r["recall"], ts) for r in runs])
+        k = np.array([np.searchsorted(r["t"], ts, side="right") for r in runs])
+        prec = np.array([np.where(kk > 0, r["precision"][np.maximum(kk - 1, 0)], 1.0) for r, kk in zip(runs, k)])
+        found = [time_to_recall(r["t"], r["recall"], FOUND) for r in runs]
+        t90 = np.array([time_budget if f is None else min(f, time_budget) for f in found])
+        q1, med, q3 = np.percentile(t90, [25, 50, 75])
+        rm, rse = _mean_se(rec)
+        pm, pse = _mean_se(prec)
+        for i, t in enumerate(ts):
+            out.append({"phantom": ph, "algorithm": alg, "t_s": t, "runs": len(runs),
+                        "recall_mean": float(rm[i]), "recall_se": float(rse[i]),
+                        "precision_mean": float(pm[i]), "precision_se": float(pse[i]),
+                        "t90_median_s": float(med), "t90_q1_s": float(q1), "t90_q3_s": float(q3),
+                        "t90_reached": sum(f is not None for f in found)})
+    return out
+
+
 def summary_markdown(summary: list[dict]) -> str:
-    """Mean recall ± standard error per algorithm (rows) and measurement count (columns),
-    one table per phantom."""
+    """Mean recall ± standard error per algorithm (rows) and measurement count or robot
+    time (columns; then also the time to recall FOUND), one table per phantom."""
     lines = []
+    timed = bool(summary) and "t_s" in summary[0]
+    at = "t_s" if timed else "measurement"
     for ph in dict.fromkeys(r["phantom"] for r in summary):
         rs = [r for r in summary if r["phantom"] == ph]
-        ks = sorted({r["measurement"] for r in rs})
+        ks = sorted({r[at] for r in rs})
         algs = list(dict.fromkeys(r["algorithm"] for r in rs))
-        cell = {(r["algorithm"], r["measurement"]): r for r in rs}
+        cell = {(r["algorithm"], r[at]): r for r in rs}
+        heads = [f"@{k:g} s" if timed else f"@{k}" for k in ks] + [f"precision@{ks[-1]:g}"]
+        heads += [f"time to recall {FOUND:g}: median [quartiles], reached"] if timed else []
         lines += [f"phantom {ph}: mean recall ± standard error over {rs[0]['runs']} runs", "",
-                  "| algorithm | " + " | ".join(f"@{k}" for k in ks) + " | precision@" + str(ks[-1]) + " |",
-                  "|---" * (len(ks) + 2) + "|"]
+                  "| algorithm | " + " | ".join(heads) + " |", "|---" * (len(heads) + 1) + "|"]
         for a in algs:
             c = [cell[(a, k)] for k in ks]
-            lines.append(f"| {a} | " + " | ".join(f"{x['recall_mean']:.3f} ± {x['recall_se']:.3f}" for x in c)
-                         + f" | {c[-1]['precision_mean']:.3f} |")
+            row = [f"{x['recall_mean']:.3f} ± {x['recall_se']:.3f}" for x in c] + [f"{c[-1]['precision_mean']:.3f}"]
+            if timed:
+                x = c[-1]
+                row.append(f"{x['t90_median_s']:.1f} s [{x['t90_q1_s']:.1f}, {x['t90_q3_s']:.1f}], "
+                           f"{x['t90_reached']}/{x['runs']}")
+            lines.append(f"| {a} | " + " | ".join(row) + " |")
         lines.append("")
     return "\n".join(lines)
 
@@ -477,8 +539,15 @@ def _write_summary(summary: list[dict], out: Path) -> None:
 
 
 def _figure(rows: list[dict], out: Path, spec: StudySpec) -> None:
-    """recall.png: mean recall vs measurements with ± one standard-error bands, per phantom."""
-    groups = _groups(rows)
+    """recall.png: mean recall vs measurements (a time-budgeted study: vs robot time) with
+    ± one standard-error bands, per phantom."""
+    timed = spec.time_budget is not None
+    if timed:
+        x_t = np.linspace(0.0, spec.time_budget, 241)
+        groups = {g: np.array([recall_at_time(r["t"], r["recall"], x_t) for r in runs])
+                  for g, runs in _timed_runs(rows).items()}
+    else:
+        groups = {g: d["recall"] for g, d in _groups(rows).items()}
     phantoms = list(dict.fromkeys(ph for ph, _ in groups))
     fig = Figure(figsize=(5.2 * len(phantoms), 4))
     axes = fig.subplots(1, len(phantoms), squeeze=False)
@@ -487,12 +556,13 @@ def _figure(rows: list[dict], out: Path, spec: StudySpec) -> None:
             g = groups.get((ph, alg))
             if g is None:
                 continue
-            m, se = _mean_se(g["recall"])
-            x = np.arange(1, m.size + 1)
+            m, se = _mean_se(g)
+            x = x_t if timed else np.arange(1, m.size + 1)
             (line,) = ax.plot(x, m, label=alg.upper() if alg != "random" else "random", lw=1.6)
-            if len(g["recall"]) > 1:
+            if len(g) > 1:
                 ax.fill_between(x, m - se, m + se, color=line.get_color(), alpha=0.25, lw=0)
-        ax.set(xlabel="measurements", ylabel="recall", ylim=(0, 1.02), xlim=(1, spec.budget),
+        ax.set(xlabel="robot time (s)" if timed else "measurements", ylabel="recall", ylim=(0, 1.02),
+               xlim=(0, spec.time_budget) if timed else (1, spec.budget),
                title=f"{spec.name}: {ph} ({len(spec.seeds)} runs, {spec.mode})")
         ax.grid(alpha=0.3)
         ax.legend(loc="upper left", fontsize="small")
@@ -508,22 +578,33 @@ def _cli(args: argparse.Namespace) -> int:
         raise ConfigError("give exactly one of --protocol NAME or --config study.toml")
     algs = args.algorithms.split(",") if args.algorithms else None
     if args.protocol is not None:
+        if args.time_budget is not None:
+            raise ConfigError("--time-budget applies to a study file (--config); the paper's protocols count "
+                              "measurements")
         spec = protocol_spec(args.protocol, runs=100 if args.runs is None else args.runs,
                              algorithms=algs, budget=args.budget)
     else:
-        spec = load_spec(args.config, runs=args.runs, budget=args.budget, algorithms=algs)
+        spec = load_spec(args.config, runs=args.runs, budget=args.budget, time_budget=args.time_budget,
+                         algorithms=algs)
     out = Path(args.out) if args.out else Path("studies") / spec.name
     where = f"Dask scheduler {args.scheduler}" if args.scheduler else \
         f"{args.workers or os.cpu_count()} local worker(s)"
     print(f"palpate study {spec.name}: {spec.n_runs} runs ({len(spec.phantoms)} phantom(s) x "
           f"{len(spec.algorithms)} algorithm(s) x {len(spec.seeds)} seeds), {spec.mode}, "
-          f"{spec.budget} measurements each, on {where} -> {out}/")
+          f"{_budgets(spec)} each, on {where} -> {out}/")
     res = run_study(spec, out, workers=args.workers, scheduler=args.scheduler,
                     connect_timeout=args.connect_timeout, progress=not args.no_progress,
                     table_format=args.format, echo=print)
     print(f"{res.executed} runs executed, {res.reused} reused from an earlier start, "
           f"{res.seconds:.1f} s; wrote {res.results_csv.name}, summary.csv, summary.md, recall.png")
     return 0
+
+
+def _budgets(spec: StudySpec) -> str:
+    """'60 measurements', '120 s of robot time (dvrk_psm)' or both."""
+    parts = ([f"{spec.budget} measurements"] if spec.budget is not None else []) + \
+        ([f"{spec.time_budget:g} s of robot time"] if spec.time_budget is not None else [])
+    return " or ".join(parts) + (f" ({spec.robot}'s time model)" if spec.robot else "")
 
 
 def register(sub: Any) -> None:
@@ -540,6 +621,8 @@ def register(sub: Any) -> None:
     s.add_argument("--workers", type=int, default=None, help="local worker processes (default: all cores)")
     s.add_argument("--algorithms", default=None, help="comma-separated subset, e.g. aas,lse")
     s.add_argument("--budget", type=int, default=None, help="measurements per run (protocols: 60)")
+    s.add_argument("--time-budget", type=float, default=None,
+                   help="seconds of robot time per run (a study file; replaces its budget unless --budget)")
     s.add_argument("--format", choices=("csv", "parquet"), default="csv", help="tidy table format")
     s.add_argument("--no-progress", action="store_true", help="no progress bar")
     s.set_defaults(func=_cli)

@@ -10,19 +10,30 @@ A study file::
 
     name = "my-study"
     mode = "discrete"                  # or "continuous"
-    budget = 60                        # measurements per run
+    budget = 60                        # measurements per run (and/or time_budget, s of robot time)
     runs = 20                          # seeds 0..19 (or: seeds = [3, 7, 11])
-    phantoms = ["random", "2tumors", "inclusions", "maps/liver.csv"]
+    phantoms = ["random", "2tumors", "inclusions", "maps/liver.csv", "suite:tumours"]
     algorithms = ["aas", "lse", "unc", "ei", "random"]
+    robot = "dvrk_psm"                 # optional: count robot time with this robot's time model
 
     [parameters]                       # any run_search option, SI units
     lengthscale = 0.015
     force_noise_sd = 0.03
 
 Phantoms: "random" is `Phantom.random(seed)` (the paper's GP draw, a new ground truth
-per run), "inclusions" is `Phantom.random_inclusions(seed)`, a bundled name
-("2tumors") or a CSV path (relative to the study file) is a fixed ground truth; the
-start point is random in every case, drawn from the run's seed.
+per run), "inclusions" is `Phantom.random_inclusions(seed)`, "suite:FAMILY" is
+`palpation.suite.suite_phantom(FAMILY, seed)` searched with the family's recommended
+options (`recommended_options`: tau, theta, regions, length-scale; the study's
+parameters override them), a bundled name ("2tumors") or a CSV path (relative to the
+study file) is a fixed ground truth; the start point is random in every case, drawn from
+the run's seed.
+
+Robot time: every run records the robot time of each measurement under the study's time
+model: `robot` ("ur5", "dvrk_psm", "irep") gives that robot's
+(`palpation.app.timemodel.chart_time_model` on each phantom's chart, resolved once and
+kept in the spec; continuous runs then plan at its palpation speed), else the
+`time_model` parameter, else run_search's default. `time_budget` (s) ends each run at that
+much robot time; a study with one is summarised against the clock.
 """
 from __future__ import annotations
 
@@ -34,6 +45,7 @@ from pathlib import Path
 from typing import Any
 
 from ..algorithms import ALGORITHMS
+from ..loop import check_budgets
 from ..errors import ConfigError, PalpationError
 from ..phantom import BUNDLED, Phantom
 from ..options import SearchOptions
@@ -41,13 +53,16 @@ from ..loop import make_planner
 from ..search import MODES, prepare_search
 
 __all__ = ["PROTOCOLS", "PhantomSpec", "StudySpec", "protocol_spec", "load_spec", "spec_from_dict",
-           "check_cells"]
+           "check_cells", "run_options"]
 
 SPEC_VERSION = 1
 GENERATED = ("random", "inclusions")           # a new ground truth per run, from its seed
 #: options a study file cannot carry (objects, not data)
 NOT_IN_FILES = ("callback", "obstacles", "prior")
-FILE_KEYS = ("name", "mode", "budget", "runs", "seeds", "phantoms", "algorithms", "parameters")
+FILE_KEYS = ("name", "mode", "budget", "time_budget", "robot", "runs", "seeds", "phantoms", "algorithms",
+             "parameters")
+SUITE_PREFIX = "suite:"                       # "suite:FAMILY", a family of palpation.suite
+ROBOTS = ("ur5", "dvrk_psm", "irep")          # robots whose time model a study can count
 
 #: protocol name -> (phantom, mode); all five algorithms, 60 measurements, seed = run index.
 PROTOCOLS: dict[str, tuple[str, str]] = {
@@ -62,8 +77,9 @@ PAPER_PARAMETERS = {"random": {"lengthscale": 0.015}, "2tumors": {}}
 
 @dataclass(frozen=True)
 class PhantomSpec:
-    """One ground truth of a study: `kind` in {"random", "inclusions", "bundled", "csv"};
-    `key` names it in tables and file names; `path` and `sha256` for a CSV map."""
+    """One ground truth of a study: `kind` in {"random", "inclusions", "suite", "bundled",
+    "csv"}; `key` names it in tables and file names; `name` the generator, suite family or
+    bundled map; `path` and `sha256` for a CSV map."""
 
     key: str
     kind: str
@@ -77,28 +93,61 @@ class PhantomSpec:
             return Phantom.random(seed)
         if self.kind == "inclusions":
             return Phantom.random_inclusions(seed)
+        if self.kind == "suite":
+            from ..suite import suite_phantom
+            return suite_phantom(self.name, seed)
         if self.kind == "bundled":
             return Phantom.load(self.name)
         return Phantom.from_csv(self.path, name=self.key)
+
+    def recommended(self, phantom: Phantom) -> dict:
+        """The run_search options this ground truth is searched with under the study's
+        parameters: a suite family's recommended options, else none."""
+        if self.kind != "suite":
+            return {}
+        from ..suite import recommended_options
+        return recommended_options(self.name, phantom)
 
 
 @dataclass(frozen=True)
 class StudySpec:
     """A study: every (phantom, algorithm, seed) combination is one run of `budget`
-    measurements in `mode` with the `run_search` options `parameters`."""
+    measurements and/or `time_budget` s of robot time in `mode` with the `run_search`
+    options `parameters`; `robot` names the robot whose time model (`time_models`, per
+    phantom key: TimeModel fields in its chart) counts the robot time."""
 
     name: str
     mode: str
-    budget: int
+    budget: int | None
     seeds: tuple[int, ...]
     phantoms: tuple[PhantomSpec, ...]
     algorithms: tuple[str, ...]
     parameters: dict = field(default_factory=dict)
     protocol: str | None = None
+    time_budget: float | None = None
+    robot: str | None = None
+    time_models: dict = field(default_factory=dict)
+
+    def parameters_for(self, phantom: PhantomSpec) -> dict:
+        """The run_search options of this phantom's runs beyond its recommended ones: the
+        robot's time model (and, continuous, planning at its palpation speed) under the
+        study's parameters."""
+        out: dict = {}
+        tm = self.time_models.get(phantom.key)
+        if tm is not None:
+            out["time_model"] = tm
+            if self.mode == "continuous":
+                out["planner"] = {"preset": "paper" if self.time_budget is None else "dense",
+                                  "v_max": tm["palpation_speed"]}
+        return {**out, **self.parameters}
 
     def to_json(self) -> dict:
-        """The spec as plain JSON data (what spec.json holds)."""
+        """The spec as plain JSON data (what spec.json holds; the robot-time keys only when
+        set, so that a study directory written before them still resumes)."""
         d = asdict(self)
+        for k in ("time_budget", "robot", "time_models"):
+            if not d[k]:
+                del d[k]
         d["seeds"] = list(self.seeds)
         d["algorithms"] = list(self.algorithms)
         d["phantoms"] = [asdict(p) for p in self.phantoms]
@@ -130,11 +179,19 @@ def _phantom_spec(entry: Any, base: Path) -> PhantomSpec:
         return PhantomSpec(entry, entry, entry)
     if entry in BUNDLED:
         return PhantomSpec(entry, "bundled", entry)
+    if entry.startswith(SUITE_PREFIX):
+        from ..suite import FAMILIES
+        family = entry[len(SUITE_PREFIX):]
+        if family not in FAMILIES:
+            raise ConfigError(f"unknown suite family {family!r} in {entry!r}; valid families are "
+                              f"{[SUITE_PREFIX + f for f in FAMILIES]}")
+        return PhantomSpec(f"suite-{family}", "suite", family)
     p = Path(entry).expanduser()
     p = p if p.is_absolute() else base / p
     if p.suffix.lower() != ".csv" or not p.is_file():
-        raise ConfigError(f"unknown phantom {entry!r}: valid phantoms are {list(GENERATED) + list(BUNDLED)} "
-                          f"or the path of an existing .csv stiffness map (x_mm, y_mm, stiffness)")
+        raise ConfigError(f"unknown phantom {entry!r}: valid phantoms are {list(GENERATED) + list(BUNDLED)}, "
+                          f"'{SUITE_PREFIX}FAMILY' (palpation.suite) or the path of an existing .csv "
+                          "stiffness map (x_mm, y_mm, stiffness)")
     try:
         Phantom.from_csv(p)
     except PalpationError as e:
@@ -193,7 +250,12 @@ def spec_from_dict(d: dict, base: str | Path = ".", default_name: str = "study")
     mode = d.get("mode", "discrete")
     if mode not in MODES:
         raise ConfigError(f"unknown mode {mode!r}; valid modes are {list(MODES)}")
-    budget = _positive_int(d.get("budget", 60), "budget")
+    if "budget" in d:
+        _positive_int(d["budget"], "budget")
+    budget, time_budget = check_budgets(d.get("budget", None if "time_budget" in d else 60), d.get("time_budget"))
+    robot = d.get("robot")
+    if robot is not None and robot not in ROBOTS:
+        raise ConfigError(f"unknown robot {robot!r}; valid robots are {list(ROBOTS)}")
     if "runs" in d and "seeds" in d:
         raise ConfigError("give either 'runs' (seeds 0..runs-1) or 'seeds' (a list), not both")
     if "seeds" in d:
@@ -214,12 +276,30 @@ def spec_from_dict(d: dict, base: str | Path = ".", default_name: str = "study")
     if len({p.key for p in ph}) != len(ph):
         raise ConfigError(f"'phantoms' lists a phantom twice: {phantoms}")
     algorithms = _names(d["algorithms"], "algorithms", list(ALGORITHMS))
-    return StudySpec(name, mode, budget, seeds, ph, algorithms, _parameters(d.get("parameters", {})))
+    params = _parameters(d.get("parameters", {}))
+    if robot is not None and "time_model" in params:
+        raise ConfigError("give 'robot' (its time model) or the parameter 'time_model', not both")
+    return StudySpec(name, mode, budget, seeds, ph, algorithms, params, time_budget=time_budget, robot=robot,
+                     time_models={} if robot is None else _time_models(robot, ph, seeds[0]))
+
+
+def _time_models(robot: str, phantoms: tuple[PhantomSpec, ...], seed: int) -> dict:
+    """phantom key -> the robot's TimeModel fields on that phantom's chart (generated
+    phantoms keep their extent over seeds)."""
+    from .timemodel import chart_time_model
+    by_extent: dict = {}
+    out = {}
+    for p in phantoms:
+        extent = tuple(float(e) for e in p.make(seed).extent)
+        if extent not in by_extent:
+            by_extent[extent] = asdict(chart_time_model(robot, extent)[0])
+        out[p.key] = by_extent[extent]
+    return out
 
 
 def load_spec(path: str | Path, **overrides: Any) -> StudySpec:
-    """Read and validate a study file (TOML). `overrides` (runs, budget, algorithms) replace
-    the file's values when not None."""
+    """Read and validate a study file (TOML). `overrides` (runs, budget, time_budget,
+    algorithms) replace the file's values when not None."""
     p = Path(path)
     try:
         d = tomllib.loads(p.read_text())
@@ -232,6 +312,8 @@ def load_spec(path: str | Path, **overrides: Any) -> StudySpec:
             d[k] = v
             if k == "runs":
                 d.pop("seeds", None)
+            if k == "time_budget" and overrides.get("budget") is None:
+                d.pop("budget", None)          # a time budget given alone replaces the file's count
     return spec_from_dict(d, p.parent, default_name=_slug(p.stem))
 
 
@@ -249,6 +331,12 @@ def protocol_spec(protocol: str, runs: int = 100, algorithms: Any = None, budget
     return StudySpec(**{**spec.__dict__, "protocol": protocol})
 
 
+def run_options(spec: PhantomSpec, phantom: Phantom, parameters: dict) -> dict:
+    """The run_search options of one run on `phantom` (made by `spec`): the ground
+    truth's recommended options updated by `parameters` (`StudySpec.parameters_for`)."""
+    return {**spec.recommended(phantom), **parameters}
+
+
 def check_cells(spec: StudySpec) -> None:
     """Build the search of every (phantom, algorithm) cell at the first seed, as a worker
     would, so that what only a search checks (an acquisition parameter, a start outside
@@ -262,7 +350,8 @@ def check_cells(spec: StudySpec) -> None:
         phantom = ph.make(seed)
         for alg in spec.algorithms:
             try:
-                state, _ = prepare_search(phantom, alg, spec.mode, spec.budget, seed, **spec.parameters)
+                state, _ = prepare_search(phantom, alg, spec.mode, spec.budget, seed, time_budget=spec.time_budget,
+                                          **run_options(ph, phantom, spec.parameters_for(ph)))
                 if spec.mode == "continuous":
                     make_planner(state)         # what the planner checks against the extent
             except PalpationError as e:

@@ -15,7 +15,7 @@ import palpation as pp
 from palpation.app import study
 from palpation.app.cli import main
 from palpation.errors import ConfigError
-from palpation.app.study import path_length_at, read_results, run_study, summarise
+from palpation.app.study import path_length_at, read_results, run_study, summarise, summarise_time
 from palpation.app.study_spec import load_spec, protocol_spec, spec_from_dict
 
 BUDGET, RUNS, ALGS = 8, 3, ["aas", "lse"]
@@ -157,6 +157,13 @@ force_noise_sd = 0.0
     (("force_noise_sd = 0.0", "obstacles = []"), r"parameter 'obstacles' cannot be set in a study"),
     (("runs = 2", "runs = 2\nseeds = [1]"), r"either 'runs'.*or 'seeds'"),
     (("[parameters]", "[parameters"), r"not valid TOML"),
+    (("budget = 4", 'budget = 4\nrobot = "ur6"'),
+     r"unknown robot 'ur6'; valid robots are \['ur5', 'dvrk_psm', 'irep'\]"),
+    (("budget = 4", "time_budget = -1.0"), r"time_budget must be a positive number of seconds"),
+    (('["2tumors"]', '["suite:nope"]'),
+     r"unknown suite family 'nope' in 'suite:nope'; valid families are \['suite:gp8'"),
+    (("[parameters]\n", 'robot = "ur5"\n[parameters]\ntime_model = {probe_cycle = 1.0}\n'),
+     r"give 'robot' \(its time model\) or the parameter 'time_model', not both"),
 ])
 def test_bad_study_files_name_the_problem_and_write_nothing(tmp_path, capsys, edit, message):
     f = tmp_path / "study.toml"
@@ -170,20 +177,27 @@ def test_bad_study_files_name_the_problem_and_write_nothing(tmp_path, capsys, ed
     assert not out.exists()
 
 
-def test_cli_config_study_and_overrides(tmp_path, capsys):
+@pytest.mark.parametrize("flags, budgets", [(["--budget", "3"], {"budget": 3, "time_budget": None}),
+                                           (["--time-budget", "6"], {"budget": None, "time_budget": 6.0})])
+def test_cli_config_study_and_overrides(tmp_path, capsys, flags, budgets):
+    """--budget replaces the file's count; --time-budget alone replaces it with robot time."""
     f = tmp_path / "study.toml"
     f.write_text(GOOD)
     out = tmp_path / "out"
-    assert main(["study", "--config", str(f), "--out", str(out), "--no-progress", "--workers", "1",
-                 "--budget", "3"]) == 0
+    assert main(["study", "--config", str(f), "--out", str(out), "--no-progress", "--workers", "1", *flags]) == 0
     spec = json.loads((out / "spec.json").read_text())
-    assert spec["budget"] == 3 and spec["seeds"] == [0, 1] and spec["parameters"] == {"force_noise_sd": 0.0}
+    assert spec["seeds"] == [0, 1] and spec["parameters"] == {"force_noise_sd": 0.0}
+    assert spec["budget"] == budgets["budget"] and spec.get("time_budget") == budgets["time_budget"]
     rows = read_results(out / "results.csv")
-    assert len(rows) == 2 * 3 and {r["phantom"] for r in rows} == {"2tumors"}
-    ref = pp.run_search(pp.Phantom.load("2tumors"), "aas", budget=3, seed=1, force_noise_sd=0.0)
-    np.testing.assert_array_equal([r["recall"] for r in rows if r["run"] == 1], ref.recall)
+    assert {r["phantom"] for r in rows} == {"2tumors"}
+    ref = pp.run_search(pp.Phantom.load("2tumors"), "aas", seed=1, force_noise_sd=0.0, **budgets)
+    mine = [r for r in rows if r["run"] == 1]
+    np.testing.assert_array_equal([r["recall"] for r in mine], ref.recall)
+    np.testing.assert_array_equal([r["t_s"] for r in mine], ref.t)
     assert "| aas |" in capsys.readouterr().out
     assert main(["study", "--out", str(out)]) == 2          # neither --protocol nor --config
+    assert main(["study", "--protocol", "paper-discrete", "--time-budget", "5", "--out", str(tmp_path / "p")]) == 2
+    assert not (tmp_path / "p").exists()
 
 
 def test_csv_phantom_is_keyed_by_content(tmp_path):
@@ -399,3 +413,67 @@ def test_a_continuous_planner_that_does_not_fit_the_chart_is_refused_before_writ
     with pytest.raises(ConfigError, match=r"phantom '2tumors' with algorithm 'unc': measure_rate 0.1 gives no"):
         run_study(spec, tmp_path / "c", workers=1, progress=False)
     assert not (tmp_path / "c").exists()
+
+
+def test_a_spec_without_robot_time_keeps_the_json_it_had():
+    """Directories written before time budgets resume: the new keys appear only when set."""
+    assert not {"time_budget", "robot", "time_models"} & set(tiny().to_json())
+
+
+def test_a_timed_suite_study_runs_the_benchmarks_search(tmp_path):
+    """suite:tumours under the UR5's time model for 20 s of robot time: each run's recall
+    and robot times equal the search time_to_find runs (the family's recommended options,
+    the robot's chart time model, the dense preset at its palpation speed); a second start
+    reuses every run."""
+    from dataclasses import asdict
+
+    from palpation.app.timemodel import chart_time_model
+    from palpation.suite import recommended_options, suite_phantom
+
+    spec = spec_from_dict({"mode": "continuous", "time_budget": 20, "robot": "ur5", "seeds": [2000, 2001],
+                           "phantoms": ["suite:tumours"], "algorithms": ["aas"]})
+    assert spec.budget is None and spec.time_budget == 20.0
+    res = run_study(spec, tmp_path / "t", workers=1, progress=False)
+    rows = read_results(tmp_path / "t" / "results.csv")
+    for seed in (2000, 2001):
+        ph = suite_phantom("tumours", seed)
+        tm = asdict(chart_time_model("ur5", ph.extent)[0])
+        ref = pp.run_search(ph, "aas", "continuous", None, seed, time_budget=20.0, time_model=tm,
+                            planner={"preset": "dense", "v_max": tm["palpation_speed"]},
+                            **recommended_options("tumours", ph))
+        mine = [r for r in rows if r["seed"] == seed]
+        np.testing.assert_array_equal([r["recall"] for r in mine], ref.recall)
+        np.testing.assert_array_equal([r["t_s"] for r in mine], ref.t)
+    assert [s["t_s"] for s in res.summary] == [20.0]
+    assert "time to recall 0.9" in (tmp_path / "t" / "summary.md").read_text()
+    again = run_study(spec, tmp_path / "t", workers=1, progress=False)
+    assert again.executed == 0 and again.reused == 2
+
+
+def test_timed_summary_by_hand():
+    """Two runs written out: recall and precision collected by 30 s and at the budget (40
+    s), the time to recall 0.9 (one run never: counted at 40 s)."""
+    runs = {0: ([5.0, 20.0, 31.0], [0.5, 0.9, 1.0], [1.0, 0.5, 0.6]), 1: ([12.0, 35.0], [0.2, 0.6], [0.0, 1.0])}
+    rows = [{"phantom": "p", "algorithm": "aas", "run": i, "t_s": t, "recall": r, "precision": q}
+            for i, (ts, rs, qs) in runs.items() for t, r, q in zip(ts, rs, qs)]
+    out = {s["t_s"]: s for s in summarise_time(rows, 40.0)}
+    assert sorted(out) == [30.0, 40.0]
+    assert out[30.0]["recall_mean"] == pytest.approx((0.9 + 0.2) / 2)
+    assert out[30.0]["recall_se"] == pytest.approx(abs(0.9 - 0.2) / 2)        # sd / sqrt(2) of two values
+    assert out[30.0]["precision_mean"] == pytest.approx((0.5 + 0.0) / 2)
+    assert out[40.0]["recall_mean"] == pytest.approx((1.0 + 0.6) / 2)
+    assert out[40.0]["t90_median_s"] == pytest.approx((20.0 + 40.0) / 2) and out[40.0]["t90_reached"] == 1
+    early = {s["t_s"]: s for s in summarise_time(rows, 4.0)}                 # before any measurement
+    assert early[4.0]["recall_mean"] == 0.0 and early[4.0]["precision_mean"] == 1.0
+
+
+def test_the_docs_timed_study_file_is_valid(tmp_path):
+    """The TOML example of docs/studies.md's robot-time section reads as written, with
+    the dVRK's time model resolved per phantom."""
+    text = (Path(__file__).parents[2] / "docs" / "studies.md").read_text()
+    block = text.split("## Robot time", 1)[1].split("```toml\n", 1)[1].split("```", 1)[0]
+    (tmp_path / "s.toml").write_text(block)
+    spec = load_spec(tmp_path / "s.toml")
+    assert spec.robot == "dvrk_psm" and spec.time_budget == 120.0 and spec.budget is None
+    assert set(spec.time_models) == {p.key for p in spec.phantoms}
+    assert spec.time_models["suite-tumours"]["palpation_speed"] == pytest.approx(0.01)
