@@ -45,12 +45,12 @@ from pathlib import Path
 from typing import Any
 
 from ..algorithms import ALGORITHMS
-from ..loop import check_budgets
 from ..errors import ConfigError, PalpationError
 from ..phantom import BUNDLED, Phantom
 from ..options import SearchOptions
-from ..loop import make_planner
+from ..loop import check_budgets, make_planner
 from ..search import MODES, prepare_search
+from ..suite import FAMILIES, recommended_options, suite_phantom
 
 __all__ = ["PROTOCOLS", "PhantomSpec", "StudySpec", "protocol_spec", "load_spec", "spec_from_dict",
            "check_cells", "run_options"]
@@ -94,7 +94,6 @@ class PhantomSpec:
         if self.kind == "inclusions":
             return Phantom.random_inclusions(seed)
         if self.kind == "suite":
-            from ..suite import suite_phantom
             return suite_phantom(self.name, seed)
         if self.kind == "bundled":
             return Phantom.load(self.name)
@@ -103,10 +102,7 @@ class PhantomSpec:
     def recommended(self, phantom: Phantom) -> dict:
         """The run_search options this ground truth is searched with under the study's
         parameters: a suite family's recommended options, else none."""
-        if self.kind != "suite":
-            return {}
-        from ..suite import recommended_options
-        return recommended_options(self.name, phantom)
+        return recommended_options(self.name, phantom) if self.kind == "suite" else {}
 
 
 @dataclass(frozen=True)
@@ -130,8 +126,8 @@ class StudySpec:
 
     def parameters_for(self, phantom: PhantomSpec) -> dict:
         """The run_search options of this phantom's runs beyond its recommended ones: the
-        robot's time model (and, continuous, planning at its palpation speed) under the
-        study's parameters."""
+        robot's time model (and, continuous, planning at its palpation speed unless the
+        parameters give a planner) under the study's parameters."""
         out: dict = {}
         tm = self.time_models.get(phantom.key)
         if tm is not None:
@@ -180,7 +176,6 @@ def _phantom_spec(entry: Any, base: Path) -> PhantomSpec:
     if entry in BUNDLED:
         return PhantomSpec(entry, "bundled", entry)
     if entry.startswith(SUITE_PREFIX):
-        from ..suite import FAMILIES
         family = entry[len(SUITE_PREFIX):]
         if family not in FAMILIES:
             raise ConfigError(f"unknown suite family {family!r} in {entry!r}; valid families are "
@@ -286,7 +281,7 @@ def spec_from_dict(d: dict, base: str | Path = ".", default_name: str = "study")
 def _time_models(robot: str, phantoms: tuple[PhantomSpec, ...], seed: int) -> dict:
     """phantom key -> the robot's TimeModel fields on that phantom's chart (generated
     phantoms keep their extent over seeds)."""
-    from .timemodel import chart_time_model
+    from .timemodel import chart_time_model      # Pinocchio and the robots: only for a study with one
     by_extent: dict = {}
     out = {}
     for p in phantoms:
