@@ -482,6 +482,26 @@ def _seed(seed) -> int:
     return int(seed)
 
 
+#: how study files and `palpate run --phantom` name a suite phantom: "suite:FAMILY[:SEED]"
+NAME_PREFIX = "suite:"
+
+
+def parse_name(name: str) -> tuple[str, Optional[int]]:
+    """(family, seed or None) of a suite phantom's name "suite:FAMILY[:SEED]" (SEED a
+    whole number); ConfigError naming the valid families or the bad seed."""
+    if not name.startswith(NAME_PREFIX):
+        raise ConfigError(f"a suite phantom's name starts with {NAME_PREFIX!r}, got {name!r}")
+    family, _, seed = name[len(NAME_PREFIX):].partition(":")
+    if family not in FAMILIES:
+        raise ConfigError(f"unknown suite family {family!r} in {name!r}; valid families are "
+                          f"{[NAME_PREFIX + f for f in FAMILIES]}")
+    if not seed:
+        return family, None
+    if not seed.isdigit():
+        raise ConfigError(f"the seed of {name!r} must be a whole number >= 0 (e.g. {NAME_PREFIX}{family}:2000)")
+    return family, int(seed)
+
+
 def suite_phantom(family: str, seed: int) -> Phantom:
     """The phantom of `family` at `seed` (deterministic)."""
     return _family(family).generate(_seed(seed))

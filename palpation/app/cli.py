@@ -132,7 +132,8 @@ def _add_setting_flags(r: argparse.ArgumentParser, defaults: dict) -> None:
     r.add_argument("--time-budget", type=float, help="seconds of robot time (instead of or beside --budget)")
     r.add_argument("--max-budget", type=int, help=f"raise the cap on --budget (default {MAX_BUDGET} measurements)")
     r.add_argument("--max-time-budget", type=float, help=f"raise the cap on --time-budget (default {MAX_TIME_BUDGET:g} s)")
-    r.add_argument("--phantom", metavar="NAME|FILE.csv", help="bundled phantom or CSV map x_mm,y_mm,stiffness")
+    r.add_argument("--phantom", metavar="NAME|FILE.csv", help="bundled phantom, suite:FAMILY:SEED (a suite draw, "
+                   "searched with its family's recommended options) or CSV map x_mm,y_mm,stiffness")
     r.add_argument("--backend", help=f"how to reach the robot (default sim): {_backend_help()}")
     r.add_argument("--address", help="what the backend connects to (see --backend); other backend options "
                                      "go in the settings file's [backend] table")

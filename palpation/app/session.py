@@ -84,6 +84,7 @@ from ..loop import SearchState, run_loop
 from ..metrics import time_to_recall
 from ..phantom import BUNDLED, Phantom
 from ..search import SearchResult, prepare_search, search_result
+from ..suite import NAME_PREFIX as SUITE_PREFIX, parse_name, recommended_options, suite_phantom
 from .executor import ExecutorSettings, RobotExecutor, SessionError, press_speed
 from .placement import ScaledTissue, build_scene
 from .reachability import reach_mask
@@ -144,17 +145,33 @@ class SessionResult:
 
 # ---------------------------------------------------------------------- set-up
 def load_phantom(spec: str | Path | Phantom) -> Phantom:
-    """A bundled phantom by name, or a CSV map (columns x_mm, y_mm, stiffness)."""
+    """A bundled phantom by name, a suite phantom ("suite:FAMILY:SEED", palpation.suite),
+    or a CSV map (columns x_mm, y_mm, stiffness)."""
     if isinstance(spec, Phantom):
         return spec
     s = str(spec)
     if s in BUNDLED:
         return Phantom.load(s)
+    if s.startswith(SUITE_PREFIX):
+        family, seed = parse_name(s)
+        if seed is None:
+            raise ConfigError(f"phantom {s!r}: name the seed of the draw, e.g. {s}:2000 (validation seeds "
+                              "2000-2039)")
+        return suite_phantom(family, seed)
     p = Path(s)
     if p.is_file():
         return Phantom.from_csv(p)
-    raise ConfigError(f"phantom {s!r} is neither a bundled phantom ({', '.join(BUNDLED)}) nor an "
-                      "existing CSV file (columns x_mm, y_mm, stiffness)")
+    raise ConfigError(f"phantom {s!r} is neither a bundled phantom ({', '.join(BUNDLED)}), a suite phantom "
+                      f"({SUITE_PREFIX}FAMILY:SEED) nor an existing CSV file (columns x_mm, y_mm, stiffness)")
+
+
+def phantom_options(spec: str | Path | Phantom, phantom: Phantom) -> dict:
+    """The search options a session on `phantom` (loaded from `spec`) starts from, under
+    its [search] table: a suite phantom's recommended options (tau, theta, regions,
+    length-scale), else none."""
+    if isinstance(spec, Phantom) or not str(spec).startswith(SUITE_PREFIX):
+        return {}
+    return recommended_options(parse_name(str(spec))[0], phantom)
 
 
 def default_depth(robot, phantom: Phantom) -> float:
@@ -187,7 +204,8 @@ def run_session(settings: Settings | None = None, phantom: Phantom | None = None
     wall0 = time.perf_counter()
     if out is not None:
         check_out_dir(out)
-    ph = load_phantom(phantom if phantom is not None else settings.phantom)
+    spec = phantom if phantom is not None else settings.phantom
+    ph = load_phantom(spec)
     robot = load_robot(settings.robot)
     scene, scale = build_scene(robot, ph.extent, settings.organ_offset, settings.margin)
     depth = settings.depth if settings.depth is not None else default_depth(robot, ph)
@@ -200,7 +218,7 @@ def run_session(settings: Settings | None = None, phantom: Phantom | None = None
                            "move the organ closer (organ_offset) or use another robot")
     mask = reach_mask(reach, scale)
 
-    opts = {**SESSION_SEARCH, **settings.search, "depth": depth, "tip_radius": robot.tip_radius * scale,
+    opts = {**SESSION_SEARCH, **phantom_options(spec, ph), **settings.search, "depth": depth, "tip_radius": robot.tip_radius * scale,
             "planner": settings.planner_table(), "acquisition": settings.acquisition or None}
     if callback is not None or progress:
         opts["callback"] = _callbacks(callback, _progress(settings.budget, settings.time_budget)

@@ -14,7 +14,7 @@ own options: ``palpate run --help`` lists them per backend)::
     algorithm = "aas"
     mode = "continuous"
     budget = 60
-    phantom = "2tumors"          # a bundled name or a CSV file (x_mm, y_mm, stiffness)
+    phantom = "2tumors"          # a bundled name, "suite:FAMILY:SEED" or a CSV file (x_mm, y_mm, stiffness)
     organ_offset = [0.0, 0.0, 0.0]   # m, shift of the organ from the robot's default placement
 
     [search]
@@ -109,7 +109,7 @@ class Settings:
     mode: "continuous" | "discrete". budget: measurements; time_budget: s of robot time
     (either or both; a continuous search under a time budget palpates with the planner's
     "dense" preset). max_budget, max_time_budget: the caps a budget may not exceed
-    (raise them on purpose). phantom: bundled name or CSV.
+    (raise them on purpose). phantom: bundled name, "suite:FAMILY:SEED" or CSV.
     backend: a registered backend that can drive the robot ("sim", "ros", "rtde",
     "udp": `hw_interfaces.registry`); address: what the backend connects to (None for
     sim); backend_options: its further options; stale_periods, watchdog_periods: the

@@ -50,7 +50,7 @@ from ..phantom import BUNDLED, Phantom
 from ..options import SearchOptions
 from ..loop import check_budgets, make_planner
 from ..search import MODES, prepare_search
-from ..suite import FAMILIES, recommended_options, suite_phantom
+from ..suite import NAME_PREFIX as SUITE_PREFIX, parse_name, recommended_options, suite_phantom
 
 __all__ = ["PROTOCOLS", "PhantomSpec", "StudySpec", "protocol_spec", "load_spec", "spec_from_dict",
            "check_cells", "run_options"]
@@ -61,7 +61,6 @@ GENERATED = ("random", "inclusions")           # a new ground truth per run, fro
 NOT_IN_FILES = ("callback", "obstacles", "prior")
 FILE_KEYS = ("name", "mode", "budget", "time_budget", "robot", "runs", "seeds", "phantoms", "algorithms",
              "parameters")
-SUITE_PREFIX = "suite:"                       # "suite:FAMILY", a family of palpation.suite
 ROBOTS = ("ur5", "dvrk_psm", "irep")          # robots whose time model a study can count
 
 #: protocol name -> (phantom, mode); all five algorithms, 60 measurements, seed = run index.
@@ -176,10 +175,10 @@ def _phantom_spec(entry: Any, base: Path) -> PhantomSpec:
     if entry in BUNDLED:
         return PhantomSpec(entry, "bundled", entry)
     if entry.startswith(SUITE_PREFIX):
-        family = entry[len(SUITE_PREFIX):]
-        if family not in FAMILIES:
-            raise ConfigError(f"unknown suite family {family!r} in {entry!r}; valid families are "
-                              f"{[SUITE_PREFIX + f for f in FAMILIES]}")
+        family, seed = parse_name(entry)
+        if seed is not None:
+            raise ConfigError(f"phantom {entry!r}: a study draws a suite phantom from each run's seed; "
+                              f"give {SUITE_PREFIX}{family}")
         return PhantomSpec(f"suite-{family}", "suite", family)
     p = Path(entry).expanduser()
     p = p if p.is_absolute() else base / p

@@ -119,6 +119,27 @@ def test_run_directory_holds_every_part(ur5_run):
 def test_load_phantom_errors(tmp_path):
     with pytest.raises(pp.ConfigError, match="neither a bundled phantom"):
         load_phantom(tmp_path / "missing.csv")
+    for name, message in [("suite:nope:1", r"unknown suite family 'nope'.*valid families are \['suite:gp8'"),
+                          ("suite:gp30", r"name the seed of the draw, e.g. suite:gp30:2000"),
+                          ("suite:gp30:x", r"the seed of 'suite:gp30:x' must be a whole number")]:
+        with pytest.raises(pp.ConfigError, match=message):
+            load_phantom(name)
+
+
+def test_a_suite_phantom_is_searched_with_its_familys_options():
+    """suite:artery:2000: the draw itself (measured stiffness against its map), the
+    artery family's 20 x 20 regions and 4 mm belief, a [search] key over them."""
+    from palpation.suite import ARTERY_SEARCH_LENGTHSCALE, recommended_options, suite_phantom
+
+    ph = suite_phantom("artery", 2000)
+    rec = recommended_options("artery", ph)
+    assert rec["regions"] != pp.SearchOptions().regions                    # else the test proves nothing
+    res = run_session(robot="ur5", mode="discrete", budget=3, seed=0, reach_grid=(3, 3),
+                      phantom="suite:artery:2000", search={"theta": 0.9})
+    st = res.search.settings
+    assert st["regions"] == rec["regions"] and st["lengthscale"] == ARTERY_SEARCH_LENGTHSCALE
+    assert st["tau"] == rec["tau"] and st["theta"] == 0.9
+    assert np.max(np.abs(res.search.values - ph.value_at(res.search.points))) < 0.15
 
 
 @pytest.mark.slow

@@ -160,6 +160,7 @@ force_noise_sd = 0.0
     (("budget = 4", 'budget = 4\nrobot = "ur6"'),
      r"unknown robot 'ur6'; valid robots are \['ur5', 'dvrk_psm', 'irep'\]"),
     (("budget = 4", "time_budget = -1.0"), r"time_budget must be a positive number of seconds"),
+    (('["2tumors"]', '["suite:gp30:2000"]'), r"a study draws a suite phantom from each run's seed; give suite:gp30"),
     (('["2tumors"]', '["suite:nope"]'),
      r"unknown suite family 'nope' in 'suite:nope'; valid families are \['suite:gp8'"),
     (("[parameters]\n", 'robot = "ur5"\n[parameters]\ntime_model = {probe_cycle = 1.0}\n'),
