@@ -49,7 +49,8 @@ more than its standard error. The signal sd cap by mode
 (2026-12-25, development seeds, 10 a family discrete and 5 continuous): 2 x against 1 x,
 paired, +0.005 +- 0.004 / +0.008 +- 0.005 recall at 30 / 60 probes (gp15 at 60 -0.012 ->
 +0.000 against the true l) and -0.018 +- 0.027 / +0.031 +- 0.025 at 60 / 120 s of
-continuous palpation: adopted where it gains beyond its standard error, discrete mode.
+continuous palpation (20 seeds a family: -0.009 +- 0.013 / +0.001 +- 0.014): adopted
+where it gains beyond its standard error, discrete mode.
 """
 from __future__ import annotations
 
