@@ -6,8 +6,8 @@ raster's line spacing is chosen per family on the DEVELOPMENT seeds, the best me
 time to recall 0.9), every search runs the one loop on the simulated tissue with the
 robot's own time model (palpation.app.timemodel.chart_time_model: the probe cycle,
 transfer speed and overhead, palpation speed and per-plan overhead come out of the code
-that moves that robot, within 10 % of the simulated adapter's clock). Printed per robot and family:
-the robot time to reach recall 0.9 (median and quartiles; a run that never reaches it
+that moves that robot, within 10 % of the simulated adapter's clock). Printed per robot
+and family: the robot time to reach recall 0.9 (median and quartiles; a run that never reaches it
 counts as the full budget and is counted), recall at 30, 60, 120 and 300 s, and the
 ratios continuous / discrete and continuous / raster of the median times (target <= 0.5);
 paired over the seeds, the geometric mean of the per-seed ratios with its standard
@@ -92,11 +92,10 @@ def _search(job: tuple) -> dict:
         planner = {"kind": "waypoints", "waypoints": tour, "v_max": tm["palpation_speed"], "measure_rate": 5.0}
         res = pp.run_search(ph, "unc", "continuous", None, seed, time_budget=budget, planner=planner,
                             start=tour[0], **opts)
-    hit = np.flatnonzero(res.recall >= 0.9)
     at = recall_at_time(res.t, res.recall, [c for c in CHECKPOINTS if c <= budget]).tolist()
     return {"method": method, "family": family, "seed": seed, "spacing": spacing,
             "t90": time_to_recall(res.t, res.recall), "recall_at": at, "n": int(len(res.values)),
-            "t90_waiting": float(res.t_waiting()[hit[0]]) if hit.size else None}
+            "t90_waiting": time_to_recall(res.t_waiting(), res.recall)}
 
 
 def oracle_tour(lo: np.ndarray, hi: np.ndarray, kind: str) -> np.ndarray:
@@ -194,9 +193,9 @@ def main() -> None:
             model, scale = chart_time_model(robot, (0.08, 0.08))
             tm = asdict(model)
             print(f"\n{robot}: time model (phantom chart) probe {tm['probe_cycle']:.2f} s, transfer "
-                  f"{tm['transfer_speed'] * 1e3:.1f} mm/s (+{tm['transfer_overhead']:.2f} s), palpation {tm['palpation_speed'] * 1e3:.1f} mm/s, "
-                  f"plan overhead {tm['plan_overhead']:.2f} s (+{tm['contact_overhead']:.2f} s out of "
-                  f"contact); chart scale {scale:.2f}")
+                  f"{tm['transfer_speed'] * 1e3:.1f} mm/s (+{tm['transfer_overhead']:.2f} s), palpation "
+                  f"{tm['palpation_speed'] * 1e3:.1f} mm/s, plan overhead {tm['plan_overhead']:.2f} s "
+                  f"(+{tm['contact_overhead']:.2f} s out of contact); chart scale {scale:.2f}")
             out["robots"][robot] = {}
             for fam in families:
                 val = list(VAL_SEEDS[:n_val])       # the bundled map too: seeds move its start and noise

@@ -218,8 +218,9 @@ def run_session(settings: Settings | None = None, phantom: Phantom | None = None
                            "move the organ closer (organ_offset) or use another robot")
     mask = reach_mask(reach, scale)
 
-    opts = {**SESSION_SEARCH, **phantom_options(spec, ph), **settings.search, "depth": depth, "tip_radius": robot.tip_radius * scale,
-            "planner": settings.planner_table(), "acquisition": settings.acquisition or None}
+    opts = {**SESSION_SEARCH, **phantom_options(spec, ph), **settings.search, "depth": depth,
+            "tip_radius": robot.tip_radius * scale, "planner": settings.planner_table(),
+            "acquisition": settings.acquisition or None}
     if callback is not None or progress:
         opts["callback"] = _callbacks(callback, _progress(settings.budget, settings.time_budget)
                                       if progress else None)

@@ -484,8 +484,7 @@ def summarise_time(rows: Iterable[dict], time_budget: float, at: tuple[float, ..
     for (ph, alg), runs in _timed_runs(rows).items():
         ts = sorted({float(c) for c in at if c <= time_budget} | {float(time_budget)})
         rec = np.array([recall_at_time(r["t"], r["recall"], ts) for r in runs])
-        k = np.array([np.searchsorted(r["t"], ts, side="right") for r in runs])
-        prec = np.array([np.where(kk > 0, r["precision"][np.maximum(kk - 1, 0)], 1.0) for r, kk in zip(runs, k)])
+        prec = 1.0 - np.array([recall_at_time(r["t"], 1.0 - r["precision"], ts) for r in runs])  # 1 before any
         found = [time_to_recall(r["t"], r["recall"], FOUND) for r in runs]
         t90 = np.array([time_budget if f is None else min(f, time_budget) for f in found])
         q1, med, q3 = np.percentile(t90, [25, 50, 75])

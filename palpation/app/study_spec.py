@@ -51,6 +51,7 @@ from ..options import SearchOptions
 from ..loop import check_budgets, make_planner
 from ..search import MODES, prepare_search
 from ..suite import NAME_PREFIX as SUITE_PREFIX, parse_name, recommended_options, suite_phantom
+from .settings import ROBOTS
 
 __all__ = ["PROTOCOLS", "PhantomSpec", "StudySpec", "protocol_spec", "load_spec", "spec_from_dict",
            "check_cells", "run_options"]
@@ -61,7 +62,6 @@ GENERATED = ("random", "inclusions")           # a new ground truth per run, fro
 NOT_IN_FILES = ("callback", "obstacles", "prior")
 FILE_KEYS = ("name", "mode", "budget", "time_budget", "robot", "runs", "seeds", "phantoms", "algorithms",
              "parameters")
-ROBOTS = ("ur5", "dvrk_psm", "irep")          # robots whose time model a study can count
 
 #: protocol name -> (phantom, mode); all five algorithms, 60 measurements, seed = run index.
 PROTOCOLS: dict[str, tuple[str, str]] = {
@@ -244,9 +244,8 @@ def spec_from_dict(d: dict, base: str | Path = ".", default_name: str = "study")
     mode = d.get("mode", "discrete")
     if mode not in MODES:
         raise ConfigError(f"unknown mode {mode!r}; valid modes are {list(MODES)}")
-    if "budget" in d:
-        _positive_int(d["budget"], "budget")
-    budget, time_budget = check_budgets(d.get("budget", None if "time_budget" in d else 60), d.get("time_budget"))
+    budget = _positive_int(d["budget"], "budget") if "budget" in d else (None if "time_budget" in d else 60)
+    budget, time_budget = check_budgets(budget, d.get("time_budget"))
     robot = d.get("robot")
     if robot is not None and robot not in ROBOTS:
         raise ConfigError(f"unknown robot {robot!r}; valid robots are {list(ROBOTS)}")

@@ -77,11 +77,10 @@ def robot_time_model(robot, scene, settings: ExecutorSettings, transfer: float =
                      contact_overhead=max(took[True] - took[False], 0.0))
 
 
-def chart_time_model(robot_name: str, extent: tuple[float, float],
-                     depth: float | None = None) -> tuple[TimeModel, float]:
+def chart_time_model(robot_name: str, extent: tuple[float, float]) -> tuple[TimeModel, float]:
     """(TimeModel in the phantom chart, scale) of `robot_name` ("ur5", "dvrk_psm", "irep")
-    on a phantom of `extent` (m), pressing `depth` m (None: the session's depth on the
-    bundled 2tumors map): robot_time_model on the robot's default scene and executor
+    on a phantom of `extent` (m), pressing the session's depth on the bundled 2tumors map:
+    robot_time_model on the robot's default scene and executor
     settings over the simulated backend, its speeds times the chart scale (phantom chart
     m per scene chart m); the durations are the robot's own."""
     from hw_interfaces import connect
@@ -93,8 +92,7 @@ def chart_time_model(robot_name: str, extent: tuple[float, float],
 
     robot = load_robot(robot_name)
     scene, scale = build_scene(robot, extent)
-    if depth is None:
-        depth = default_depth(robot, Phantom.load("2tumors"))
+    depth = default_depth(robot, Phantom.load("2tumors"))
     with connect(robot_name, backend="sim", scene=scene, robot=robot) as arm:
         ex = executor_settings(Settings(robot=robot_name), robot, arm, depth, SESSION_SEARCH["position_sd"])
     tm = robot_time_model(robot, scene, ex)
