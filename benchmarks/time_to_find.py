@@ -9,7 +9,10 @@ transfer speed and overhead, palpation speed and per-plan overhead come out of t
 that moves that robot, within 10 % of the simulated adapter's clock). Printed per robot
 and family: the robot time to reach recall 0.9 (median and quartiles; a run that never reaches it
 counts as the full budget and is counted), recall at 30, 60, 120 and 300 s, and the
-ratios continuous / discrete and continuous / raster of the median times (target <= 0.5);
+ratios continuous / discrete and continuous / raster of the median times (target <= 0.5;
+the discrete anchor is the better median of its two probe choices: "discrete", the score
+per second of robot time, run_search's default under a time budget, and "discrete_gain",
+the paper's argmax of the score);
 paired over the seeds, the geometric mean of the per-seed ratios with its standard
 error and the share of seeds at or under 0.5 (`paired_ratio`).
 Beside each median: the same median had the robot waited for the loop's compute between
@@ -21,7 +24,7 @@ which the simulated clock leaves out and a robot pays unless planning overlaps m
                                       [--budget 300] [--workers 2] [--methods discrete] [--quick]
 
 --methods runs a subset (e.g. one method's column again after its defaults changed); the
-ratios and the verdict ("pass": null) need all three. `--methods ...,oracle` adds a
+ratios and the verdict ("pass": null) need all four. `--methods ...,oracle` adds a
 reference that is told the true regions: a tour through them (their centres, or a U of
 two lines in each box, chosen per family on the development seeds as the raster's
 spacing is) at the palpation speed, measured like the raster. Its time to recall 0.9 is
@@ -44,7 +47,8 @@ import numpy as np
 
 CHECKPOINTS = (30.0, 60.0, 120.0, 300.0)
 SPACINGS = (0.004, 0.006, 0.008, 0.012, 0.016, 0.020, 0.024)   # m, raster line spacings tried on dev seeds
-METHODS = ("continuous", "discrete", "raster")
+METHODS = ("continuous", "discrete", "discrete_gain", "raster")
+DISCRETE = ("discrete", "discrete_gain")   # per second of robot time (the default under a time budget), the paper's rule
 ORACLE = "oracle"       # told the true regions: a tour through them (not a method to beat, a bound to read)
 ORACLE_TOURS = ("centres", "sweeps")                  # chosen per family on dev seeds, as the raster's spacing
 
@@ -76,8 +80,9 @@ def _search(job: tuple) -> dict:
     method, family, seed, tm, budget, spacing = job
     ph = suite_phantom(family, seed)
     opts = dict(recommended_options(family, ph), time_model=tm)
-    if method == "discrete":
-        res = pp.run_search(ph, "aas", "discrete", None, seed, time_budget=budget, **opts)
+    if method in DISCRETE:
+        choice = "gain" if method == "discrete_gain" else None
+        res = pp.run_search(ph, "aas", "discrete", None, seed, time_budget=budget, probe_choice=choice, **opts)
     elif method == "continuous":
         res = pp.run_search(ph, "aas", "continuous", None, seed, time_budget=budget,
                             planner={"preset": "dense", "v_max": tm["palpation_speed"]}, **opts)
@@ -174,7 +179,7 @@ def main() -> None:
     ap.add_argument("--budget", type=float, default=300.0, help="s of robot time per search")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--methods", default=",".join(METHODS),
-                    help="a subset of continuous,discrete,raster (the ratios need all three), and "
+                    help="a subset of continuous,discrete,discrete_gain,raster (the ratios need all four), and "
                          "oracle: a tour through the true regions' centres, told the truth")
     ap.add_argument("--quick", action="store_true", help="ur5, 2 families, 3 seeds, 120 s")
     args = ap.parse_args()
@@ -235,13 +240,13 @@ def main() -> None:
                     errors = [f"{r['seed']}: {r['error']}" for r in rs if "error" in r]
                     if errors:
                         cell[m]["errors"] = errors
-                    print(f"    {m:10s} {q2:6.1f} s [{q1:6.1f}, {q3:6.1f}]  never {never}/{len(rs)}   "
+                    print(f"    {m:13s} {q2:6.1f} s [{q1:6.1f}, {q3:6.1f}]  never {never}/{len(rs)}   "
                           + "  ".join(f"{x:.3f}" for x in rec) + f"   waiting for compute {waiting:6.1f} s"
                           + (f"   {len(errors)} raised: {errors[0]}" if errors else ""))
                 def by_seed(m: str) -> np.ndarray:
                     return _t90(sorted((r for r in rows if r["method"] == m), key=lambda r: r["seed"]), budget)
 
-                for m in ("discrete", "raster"):
+                for m in (*DISCRETE, "raster"):
                     if "continuous" in methods and m in methods:
                         pr = cell[f"continuous_over_{m}_per_seed"] = paired_ratio(by_seed("continuous"), by_seed(m))
                         print(f"    continuous / {m} per seed: geometric mean {pr['geo_mean']:.2f} (SE x/ "
@@ -255,7 +260,9 @@ def main() -> None:
                 if not set(METHODS) <= set(methods):
                     out["robots"][robot][fam] = cell
                     continue
-                c, d, r = (cell[m]["t90_median_s"] for m in METHODS)
+                c, r = cell["continuous"]["t90_median_s"], cell["raster"]["t90_median_s"]
+                d = min(cell[m]["t90_median_s"] for m in DISCRETE)      # the anchor: discrete at its best
+                cell["discrete_anchor"] = min(DISCRETE, key=lambda m: cell[m]["t90_median_s"])
                 cell["continuous_over_discrete"] = round(c / d, 3)
                 cell["continuous_over_raster"] = round(c / r, 3)
                 cell["pass"] = bool(c <= 0.5 * d and c <= 0.5 * r)

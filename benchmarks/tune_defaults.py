@@ -10,6 +10,9 @@ the same (phantom, seed) cases (mean and standard error).
   the median robot time to recall 0.9 (a run that never gets there counts as the
   budget), the mean recall at 30 and 60 s, the paired difference of the time to 0.9 and
   the mean final precision.
+- ``--mode discrete_time``: discrete AAS under a time budget with a robot's time model
+  (the default 300 s): how the next probe is picked (SearchOptions.probe_choice: the
+  score per second of robot time against the score alone); printed as in continuous mode.
 - ``--mode discrete``: AAS parameters (exploration, predictive), discrete probing under
   a measurement budget. In either mode a candidate's "search" entry changes search
   options (run_search keywords such as signal_sd) instead, and an "algorithm" entry the
@@ -23,6 +26,7 @@ are, is in docs/phantoms.md ("Defaults chosen on the development split") and, fo
 coverage radius and planning ahead, docs/benchmarks.md.
 
     python benchmarks/tune_defaults.py --mode continuous [--robot ur5] [--seeds 4] [--budget 120]
+    python benchmarks/tune_defaults.py --mode discrete_time [--robot dvrk_psm] [--seeds 10]
     python benchmarks/tune_defaults.py --mode discrete [--seeds 10]
         [--families bundled,tumours,...] [--workers 2] [--only name,name]
 
@@ -99,8 +103,13 @@ CANDIDATES: dict[str, dict[str, dict]] = {
         "averaged_g1": {"exploration": 1.0, "predictive": "averaged"},
         "reopen": {"reopen": True},            # the default, and a region the belief lets go sought again
     },
+    "discrete_time": {
+        "gain_per_second": {},                 # run_search's default under a time budget
+        "gain": {"probe_choice": "gain"},      # the paper's rule: the acquisition's own argmax
+    },
 }
-CHECKPOINTS = {"continuous": (30.0, 60.0), "discrete": (30, 60)}
+CHECKPOINTS = {"continuous": (30.0, 60.0), "discrete": (30, 60), "discrete_time": (60.0, 120.0)}
+TIMED = ("continuous", "discrete_time")        # modes under a time budget, scored by the time to recall 0.9
 
 
 def _run(job: tuple) -> dict:
@@ -110,7 +119,7 @@ def _run(job: tuple) -> dict:
     except Exception as e:                     # noqa: BLE001 - reported, counted as a miss
         mode, name, family, seed, tm, budget = job
         return {"name": name, "family": family, "seed": seed, "at": [0.0, 0.0],
-                "t90": budget if mode == "continuous" else None, "final": [0.0, 0.0],
+                "t90": budget if mode in TIMED else None, "final": [0.0, 0.0],
                 "error": f"{type(e).__name__}: {e}"}
 
 
@@ -124,6 +133,16 @@ def _search(job: tuple) -> dict:
     ph = suite_phantom(family, seed)
     opts = recommended_options(family, ph) | change.pop("search", {})
     algorithm = change.pop("algorithm", "aas")
+    from palpation.metrics import recall_at_time, time_to_recall
+
+    if mode == "discrete_time":
+        res = pp.run_search(ph, algorithm, "discrete", None, seed, time_budget=budget, time_model=tm,
+                            probe_choice=change.pop("probe_choice", None), acquisition=change or None, **opts)
+        t90 = time_to_recall(res.t, res.recall)
+        return {"name": name, "family": family, "seed": seed,
+                "at": recall_at_time(res.t, res.recall, CHECKPOINTS[mode]).tolist(),
+                "t90": budget if t90 is None else t90, "precision": float(res.precision[-1]),
+                "final": [res.final_recall, res.final_precision]}
     if mode == "discrete":
         res = pp.run_search(ph, algorithm, "discrete", int(budget), seed, acquisition=change, **opts)
         at = [float(res.recall[c - 1]) for c in CHECKPOINTS[mode]]
@@ -135,8 +154,6 @@ def _search(job: tuple) -> dict:
     res = pp.run_search(ph, algorithm, "continuous", None, seed, time_budget=budget, time_model=tm,
                         planner={"preset": "dense", "v_max": tm["palpation_speed"], **change}, acquisition=acq,
                         **opts)
-    from palpation.metrics import recall_at_time, time_to_recall
-
     t90 = time_to_recall(res.t, res.recall)
     return {"name": name, "family": family, "seed": seed,
             "at": recall_at_time(res.t, res.recall, CHECKPOINTS[mode]).tolist(),
@@ -153,10 +170,11 @@ def main() -> None:
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--mode", choices=list(CANDIDATES), default="continuous")
-    ap.add_argument("--robot", default="ur5", help="time model (continuous)")
+    ap.add_argument("--robot", default="ur5", help="time model (continuous, discrete_time)")
     ap.add_argument("--families", default=",".join(FAMILIES))
     ap.add_argument("--seeds", type=int, default=4)
-    ap.add_argument("--budget", type=float, default=None, help="s (continuous, default 120) or probes (discrete, 60)")
+    ap.add_argument("--budget", type=float, default=None,
+                    help="s (continuous, default 120; discrete_time, 300) or probes (discrete, 60)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--only", default="", help="comma-separated candidate names (default all; the reference always)")
     ap.add_argument("--reference", default=None, help="the candidate the paired differences are against "
@@ -168,9 +186,9 @@ def main() -> None:
     if ref_name not in cands:
         raise SystemExit(f"unknown reference {ref_name!r}; choose one of {', '.join(cands)}")
     names = [ref_name] + [n for n in cands if n != ref_name and (not args.only or n in args.only.split(","))]
-    budget = args.budget or (120.0 if mode == "continuous" else 60)
+    budget = args.budget or {"continuous": 120.0, "discrete_time": 300.0, "discrete": 60}[mode]
     tm = None
-    if mode == "continuous":
+    if mode in TIMED:
         from palpation.app.timemodel import chart_time_model
         tm = asdict(chart_time_model(args.robot, (0.08, 0.08))[0])
     families = args.families.split(",")
@@ -182,9 +200,9 @@ def main() -> None:
     key = lambda r: (r["family"], r["seed"])                      # noqa: E731
     ref = {key(r): r for r in rows if r["name"] == names[0]}
     out = {"benchmark": "tune_defaults", "mode": mode, "split": "dev", "budget": budget, "cases": len(cases),
-           "robot": args.robot if mode == "continuous" else None, "candidates": {}}
+           "robot": args.robot if mode in TIMED else None, "candidates": {}}
     print(f"{mode}, {len(cases)} development cases ({', '.join(families)}), budget {budget:g}"
-          + (f" s, {args.robot} time model" if mode == "continuous" else " probes"))
+          + (f" s, {args.robot} time model" if mode in TIMED else " probes"))
     cp = CHECKPOINTS[mode]
     for n in names:
         rs = sorted((r for r in rows if r["name"] == n), key=key)
@@ -198,7 +216,7 @@ def main() -> None:
         line = (f"  {n:22s} recall @{cp[0]:g} {cell['recall_at'][0]:.3f} @{cp[1]:g} {cell['recall_at'][1]:.3f}; "
                 f"vs {names[0]} {cell['paired_recall_diff'][0]:+.3f}+-{cell['paired_recall_se'][0]:.3f}, "
                 f"{cell['paired_recall_diff'][1]:+.3f}+-{cell['paired_recall_se'][1]:.3f}")
-        if mode == "continuous":
+        if mode in TIMED:
             t90 = np.array([r["t90"] for r in rs])
             d = t90 - np.array([ref[key(r)]["t90"] for r in rs])
             cell |= {"t90_median_s": round(float(np.median(t90)), 1), "t90_mean_s": round(float(t90.mean()), 1),
@@ -221,7 +239,7 @@ def main() -> None:
             line += f"; {len(errors)} run(s) raised (counted as misses): {cell['errors'][0]}"
         print(line)
         print("      " + "  ".join(f"{f}:{'/'.join(f'{x:.2f}' for x in v)}" for f, v in cell["family_recall_at"].items()))
-        if mode == "continuous":
+        if mode in TIMED:
             print("      t90 " + "  ".join(f"{f}:{v:.1f}" for f, v in cell["family_t90_median_s"].items()))
         out["candidates"][n] = cell
     out["seconds"] = round(time.perf_counter() - t0, 1)

@@ -118,10 +118,7 @@ class PhantomExecutor:
 
     def probe(self, point: np.ndarray) -> Measurements:
         x = np.asarray(point, dtype=float).reshape(2)
-        tm = self.time_model
-        dist = 0.0 if self._at is None else float(np.linalg.norm(x - self._at))
-        move = 0.0 if dist == 0.0 else tm.transfer_overhead + dist / tm.transfer_speed
-        duration = move + tm.probe_cycle
+        duration = float(self.time_model.probe_time(self._at, x[None])[0])
         self._pressed = False
         return self._measured(x[None].copy(), [self._sense(x)], np.array([self._t + duration]), duration)
 

@@ -3,6 +3,13 @@
 Discrete (Algorithm 1): probe the start point, then, until a budget is spent, probe
 the candidate that maximises the acquisition (among the allowed ones: outside the
 restricted regions, not yet tried in vain), fold what was measured into the belief.
+`probe_choice="gain_per_second"` (the default under a time budget) maximises instead the
+acquisition's score over the robot time the probe costs from the last probed point
+(`TimeModel.probe_time` of the options' time model: transfer plus probe cycle), every
+acquisition's score being >= 0: information per second of robot time, as TruVaR
+(Bogunovic et al., NeurIPS 2016) prices its queries. Chosen on the suite's development
+seeds (benchmarks/tune_defaults.py --mode discrete_time, docs/phantoms.md); under a
+measurement budget every probe costs the same and "gain" stays the paper's rule.
 
 Continuous (Algorithm 2): probe the start point, then plan a CE-optimised Dubins
 path on the normalised acquisition map (:class:`~palpation.trajectory.TrajectoryPlanner`),
@@ -85,6 +92,13 @@ class SearchState:
     hyper: Optional[OnlineHyper] = None
     waits: list = field(default_factory=list)    # (measurements before, wall s of compute) per action
     _since: Optional[float] = field(default=None, repr=False)
+
+    @property
+    def per_second(self) -> bool:
+        """True when discrete probes are picked by score per second of robot time
+        (options.probe_choice; None: "gain_per_second" under a time budget)."""
+        choice = self.options.probe_choice or ("gain" if self.time_budget is None else "gain_per_second")
+        return self.mode == "discrete" and choice == "gain_per_second"
 
     @property
     def n(self) -> int:
@@ -203,6 +217,7 @@ def _discrete(state: SearchState, ex: Executor, start: np.ndarray, allowed: Opti
                 raise InfeasiblePlanError(f"start ({start[0]:.4g}, {start[1]:.4g}) m lies in a restricted "
                                           "region or out of the robot's reach; choose another start")
             start = pts[state.rng.choice(np.flatnonzero(allowed))]
+    per_second = state.per_second
     target, fails = start, 0
     while not state.done(ex.time):
         state.lap()
@@ -214,6 +229,8 @@ def _discrete(state: SearchState, ex: Executor, start: np.ndarray, allowed: Opti
         if state.done(ex.time) or m.status == "aborted":
             break
         sc = state.acquisition.scores()
+        if per_second:
+            sc = sc / o.time_model.probe_time(target, pts)
         if allowed is not None or tried.any():
             sc = np.array(sc, dtype=float)
             sc[tried if allowed is None else (~allowed | tried)] = -np.inf

@@ -20,7 +20,10 @@ from .metrics import RULES
 from .prior import as_decay
 from .trajectory import SCORES
 
-__all__ = ["SearchOptions", "PlannerOptions", "TimeModel"]
+__all__ = ["SearchOptions", "PlannerOptions", "TimeModel", "PROBE_CHOICES"]
+
+#: how discrete probing picks its next probe (SearchOptions.probe_choice)
+PROBE_CHOICES = ("gain", "gain_per_second")
 
 
 def _number(name: str, v: Any, lo: float = -math.inf, lo_open: bool = False,
@@ -103,6 +106,16 @@ class TimeModel:
         _number("time_model.transfer_speed", self.transfer_speed, 0.0, lo_open=True, unit="m/s")
         if self.palpation_speed is not None:
             _number("time_model.palpation_speed", self.palpation_speed, 0.0, lo_open=True, unit="m/s")
+
+    def probe_time(self, at: Optional[np.ndarray], points: np.ndarray) -> np.ndarray:
+        """(N,) s a probe at each of `points` (N, 2) m costs with the tool at chart point `at`
+        (m; None before the first probe): the transfer (`transfer_overhead` plus the straight
+        line at `transfer_speed`; none to the point the tool is at) plus `probe_cycle`."""
+        pts = np.atleast_2d(np.asarray(points, dtype=float))
+        if at is None:
+            return np.full(len(pts), self.probe_cycle)
+        d = np.linalg.norm(pts - np.asarray(at, dtype=float).reshape(1, 2), axis=1)
+        return self.probe_cycle + np.where(d > 0.0, self.transfer_overhead + d / self.transfer_speed, 0.0)
 
 
 @dataclass(frozen=True)
@@ -283,9 +296,13 @@ class SearchOptions:
     (u, v) m (None = uniform at random).
     obstacles, prior, tip_radius (m): restricted regions, prior map and tool footprint of
     the continuous planner; obstacles also exclude discrete candidates. planner: PlannerOptions or a dict. acquisition: extra parameters of the
-    acquisition (e.g. exploration, predictive, beta, xi). time_model: TimeModel (or a
-    dict) of the simulated executor. callback: called with the SearchState after
-    each measurement.
+    acquisition (e.g. exploration, predictive, beta, xi). probe_choice (discrete mode):
+    "gain" probes the candidate of the highest acquisition score (the paper's Algorithm 1),
+    "gain_per_second" the highest score per second of robot time the probe costs from
+    where the tool is (TimeModel.probe_time); None = "gain_per_second" under a time budget,
+    "gain" otherwise (palpation.loop). time_model: TimeModel (or a dict) of the simulated
+    executor, and the probe costs of "gain_per_second". callback: called with the
+    SearchState after each measurement.
     """
 
     tau: float = 1.0
@@ -305,6 +322,7 @@ class SearchOptions:
     tip_radius: float = 0.0025
     planner: Any = None
     acquisition: Optional[dict] = None
+    probe_choice: Optional[str] = None
     time_model: Any = None
     callback: Optional[Callable] = field(default=None, compare=False)
 
@@ -339,6 +357,9 @@ class SearchOptions:
         for k, v in (self.acquisition or {}).items():      # ranges: the acquisition's own checks
             if isinstance(v, (float, np.floating)) and not math.isfinite(v):
                 raise ConfigError(f"acquisition parameter {k!r} must be a finite number, got {v!r}")
+        if self.probe_choice is not None and self.probe_choice not in PROBE_CHOICES:
+            raise ConfigError(f"option 'probe_choice' must be one of {PROBE_CHOICES} or None (per second under "
+                              f"a time budget), got {self.probe_choice!r}")
         tm = self.time_model
         if tm is None:
             tm = TimeModel()

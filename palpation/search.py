@@ -156,6 +156,9 @@ def prepare_search(phantom: Phantom, algorithm: str = "aas", mode: str = "discre
     if options.get("planner") is None:     # a budget in robot time palpates at robot speeds
         options = {**options, "planner": "paper" if time_budget is None else "dense"}
     o = SearchOptions.from_kwargs(options)
+    if mode == "continuous" and o.probe_choice is not None:
+        raise ConfigError("option 'probe_choice' picks discrete probes; continuous palpation prices its plans "
+                          "with planner option 'score' (e.g. 'coverage_rate'): leave probe_choice unset")
     rng = np.random.default_rng(seed)
     extent = phantom.extent
     _check_memory(phantom, algorithm, o)

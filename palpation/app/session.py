@@ -90,6 +90,7 @@ from .placement import ScaledTissue, build_scene
 from .reachability import reach_mask
 from .report import final_figures, new_run_dir, write_session
 from .settings import Settings
+from .timemodel import in_phantom_chart, robot_time_model
 
 __all__ = ["SessionError", "SessionInterrupted", "SessionResult", "ScaledTissue", "run_session", "load_phantom",
            "build_scene", "default_depth", "check_out_dir"]
@@ -252,6 +253,9 @@ def run_session(settings: Settings | None = None, phantom: Phantom | None = None
                      safety=safety) as arm:
             ex = RobotExecutor(arm, robot, scene, scale, ph.stiffness_scale,
                                executor_settings(settings, robot, arm, depth, state.position_sd))
+            if state.per_second:   # discrete probes priced by this robot's own clock, in the phantom chart
+                state.options = replace(state.options, time_model=in_phantom_chart(
+                    robot_time_model(robot, scene, ex.settings), scale))
             if arm.log is not None:   # the estimate after each belief update: a foxglove.Grid (N/m) in the log
                 g, k = state.belief.grid, state.phantom.stiffness_scale
                 state.options = replace(state.options, callback=_callbacks(state.options.callback, lambda st: (

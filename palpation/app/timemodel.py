@@ -37,7 +37,7 @@ from robots.transfer import lift_hover
 from ..options import TimeModel
 from .executor import ExecutorSettings, trim_final_rest
 
-__all__ = ["robot_time_model", "chart_time_model"]
+__all__ = ["robot_time_model", "chart_time_model", "in_phantom_chart"]
 
 
 def robot_time_model(robot, scene, settings: ExecutorSettings, transfer: float = 0.02,
@@ -95,5 +95,10 @@ def chart_time_model(robot_name: str, extent: tuple[float, float]) -> tuple[Time
     depth = default_depth(robot, Phantom.load("2tumors"))
     with connect(robot_name, backend="sim", scene=scene, robot=robot) as arm:
         ex = executor_settings(Settings(robot=robot_name), robot, arm, depth, SESSION_SEARCH["position_sd"])
-    tm = robot_time_model(robot, scene, ex)
-    return replace(tm, transfer_speed=tm.transfer_speed * scale, palpation_speed=tm.palpation_speed * scale), scale
+    return in_phantom_chart(robot_time_model(robot, scene, ex), scale), scale
+
+
+def in_phantom_chart(tm: TimeModel, scale: float) -> TimeModel:
+    """`tm` (scene chart) for the phantom chart, `scale` phantom chart m per scene chart m:
+    its speeds times scale, its durations the robot's own."""
+    return replace(tm, transfer_speed=tm.transfer_speed * scale, palpation_speed=tm.palpation_speed * scale)

@@ -191,3 +191,17 @@ def test_ctrl_c_in_the_loop_writes_the_run_directory(tmp_path):
     s = json.loads((d / "summary.json").read_text())
     assert s["measurements"] == 2 and "Ctrl-C" in s["ended_early"]
     assert (d / "settings.toml").is_file() and (d / "recall.csv").read_text().count("\n") == 3
+
+
+def test_a_timed_discrete_session_prices_probes_by_its_robots_own_clock():
+    """Under a time budget the session picks discrete probes per second of robot time
+    on the robot's time model in the phantom chart (chart_time_model, which the
+    adapter-clock tests hold to the simulated clock), not the simulator's default."""
+    from palpation.app.timemodel import chart_time_model
+
+    seen = []
+    res = run_session(robot="dvrk_psm", mode="discrete", time_budget=10.0, seed=0, reach_grid=(3, 3),
+                      callback=lambda st: seen.append((st.per_second, st.options.time_model)))
+    want, _ = chart_time_model("dvrk_psm", PH.extent)
+    assert want != pp.TimeModel() and len(res.search.values) >= 3
+    assert all(per_second and tm == want for per_second, tm in seen)
