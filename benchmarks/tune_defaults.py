@@ -67,6 +67,10 @@ CANDIDATES: dict[str, dict[str, dict]] = {
         "w_max_1": {"w_max": 1.0},
         "w_max_3": {"w_max": 3.0},
         "w_max_5": {"w_max": 5.0},
+        # the UR5's plan in metres at another palpation speed: 3 s primitives re-planned after 7.6 s
+        # (150 mm plans at the dVRK's 10 mm/s), with and without its 10 mm turning radius (w_max 1)
+        "prim_3": {"primitive_duration": 3.0, "replan_every": 38},
+        "prim_3_w_max_1": {"primitive_duration": 3.0, "replan_every": 38, "w_max": 1.0},
         "aas_g0": {"acquisition": {"exploration": 0.0}},      # an AAS parameter, not the planner's
         "aas_g1": {"acquisition": {"exploration": 1.0}},
         "aas_g025": {"acquisition": {"exploration": 0.25}},
