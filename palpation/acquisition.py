@@ -54,7 +54,9 @@ class Acquisition(ABC):
 
     @abstractmethod
     def scores(self) -> np.ndarray:
-        """(N,) utility of each candidate, larger is better."""
+        """(N,) utility of each candidate, larger is better; >= 0 (or -inf for a candidate
+        ruled out) wherever discrete probing divides it by the probe's robot time
+        (probe_choice "gain_per_second", the default under a time budget)."""
 
     def select(self) -> int:
         """Index of the best candidate."""

@@ -230,13 +230,24 @@ def _discrete(state: SearchState, ex: Executor, start: np.ndarray, allowed: Opti
             break
         sc = state.acquisition.scores()
         if per_second:
-            sc = sc / o.time_model.probe_time(target, pts)
+            sc = _per_second(state, sc, o.time_model.probe_time(target, pts))
         if allowed is not None or tried.any():
             sc = np.array(sc, dtype=float)
             sc[tried if allowed is None else (~allowed | tried)] = -np.inf
             if not np.isfinite(sc).any():
                 raise InfeasiblePlanError("every allowed candidate was tried without a measurement")
         target = pts[int(np.argmax(sc))]
+
+
+def _per_second(state: SearchState, scores: np.ndarray, cost: np.ndarray) -> np.ndarray:
+    """Scores (N,) >= 0 over the robot time (N,) s each probe costs; ConfigError for a
+    negative score, which the division would rank above a larger one farther away."""
+    sc = np.asarray(scores, dtype=float)
+    if np.any(sc[np.isfinite(sc)] < 0):
+        raise ConfigError(f"acquisition {state.meta.get('algorithm', '?')!r} returned negative scores; probe_choice "
+                          "'gain_per_second' (the default under a time budget) divides scores by each probe's "
+                          "robot time and needs them >= 0: shift them, or pass probe_choice='gain'")
+    return sc / cost
 
 
 def _nearest(pts: np.ndarray, x: np.ndarray) -> int:

@@ -63,3 +63,26 @@ def test_an_unknown_probe_choice_is_refused(bad):
 def test_continuous_mode_refuses_a_probe_choice():
     with pytest.raises(ConfigError, match="probe_choice.*score"):
         run_search(PH, "aas", "continuous", 3, seed=0, probe_choice="gain")
+
+
+def test_negative_scores_are_refused_per_second_and_kept_by_gain():
+    """An acquisition whose scores are negative (-u: the westmost candidate) cannot be
+    priced per second (the division would prefer far points); the paper's rule runs it."""
+    from palpation.acquisition import Acquisition
+    from palpation.algorithms import ALGORITHMS
+
+    class Westmost(Acquisition):
+        name = "westmost_neg"
+
+        def scores(self):
+            return -self.belief.grid.points[:, 0]
+
+    pp.register_acquisition("westmost_neg", Westmost)
+    try:
+        with pytest.raises(ConfigError, match="negative scores.*probe_choice='gain'"):
+            run_search(PH, "westmost_neg", "discrete", None, seed=0, time_budget=10.0, start=(0.05, 0.05))
+        res = run_search(PH, "westmost_neg", "discrete", None, seed=0, time_budget=10.0, start=(0.05, 0.05),
+                         probe_choice="gain")
+        assert len(res.points) >= 2 and np.all(res.points[1:, 0] == 0.0)
+    finally:
+        ALGORITHMS.pop("westmost_neg", None)
