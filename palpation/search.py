@@ -224,7 +224,8 @@ def search_result(state: SearchState, robot_time: float, path: Optional[np.ndarr
     settings = {f.name: getattr(o, f.name) for f in fields(o) if f.name != "callback"}
     settings |= {"seed": seed if isinstance(seed, int) else None, "budget": state.budget,
                  "time_budget": state.time_budget, "lengthscale": m["lengthscale"],
-                 "position_sd": state.position_sd}
+                 "position_sd": state.position_sd, "probe_choice": None if state.mode != "discrete"
+                 else "gain_per_second" if state.per_second else "gain"}
     return SearchResult(
         recall=np.array(state.recall), precision=np.array(state.precision),
         points=np.array(state.points).reshape(-1, 2), values=np.array(state.values), t=np.array(state.t),

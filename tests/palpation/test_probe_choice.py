@@ -39,7 +39,7 @@ def test_each_probe_is_the_rules_best_candidate(choice, kw):
     kw = dict(kw)
     budget = kw.pop("budget", None)
     res = run_search(PH, "aas", "discrete", budget, seed=4, time_model=TM, callback=cb, **kw)
-    assert len(res.points) >= 10
+    assert len(res.points) >= 10 and res.settings["probe_choice"] == choice      # the rule used, resolved
     want = np.array([p[choice] for p in picks[:-1]])
     np.testing.assert_array_equal(res.points[1:], want)
     other = "gain" if choice == "gain_per_second" else "gain_per_second"
