@@ -310,8 +310,8 @@ def _result(settings: Settings, state: SearchState, ex: RobotExecutor, ph: Phant
     last = (lambda a: float(a[-1]) if len(a) else 0.0)
     summary = {
         "robot": robot.name, "backend": settings.backend, "algorithm": settings.algorithm,
-        "mode": settings.mode, "phantom": ph.name, "measurements": int(state.n),
-        "recall": last(res.recall), "precision": last(res.precision), "f1": float(res.f1),
+        "mode": settings.mode, "probe_choice": res.settings["probe_choice"], "phantom": ph.name,
+        "measurements": int(state.n), "recall": last(res.recall), "precision": last(res.precision), "f1": float(res.f1),
         "true_regions": int(res.truth.sum()), "flagged_regions": int(res.found.sum()), **final_figures(res),
         "path_length_m": float(np.sum(on_organ)) if settings.mode == "continuous" else 0.0,
         "chart_scale": scale, "depth_m": depth, "duration_s": float(sim_time),

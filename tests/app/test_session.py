@@ -205,3 +205,4 @@ def test_a_timed_discrete_session_prices_probes_by_its_robots_own_clock():
     want, _ = chart_time_model("dvrk_psm", PH.extent)
     assert want != pp.TimeModel() and len(res.search.values) >= 3
     assert all(per_second and tm == want for per_second, tm in seen)
+    assert res.summary["probe_choice"] == "gain_per_second"
