@@ -48,7 +48,7 @@ import numpy as np
 CHECKPOINTS = (30.0, 60.0, 120.0, 300.0)
 SPACINGS = (0.004, 0.006, 0.008, 0.012, 0.016, 0.020, 0.024)   # m, raster line spacings tried on dev seeds
 METHODS = ("continuous", "discrete", "discrete_gain", "raster")
-DISCRETE = ("discrete", "discrete_gain")   # per second of robot time (the default under a time budget), the paper's rule
+DISCRETE = ("discrete", "discrete_gain")   # score per second of robot time (the default), the paper's argmax
 ORACLE = "oracle"       # told the true regions: a tour through them (not a method to beat, a bound to read)
 ORACLE_TOURS = ("centres", "sweeps")                  # chosen per family on dev seeds, as the raster's spacing
 
@@ -261,13 +261,13 @@ def main() -> None:
                     out["robots"][robot][fam] = cell
                     continue
                 c, r = cell["continuous"]["t90_median_s"], cell["raster"]["t90_median_s"]
-                d = min(cell[m]["t90_median_s"] for m in DISCRETE)      # the anchor: discrete at its best
-                cell["discrete_anchor"] = min(DISCRETE, key=lambda m: cell[m]["t90_median_s"])
+                anchor = cell["discrete_anchor"] = min(DISCRETE, key=lambda m: cell[m]["t90_median_s"])
+                d = cell[anchor]["t90_median_s"]                        # the anchor: discrete at its best
                 cell["continuous_over_discrete"] = round(c / d, 3)
                 cell["continuous_over_raster"] = round(c / r, 3)
                 cell["pass"] = bool(c <= 0.5 * d and c <= 0.5 * r)
                 ok &= cell["pass"]
-                print(f"    continuous / discrete {c / d:.2f}, continuous / raster {c / r:.2f} (target <= 0.5): "
+                print(f"    continuous / discrete {c / d:.2f} (anchor {anchor}), continuous / raster {c / r:.2f} (target <= 0.5): "
                       f"{'pass' if cell['pass'] else 'MISSED'}")
                 out["robots"][robot][fam] = cell
     out.update({"target": "continuous t90 <= 0.5 x discrete and <= 0.5 x raster, every robot and family",

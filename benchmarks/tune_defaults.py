@@ -137,27 +137,23 @@ def _search(job: tuple) -> dict:
     ph = suite_phantom(family, seed)
     opts = recommended_options(family, ph) | change.pop("search", {})
     algorithm = change.pop("algorithm", "aas")
-    from palpation.metrics import recall_at_time, time_to_recall
-
-    if mode == "discrete_time":
-        res = pp.run_search(ph, algorithm, "discrete", None, seed, time_budget=budget, time_model=tm,
-                            probe_choice=change.pop("probe_choice", None), acquisition=change or None, **opts)
-        t90 = time_to_recall(res.t, res.recall)
-        return {"name": name, "family": family, "seed": seed,
-                "at": recall_at_time(res.t, res.recall, CHECKPOINTS[mode]).tolist(),
-                "t90": budget if t90 is None else t90, "precision": float(res.precision[-1]),
-                "final": [res.final_recall, res.final_precision]}
     if mode == "discrete":
         res = pp.run_search(ph, algorithm, "discrete", int(budget), seed, acquisition=change, **opts)
         at = [float(res.recall[c - 1]) for c in CHECKPOINTS[mode]]
         return {"name": name, "family": family, "seed": seed, "at": at, "t90": None,
                 "final": [res.final_recall, res.final_precision]}
-    acq = change.pop("acquisition", None)
-    if "v_min" in change:                      # given as a fraction of the palpation speed
-        change["v_min"] = change["v_min"] * tm["palpation_speed"]
-    res = pp.run_search(ph, algorithm, "continuous", None, seed, time_budget=budget, time_model=tm,
-                        planner={"preset": "dense", "v_max": tm["palpation_speed"], **change}, acquisition=acq,
-                        **opts)
+    from palpation.metrics import recall_at_time, time_to_recall
+
+    if mode == "discrete_time":
+        res = pp.run_search(ph, algorithm, "discrete", None, seed, time_budget=budget, time_model=tm,
+                            probe_choice=change.pop("probe_choice", None), acquisition=change or None, **opts)
+    else:
+        acq = change.pop("acquisition", None)
+        if "v_min" in change:                  # given as a fraction of the palpation speed
+            change["v_min"] = change["v_min"] * tm["palpation_speed"]
+        res = pp.run_search(ph, algorithm, "continuous", None, seed, time_budget=budget, time_model=tm,
+                            planner={"preset": "dense", "v_max": tm["palpation_speed"], **change},
+                            acquisition=acq, **opts)
     t90 = time_to_recall(res.t, res.recall)
     return {"name": name, "family": family, "seed": seed,
             "at": recall_at_time(res.t, res.recall, CHECKPOINTS[mode]).tolist(),

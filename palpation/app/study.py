@@ -45,7 +45,7 @@ from ..errors import ConfigError
 from ..search import run_search
 from .parent_watch import die_with_parent
 from ..metrics import recall_at_time, time_to_recall
-from .study_spec import PROTOCOLS, PhantomSpec, StudySpec, check_cells, load_spec, protocol_spec, run_options
+from .study_spec import PROTOCOLS, PhantomSpec, StudySpec, check_cells, load_spec, protocol_spec
 
 __all__ = ["Job", "StudyResult", "run_study", "execute_job", "read_results", "summarise", "summarise_time",
            "register", "path_length_at"]
@@ -134,7 +134,7 @@ def execute_job(job: Job) -> dict:
     t0 = time.perf_counter()
     phantom = job.phantom.make(job.seed)
     res = run_search(phantom, job.algorithm, mode=job.mode, budget=job.budget, seed=job.seed,
-                     time_budget=job.time_budget, **run_options(job.phantom, phantom, job.parameters))
+                     time_budget=job.time_budget, **job.phantom.search_options(phantom, job.parameters))
     rec = {"study": job.study, "algorithm": job.algorithm, "mode": job.mode, "phantom": job.phantom.key,
            "run": job.run, "seed": job.seed, "budget": job.budget, "time_budget": job.time_budget,
            "recall": [float(x) for x in res.recall], "precision": [float(x) for x in res.precision],

@@ -54,7 +54,7 @@ from ..suite import NAME_PREFIX as SUITE_PREFIX, parse_name, recommended_options
 from .settings import ROBOTS
 
 __all__ = ["PROTOCOLS", "PhantomSpec", "StudySpec", "protocol_spec", "load_spec", "spec_from_dict",
-           "check_cells", "run_options"]
+           "check_cells"]
 
 SPEC_VERSION = 1
 GENERATED = ("random", "inclusions")           # a new ground truth per run, from its seed
@@ -98,10 +98,11 @@ class PhantomSpec:
             return Phantom.load(self.name)
         return Phantom.from_csv(self.path, name=self.key)
 
-    def recommended(self, phantom: Phantom) -> dict:
-        """The run_search options this ground truth is searched with under the study's
-        parameters: a suite family's recommended options, else none."""
-        return recommended_options(self.name, phantom) if self.kind == "suite" else {}
+    def search_options(self, phantom: Phantom, parameters: dict) -> dict:
+        """The run_search options of one run on `phantom` (made by this spec): a suite
+        family's recommended options updated by `parameters` (`StudySpec.parameters_for`),
+        else `parameters`."""
+        return {**(recommended_options(self.name, phantom) if self.kind == "suite" else {}), **parameters}
 
 
 @dataclass(frozen=True)
@@ -324,12 +325,6 @@ def protocol_spec(protocol: str, runs: int = 100, algorithms: Any = None, budget
     return StudySpec(**{**spec.__dict__, "protocol": protocol})
 
 
-def run_options(spec: PhantomSpec, phantom: Phantom, parameters: dict) -> dict:
-    """The run_search options of one run on `phantom` (made by `spec`): the ground
-    truth's recommended options updated by `parameters` (`StudySpec.parameters_for`)."""
-    return {**spec.recommended(phantom), **parameters}
-
-
 def check_cells(spec: StudySpec) -> None:
     """Build the search of every (phantom, algorithm) cell at the first seed, as a worker
     would, so that what only a search checks (an acquisition parameter, a start outside
@@ -344,7 +339,7 @@ def check_cells(spec: StudySpec) -> None:
         for alg in spec.algorithms:
             try:
                 state, _ = prepare_search(phantom, alg, spec.mode, spec.budget, seed, time_budget=spec.time_budget,
-                                          **run_options(ph, phantom, spec.parameters_for(ph)))
+                                          **ph.search_options(phantom, spec.parameters_for(ph)))
                 if spec.mode == "continuous":
                     make_planner(state)         # what the planner checks against the extent
             except PalpationError as e:
