@@ -27,7 +27,8 @@ from tqdm import tqdm
 
 from _verdict import check, finish, paired
 from palpation.search import AAS_EXPLORATION
-from tune_defaults import CHECKPOINTS, FAMILIES, _run
+from palpation.suite import FAMILIES
+from tune_defaults import CHECKPOINTS, _run
 
 REFERENCE, RIVALS = "current", ("textbook", "original")
 
