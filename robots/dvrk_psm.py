@@ -34,7 +34,13 @@ Limits: positions from the DH table. Velocity / acceleration / jerk caps are our
 conservative palpation choices: yaw, pitch 1.0 rad/s, 5 rad/s^2, 50 rad/s^3;
 insertion 0.10 m/s, 0.5 m/s^2, 5 m/s^3; roll and wrist 2.0 rad/s, 10 rad/s^2,
 100 rad/s^3. Servo rate 1 kHz, force cap 3 N, tip radius 2.5 mm. Palpation: tip
-10 mm/s along the organ, probes at 10 mm/s, indentation at most 3 mm.
+15 mm/s along the organ, probes at 10 mm/s, indentation at most 3 mm. The tip speed is
+inside the 2-20 mm/s at which the Vanderbilt continuous-palpation controller ran on a
+dVRK; 15 mm/s was chosen on the development split for time to find (docs/phantoms.md,
+"The dVRK's palpation speed"): against 10 mm/s it reaches recall 0.9 sooner, and under
+the depth admittance it still enters a 4000 N/m patch (2.7 x the stiffest suite phantom)
+at the session's depth without reaching the force cap; 20 mm/s is faster still but
+leaves less margin.
 """
 from __future__ import annotations
 
@@ -154,7 +160,7 @@ def load_dvrk_psm(tip_radius: float = 0.0025, urdf_path: str | Path | None = Non
                   tip_frame="tip", joint_names=JOINT_NAMES, q_min=q_min, q_max=q_max,
                   v_max=V_MAX.copy(), a_max=A_MAX.copy(), j_max=J_MAX.copy(), q_home=Q_HOME.copy(),
                   servo_rate=1000.0, tip_radius=float(tip_radius), force_cap=3.0,
-                  palpation_speed=0.010, probe_speed=0.01, max_depth=0.003)
+                  palpation_speed=0.015, probe_speed=0.01, max_depth=0.003)
     return check_robot(robot)
 
 

@@ -477,4 +477,5 @@ def test_the_docs_timed_study_file_is_valid(tmp_path):
     spec = load_spec(tmp_path / "s.toml")
     assert spec.robot == "dvrk_psm" and spec.time_budget == 120.0 and spec.budget is None
     assert set(spec.time_models) == {p.key for p in spec.phantoms}
-    assert spec.time_models["suite-tumours"]["palpation_speed"] == pytest.approx(0.01)
+    from robots import load_robot
+    assert spec.time_models["suite-tumours"]["palpation_speed"] == pytest.approx(load_robot("dvrk_psm").palpation_speed)
