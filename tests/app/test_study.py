@@ -17,6 +17,7 @@ from palpation.app.cli import main
 from palpation.errors import ConfigError
 from palpation.app.study import path_length_at, read_results, run_study, summarise, summarise_time
 from palpation.app.study_spec import load_spec, protocol_spec, spec_from_dict
+from robots import load_robot
 
 BUDGET, RUNS, ALGS = 8, 3, ["aas", "lse"]
 _REAL_EXECUTE = study.execute_job
@@ -477,5 +478,4 @@ def test_the_docs_timed_study_file_is_valid(tmp_path):
     spec = load_spec(tmp_path / "s.toml")
     assert spec.robot == "dvrk_psm" and spec.time_budget == 120.0 and spec.budget is None
     assert set(spec.time_models) == {p.key for p in spec.phantoms}
-    from robots import load_robot
     assert spec.time_models["suite-tumours"]["palpation_speed"] == pytest.approx(load_robot("dvrk_psm").palpation_speed)
